@@ -1,0 +1,127 @@
+"""The ``trackplan`` command: ``serve``, ``plan`` and ``simulate``.
+
+``plan`` and ``simulate`` read a request JSON (a file, or ``-`` for stdin), print the response
+JSON on stdout and exit 0; on failure they print the RFC 9457 problem document on stderr and
+exit 1 (2 for usage errors, as argparse does).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from app import __version__
+
+
+def _read_request(source: str) -> object:
+    text = sys.stdin.read() if source == "-" else Path(source).read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+def _print_problem(exc: BaseException) -> int:
+    from app.errors import problem_for
+
+    status, body = problem_for(exc)
+    print(json.dumps(body, indent=2), file=sys.stderr)
+    return 1
+
+
+def _plot_or_explain(draw, path: str) -> None:
+    from app.plot import PlottingUnavailable
+
+    try:
+        draw(path)
+    except PlottingUnavailable as exc:
+        print(str(exc), file=sys.stderr)
+        raise SystemExit(3) from exc
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from app import schemas, service
+
+    try:
+        request = schemas.PlanRequest.model_validate(_read_request(args.request))
+        problem, plan = service.plan_request(request, store=service.cli_store())
+        response = schemas.plan_response(plan)
+    except Exception as exc:  # every failure becomes a problem document
+        return _print_problem(exc)
+    print(response.model_dump_json(indent=None))
+    if args.plot:
+        from app.plot import plot_plan
+
+        _plot_or_explain(lambda p: plot_plan(problem, plan, p), args.plot)
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from app import schemas, service
+
+    try:
+        request = schemas.SimulationRequest.model_validate(_read_request(args.request))
+        reference, result = service.simulate_request(request)
+        response = schemas.simulation_response(result)
+    except Exception as exc:
+        return _print_problem(exc)
+    print(response.model_dump_json(indent=None))
+    if args.plot:
+        from app.plot import plot_simulation
+
+        _plot_or_explain(lambda p: plot_simulation(reference, result, p), args.plot)
+    return 0
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.settings import get_settings
+
+    settings = get_settings()
+    uvicorn.run(
+        "app.main:create_app",
+        factory=True,
+        host=args.host,
+        port=args.port,
+        log_level=settings.log_level.lower(),
+        timeout_graceful_shutdown=settings.graceful_shutdown_timeout,
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="trackplan",
+        description="Trackable trajectory planning for differential-drive robots.",
+    )
+    parser.add_argument("--version", action="version", version=f"trackplan {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    serve = sub.add_parser("serve", help="run the HTTP service")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.set_defaults(func=_cmd_serve)
+
+    plan = sub.add_parser("plan", help="plan a trajectory from a PlanRequest JSON")
+    plan.add_argument("request", help="PlanRequest JSON file, or - for stdin")
+    plan.add_argument("--plot", metavar="FILE.png", help="also draw the plan (needs [plot])")
+    plan.set_defaults(func=_cmd_plan)
+
+    simulate = sub.add_parser("simulate", help="replay a trajectory with the tracking controller")
+    simulate.add_argument("request", help="SimulationRequest JSON file, or - for stdin")
+    simulate.add_argument("--plot", metavar="FILE.png", help="also draw the run (needs [plot])")
+    simulate.set_defaults(func=_cmd_simulate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    return int(args.func(args))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""trackplan's simulator: unicycle model, the paper's bounded tracking controller, replay."""

@@ -1,0 +1,131 @@
+"""The one exception tree of trackplan's libraries (``planner`` and ``control``).
+
+Every failure a user can cause has its own class, and its message names the offending
+input (which field, which key point, which leg, which limit). ``app/errors.py`` maps each
+class to one RFC 9457 problem type, so add a class here rather than reusing one for a new
+kind of failure.
+
+::
+
+    TrackplanError
+    ├── InvalidInput (ValueError)          a field is malformed or out of range
+    │   ├── MapError                       a map cannot be read (ragged rows, bad image, ...)
+    │   │   └── MapTooLarge                the grid exceeds the configured cell limit
+    │   └── PointBlocked                   a start / goal / key point is outside or blocked
+    │       ├── StartBlocked
+    │       ├── GoalBlocked
+    │       └── KeyPointBlocked
+    ├── NoPath                             a leg of the route has no collision-free path
+    ├── PathCollision                      the smoothed curve cannot be kept off obstacles
+    ├── CurvatureInfeasible                the curvature limit cannot be met
+    ├── SolverFailed                       the timing NLP failed and no fallback is valid
+    └── DeadlineExceeded                   the compute budget ran out (A* expansions, wall time)
+"""
+
+from __future__ import annotations
+
+
+class TrackplanError(Exception):
+    """Base of every error the libraries raise on purpose.
+
+    ``field`` optionally names the offending input in the request's terms (for example
+    ``"key_points[2]"`` or ``"robot.v_min"``); the HTTP layer reports it.
+    """
+
+    def __init__(self, message: str, *, field: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.field = field
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class InvalidInput(TrackplanError, ValueError):
+    """A field of the problem is malformed or outside its allowed range."""
+
+
+class MapError(InvalidInput):
+    """A map cannot be read: ragged rows, an unknown character, a bad image, a bad YAML key."""
+
+
+class MapTooLarge(MapError):
+    """The map has more cells than the configured limit."""
+
+    def __init__(self, message: str, *, cells: int, limit: int, field: str | None = "map"):
+        super().__init__(message, field=field)
+        self.cells = cells
+        self.limit = limit
+
+
+class PointBlocked(InvalidInput):
+    """A route point lies outside the map or in a blocked (or inflated) cell.
+
+    Attributes: ``x``, ``y`` (world, m); ``nearest_free`` the distance in m to the nearest
+    free cell centre, or None when the map has no free cell.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        x: float,
+        y: float,
+        nearest_free: float | None = None,
+        field: str | None = None,
+    ) -> None:
+        super().__init__(message, field=field)
+        self.x = x
+        self.y = y
+        self.nearest_free = nearest_free
+
+
+class StartBlocked(PointBlocked):
+    """The start lies outside the map or in a blocked cell."""
+
+
+class GoalBlocked(PointBlocked):
+    """The goal lies outside the map or in a blocked cell."""
+
+
+class KeyPointBlocked(PointBlocked):
+    """A key point lies outside the map or in a blocked cell; ``index`` says which."""
+
+    def __init__(self, message: str, *, index: int, **kwargs) -> None:
+        kwargs.setdefault("field", f"key_points[{index}]")
+        super().__init__(message, **kwargs)
+        self.index = index
+
+
+class NoPath(TrackplanError):
+    """No collision-free grid path exists for a leg; ``leg`` is its 0-based index."""
+
+    def __init__(self, message: str, *, leg: int | None = None, field: str | None = None):
+        super().__init__(message, field=field)
+        self.leg = leg
+
+
+class PathCollision(TrackplanError):
+    """The smoothed path comes closer to an obstacle than the robot radius and cannot be
+    repaired; ``x``, ``y`` give where (world, m)."""
+
+    def __init__(self, message: str, *, x: float, y: float, field: str | None = None):
+        super().__init__(message, field=field)
+        self.x = x
+        self.y = y
+
+
+class CurvatureInfeasible(TrackplanError):
+    """The path's curvature cannot be brought under kappa_max = omega_max / v_min."""
+
+
+class SolverFailed(TrackplanError):
+    """The timing NLP failed and the forward-backward fallback violates a constraint."""
+
+    def __init__(self, message: str, *, status: str = "", field: str | None = None):
+        super().__init__(message, field=field)
+        self.status = status
+
+
+class DeadlineExceeded(TrackplanError):
+    """The request's compute budget (A* expansions or wall time) ran out."""
