@@ -79,3 +79,73 @@ class Trajectory:
 
     def __len__(self) -> int:
         return int(self.t.size)
+
+
+# Samples per response are bounded so a tiny sample_dt cannot exhaust memory.
+MAX_SAMPLES = 200_000
+
+
+def sample_times(duration: float, sample_dt: float) -> np.ndarray:
+    """Times 0, dt, 2 dt, ... below ``duration``, plus ``duration`` itself.
+
+    Returns np.ndarray (n,), s, strictly increasing. A last regular sample closer than
+    1e-9 s to the end is dropped so ``t`` stays strictly increasing.
+    """
+    if not (np.isfinite(sample_dt) and sample_dt > 0):
+        raise InvalidInput(f"options.sample_dt must be > 0, got {sample_dt!r}",
+                           field="options.sample_dt")
+    count = int(np.floor(duration / sample_dt)) + 2
+    if count > MAX_SAMPLES:
+        raise InvalidInput(
+            f"options.sample_dt = {sample_dt} s gives {count} samples over {duration:.3f} s; "
+            f"at most {MAX_SAMPLES} are returned, use a larger sample_dt",
+            field="options.sample_dt",
+        )
+    t = np.arange(count - 1, dtype=float) * sample_dt
+    t = t[t < duration - 1e-9]
+    return np.append(t, duration)
+
+
+def arc_positions(
+    t_nodes: np.ndarray, s_nodes: np.ndarray, v_nodes: np.ndarray, a_seg: np.ndarray,
+    t: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Arc length and speed at times ``t`` under constant acceleration between nodes.
+
+    t_nodes, s_nodes, v_nodes: (N+1,) node times (s), arc lengths (m), speeds (m/s).
+    a_seg: (N,) m/s^2, the constant acceleration on each segment. t: (n,) query times, s.
+    Returns (s, v), each (n,), with s clipped to its segment so rounding cannot step back.
+    """
+    i = np.clip(np.searchsorted(t_nodes, t, side="right") - 1, 0, t_nodes.size - 2)
+    tau = t - t_nodes[i]
+    s = s_nodes[i] + v_nodes[i] * tau + 0.5 * a_seg[i] * tau**2
+    v = v_nodes[i] + a_seg[i] * tau
+    return np.clip(s, s_nodes[i], s_nodes[i + 1]), np.clip(v, 0.0, None)
+
+
+def open_loop_replay(traj: Trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integrate the trajectory's own (v, omega) from its first pose (PAPER.md note 10).
+
+    Each sample interval is driven as an exact circular arc with the interval's mean v and
+    omega. Returns (x, y, theta), each (n,): what an ideal unicycle fed these commands does.
+    """
+    dt = np.diff(traj.t)
+    v = 0.5 * (traj.v[1:] + traj.v[:-1])
+    w = 0.5 * (traj.omega[1:] + traj.omega[:-1])
+    dtheta = w * dt
+    theta = traj.theta[0] + np.concatenate([[0.0], np.cumsum(dtheta)])
+    # Chord of an arc: length v dt sinc(dtheta/2), direction theta_i + dtheta/2.
+    chord = v * dt * np.sinc(dtheta / (2 * np.pi))
+    mid = theta[:-1] + 0.5 * dtheta
+    x = traj.x[0] + np.concatenate([[0.0], np.cumsum(chord * np.cos(mid))])
+    y = traj.y[0] + np.concatenate([[0.0], np.cumsum(chord * np.sin(mid))])
+    return x, y, theta
+
+
+def replay_errors(traj: Trajectory) -> tuple[float, float]:
+    """Largest heading error (rad) and position error (m) of :func:`open_loop_replay`."""
+    x, y, theta = open_loop_replay(traj)
+    return (
+        float(np.max(np.abs(theta - traj.theta))),
+        float(np.max(np.hypot(x - traj.x, y - traj.y))),
+    )

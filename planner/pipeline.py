@@ -1,0 +1,210 @@
+"""``plan(problem) -> Plan``: the only place that knows the order of the stages.
+
+inflation (costmap) -> search (A* route) -> smoothing (spline fit, key points, collision
+repair, curvature check) -> velocity (nodes and their speed limits) -> timing (closed form
+and NLP) -> trajectory (samples at sample_dt). Each stage's wall time and every warning
+are recorded in the report.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import numpy as np
+
+from planner import costmap as costmap_stage
+from planner import search, spline, timing
+from planner.errors import InvalidInput
+from planner.problem import KeyPointResult, Plan, PlanReport, Problem
+from planner.trajectory import Trajectory, arc_positions, replay_errors, sample_times
+
+# Timing is solved on one of a few standard node counts so each worker process reuses a
+# handful of compiled NLP solvers instead of building one per path length.
+STANDARD_NODE_COUNTS = (100, 200, 500, 1000, 2000, 3000, 5000)
+# Nodes are spaced about this many cells apart; the curvature between nodes is bounded
+# densely (SmoothPath.kappa_abs_max_between), so spacing trades only timing resolution.
+NODE_SPACING_CELLS = 2.0
+# The smoothed path reported to clients is sampled this many cells apart.
+SMOOTHED_SPACING_CELLS = 1.0
+# Tolerances of the self-consistency check (issue 3 section 4).
+REPLAY_THETA_TOL = 0.01  # rad
+REPLAY_POSITION_TOL = 1e-3  # fraction of the path length
+
+_COSTMAP_CACHE: OrderedDict[tuple, costmap_stage.Costmap] = OrderedDict()
+_COSTMAP_CACHE_SIZE = 4
+_COSTMAP_LOCK = threading.Lock()
+
+
+class _StageTimer:
+    """Accumulates wall time per stage name, s."""
+
+    def __init__(self) -> None:
+        self.times: dict[str, float] = {}
+        self._start = time.perf_counter()
+
+    @contextmanager
+    def __call__(self, name: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t0
+
+    def finish(self) -> dict[str, float]:
+        return {**self.times, "total": time.perf_counter() - self._start}
+
+
+def inflated_costmap(problem: Problem) -> costmap_stage.Costmap:
+    """The problem's costmap, cached per (map content, radius, band settings).
+
+    A small per-process LRU: repeated plans on one site map skip the distance transform.
+    """
+    grid, robot, opts = problem.grid, problem.robot, problem.options
+    key = (grid.content_hash(), robot.radius, opts.inflation_radius, opts.cost_scaling,
+           opts.unknown_is_free)
+    with _COSTMAP_LOCK:
+        cached = _COSTMAP_CACHE.get(key)
+        if cached is not None:
+            _COSTMAP_CACHE.move_to_end(key)
+            return cached
+    result = costmap_stage.inflate(
+        grid.blocked(unknown_is_free=opts.unknown_is_free),
+        grid.resolution,
+        robot.radius,
+        origin=grid.origin,
+        inflation_radius=opts.inflation_radius,
+        cost_scaling=opts.cost_scaling,
+    )
+    with _COSTMAP_LOCK:
+        _COSTMAP_CACHE[key] = result
+        while len(_COSTMAP_CACHE) > _COSTMAP_CACHE_SIZE:
+            _COSTMAP_CACHE.popitem(last=False)
+    return result
+
+
+def node_count(length: float, resolution: float) -> int:
+    """Number of timing segments N for a path of ``length`` m on a ``resolution`` m grid:
+    the smallest standard count giving nodes at most NODE_SPACING_CELLS cells apart."""
+    wanted = length / (NODE_SPACING_CELLS * resolution)
+    for n in STANDARD_NODE_COUNTS:
+        if n >= wanted:
+            return n
+    return STANDARD_NODE_COUNTS[-1]
+
+
+def _check_distinct_ends(problem: Problem) -> None:
+    dist = np.hypot(problem.goal.x - problem.start.x, problem.goal.y - problem.start.y)
+    if not problem.key_points and dist < 1e-3:
+        raise InvalidInput(
+            f"the goal at ({problem.goal.x:.3f}, {problem.goal.y:.3f}) coincides with the start "
+            "(closer than 1 mm) and there are no key points: there is no path to time",
+            field="goal",
+        )
+
+
+def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> Plan:
+    """Plan a timed, trackable trajectory for ``problem``.
+
+    ``costmap`` may be passed by callers that cache inflation themselves (the service caches
+    per stored map); otherwise :func:`inflated_costmap` is used.
+    Raises the ``planner.errors`` exceptions of the stages.
+    """
+    _check_distinct_ends(problem)
+    timer = _StageTimer()
+    warnings: list[str] = []
+    grid, robot, opts = problem.grid, problem.robot, problem.options
+
+    with timer("inflation"):
+        cmap = costmap if costmap is not None else inflated_costmap(problem)
+
+    with timer("search"):
+        key_xy = [(p.x, p.y) for p in problem.key_points]
+        found = search.route(
+            grid, cmap.lethal, (problem.start.x, problem.start.y),
+            (problem.goal.x, problem.goal.y), key_xy,
+            cost=cmap.cost, max_expansions=opts.max_expansions,
+        )
+
+    with timer("smoothing"):
+        fit = spline.fit_path(
+            found.xy, found.waypoint_index,
+            np.asarray(key_xy, dtype=float).reshape(-1, 2),
+            (problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y),
+            start_heading=problem.start.theta, goal_heading=problem.goal.theta,
+            resolution=grid.resolution, kappa_max=robot.kappa_max,
+            clearance=cmap.clearance_at, radius=robot.radius, smoothing=opts.smoothing,
+        )
+        warnings.extend(fit.warnings)
+        path = fit.path
+
+    with timer("velocity"):
+        n = node_count(path.length, grid.resolution)
+        s_nodes = np.linspace(0.0, path.length, n + 1)
+        x, y, theta, kappa = path.evaluate(s_nodes)
+        ds = np.diff(s_nodes)
+        kappa_seg = np.diff(theta) / ds
+        kappa_abs_max = path.kappa_abs_max_between(s_nodes)
+        dkappa = path.dkappa_ds(s_nodes)
+
+    with timer("timing"):
+        profile, timing_report, timing_warnings = timing.assign_time(
+            s_nodes, theta, kappa_seg, kappa, dkappa, kappa_abs_max, np.diff(x), np.diff(y),
+            v_min=robot.v_min, v_max=robot.v_max, omega_max=robot.omega_max,
+            a_max=robot.a_max, alpha_max=robot.alpha_max,
+            start_speed=opts.start_speed, end_speed=opts.end_speed,
+            method=opts.timing, max_wall_time=opts.nlp_max_wall_time,
+        )
+        warnings.extend(timing_warnings)
+
+    with timer("trajectory"):
+        trajectory = _sample(path, s_nodes, profile, opts.sample_dt)
+        warnings.extend(_replay_warnings(trajectory))
+        smoothed = path.dense(SMOOTHED_SPACING_CELLS * grid.resolution)
+
+    key_points = tuple(
+        KeyPointResult(x=k.x, y=k.y, status=k.status, deviation=k.deviation)
+        for k in fit.key_points
+    )
+    report = PlanReport(
+        length=float(path.length),
+        duration=trajectory.duration,
+        max_abs_kappa=float(np.max(np.abs(trajectory.kappa))),
+        kappa_max=robot.kappa_max,
+        timing=timing_report,
+        stage_times=timer.finish(),
+        warnings=tuple(warnings),
+    )
+    return Plan(trajectory=trajectory, grid_path=found.xy, smoothed=smoothed,
+                key_points=key_points, report=report)
+
+
+def _sample(path: spline.SmoothPath, s_nodes: np.ndarray, profile: timing.SpeedProfile,
+            sample_dt: float) -> Trajectory:
+    """Samples at ``sample_dt`` (plus the end) of the path driven with ``profile``.
+
+    omega = kappa * v (PAPER.md eq. 1) with kappa read off the path at each sample's arc
+    length, so theta is the exact integral of omega along the path.
+    """
+    t = sample_times(float(profile.t[-1]), sample_dt)
+    s, v = arc_positions(profile.t, s_nodes, profile.v, profile.a, t)
+    s[-1] = path.length
+    v[-1] = profile.v[-1]
+    x, y, theta, kappa = path.evaluate(s)
+    return Trajectory(t=t, x=x, y=y, theta=theta, v=v, omega=kappa * v, kappa=kappa, s=s)
+
+
+def _replay_warnings(trajectory: Trajectory) -> list[str]:
+    """A warning when open-loop replay of (v, omega) drifts from the returned poses."""
+    theta_err, pos_err = replay_errors(trajectory)
+    tol = REPLAY_POSITION_TOL * max(trajectory.length, 1e-9)
+    if theta_err <= REPLAY_THETA_TOL and pos_err <= tol:
+        return []
+    return [
+        f"open-loop replay of (v, omega) drifts {pos_err:.4f} m and {theta_err:.4f} rad from "
+        f"the returned poses (tolerances {tol:.4f} m, {REPLAY_THETA_TOL} rad); use a smaller "
+        "options.sample_dt"
+    ]
