@@ -1,0 +1,497 @@
+"""Optimal 8-connected grid search (A*) and the start -> key points -> goal route.
+
+:func:`astar` works on a bare boolean array in that array's own (row, col) index frame, as
+API.md fixes it; :func:`route` works in world coordinates on an
+:class:`~planner.maps.OccupancyGrid` and its inflated (lethal) mask, leg by leg.
+
+Move rules (the MovingAI benchmark's): 8 neighbours, step length 1 straight and sqrt(2)
+diagonal, and a diagonal move only when both orthogonal neighbours it passes are free (no
+corner cutting). The heuristic is the octile distance, which is exact on an empty grid and
+therefore admissible and consistent, so the first time the goal leaves the open list its
+g-score is optimal.
+
+Optional step costs: with a ``cost`` array (float, >= 0, the grid's shape) a step from cell
+a to cell b costs ``length * (1 + (cost[a] + cost[b]) / 2)``. The multiplier is >= 1, so the
+octile heuristic stays admissible and consistent, and the mean of the two ends makes the
+cost symmetric (a path costs the same in both directions).
+
+The hot loop is compiled with numba and works on flat cell indices. Its working memory is a
+fixed set of arrays of one entry per cell, allocated up front by the Python wrapper
+(:data:`BYTES_PER_CELL` bytes per cell, 26): g-scores (float64), an indexed binary heap with
+decrease-key (the heap's f-keys float64 and cell indices int32, each cell's heap position
+int32), the direction each cell was entered from (uint8) and its state (uint8: unseen, open,
+closed). Only the state array is zeroed; the others are read only where the state says they
+were written, so untouched pages of ``np.empty`` never cost physical memory.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from planner.errors import (
+    DeadlineExceeded,
+    GoalBlocked,
+    InvalidInput,
+    KeyPointBlocked,
+    NoPath,
+    PointBlocked,
+    StartBlocked,
+)
+
+SQRT2 = math.sqrt(2.0)
+
+# Working arrays per cell: g float64, heap key float64, heap cell int32, heap position int32,
+# entry direction uint8, state uint8.
+BYTES_PER_CELL = 8 + 8 + 4 + 4 + 1 + 1
+
+# Two f-scores closer than this (relative) count as equal, and the larger g then wins (ties
+# broken toward the goal). Without costs every f is a + b*sqrt(2) with integers a, b below
+# the grid's diameter; two different such values differ by more than ~1/(3 b) (> 3e-5 for
+# b < 1e4), while summation rounding stays below 1e-12 relative, so 1e-11 separates real
+# differences from rounding noise and keeps the search exactly optimal.
+_TIE_RTOL = 1e-11
+
+# Kernel status codes.
+_FOUND, _NO_PATH, _DEADLINE = 0, 1, 2
+_UNSEEN, _OPEN, _CLOSED = 0, 1, 2
+
+@dataclass(frozen=True, eq=False)
+class SearchResult:
+    """An optimal grid path.
+
+    cells: int64, shape (k, 2), (row, col) from start to goal inclusive (k = 1 when
+        start == goal).
+    length: path length in cells, 1 per straight step and sqrt(2) per diagonal step (the
+        geometric length even when a cost array was used).
+    cost: the weighted cost that was minimised; equals ``length`` without a cost array.
+    expansions: number of cells whose neighbours were examined (the goal is not expanded).
+    """
+
+    cells: np.ndarray
+    length: float
+    cost: float
+    expansions: int
+
+
+@dataclass(frozen=True, eq=False)
+class Route:
+    """A grid path through the start, the key points in order, and the goal.
+
+    cells: int64, shape (k, 2), (row, col) of the joined legs; a leg's first cell is not
+        repeated where it joins the previous leg.
+    xy: float64, shape (k, 2), world coordinates (m) of the cell centres.
+    waypoint_index: int64, shape (n_key_points + 2,), index into ``cells`` of the start,
+        each key point and the goal (non-decreasing; equal for zero-length legs).
+    length: path length in m (geometric, sum of the legs).
+    expansions: total A* expansions over all legs.
+    """
+
+    cells: np.ndarray
+    xy: np.ndarray
+    waypoint_index: np.ndarray
+    length: float
+    expansions: int
+
+
+# --------------------------------------------------------------------------- kernel
+
+
+@njit(cache=True, inline="always")
+def _before(fa, ga, fb, gb):
+    """Heap order: smaller f first; on equal f (to rounding) the larger g, i.e. nearer the
+    goal."""
+    d = fa - fb
+    tol = _TIE_RTOL * (1.0 + abs(fa))
+    if d < -tol:
+        return True
+    if d > tol:
+        return False
+    return ga > gb
+
+
+@njit(cache=True)
+def _sift_up(i, heap_f, heap_i, pos, g):
+    cell = heap_i[i]
+    f = heap_f[i]
+    gc = g[cell]
+    while i > 0:
+        p = (i - 1) >> 1
+        pc = heap_i[p]
+        if not _before(f, gc, heap_f[p], g[pc]):
+            break
+        heap_f[i] = heap_f[p]
+        heap_i[i] = pc
+        pos[pc] = i
+        i = p
+    heap_f[i] = f
+    heap_i[i] = cell
+    pos[cell] = i
+
+
+@njit(cache=True)
+def _sift_down(i, size, heap_f, heap_i, pos, g):
+    cell = heap_i[i]
+    f = heap_f[i]
+    gc = g[cell]
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        right = child + 1
+        if right < size and _before(heap_f[right], g[heap_i[right]],
+                                    heap_f[child], g[heap_i[child]]):
+            child = right
+        cc = heap_i[child]
+        if not _before(heap_f[child], g[cc], f, gc):
+            break
+        heap_f[i] = heap_f[child]
+        heap_i[i] = cc
+        pos[cc] = i
+        i = child
+    heap_f[i] = f
+    heap_i[i] = cell
+    pos[cell] = i
+
+
+@njit(cache=True)
+def _octile(r, c, gr, gc):
+    dr = abs(r - gr)
+    dc = abs(c - gc)
+    if dr < dc:
+        return (dc - dr) + 1.4142135623730951 * dr
+    return (dr - dc) + 1.4142135623730951 * dc
+
+
+@njit(cache=True)
+def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
+            g, heap_f, heap_i, pos, came, state):
+    """A* over flat indices of the row-major grid ``occ`` (bool, flat). Returns
+    (status, expansions, heap_size_peak)."""
+    n = occ.size
+    height = n // width
+    gr = goal // width
+    gcol = goal - gr * width
+    # Direction codes: 4 straight moves, then 4 diagonal ones (``came`` stores them).
+    dr = (1, -1, 0, 0, 1, 1, -1, -1)
+    dc = (0, 0, 1, -1, 1, -1, 1, -1)
+    step = (1.0, 1.0, 1.0, 1.0, 1.4142135623730951, 1.4142135623730951,
+            1.4142135623730951, 1.4142135623730951)
+
+    g[start] = 0.0
+    state[start] = 1
+    heap_f[0] = _octile(start // width, start % width, gr, gcol)
+    heap_i[0] = start
+    pos[start] = 0
+    size = 1
+    expansions = 0
+    free = np.zeros(8, dtype=np.bool_)
+    while size > 0:
+        cur = heap_i[0]
+        size -= 1
+        if size > 0:
+            heap_f[0] = heap_f[size]
+            heap_i[0] = heap_i[size]
+            pos[heap_i[0]] = 0
+            _sift_down(0, size, heap_f, heap_i, pos, g)
+        state[cur] = 2
+        if cur == goal:
+            return 0, expansions
+        if expansions >= max_exp:
+            return 2, expansions
+        expansions += 1
+
+        r = cur // width
+        c = cur - r * width
+        gcur = g[cur]
+        # Straight neighbours first: a diagonal needs both of its orthogonal ones free.
+        free[0] = r + 1 < height and not occ[cur + width]
+        free[1] = r > 0 and not occ[cur - width]
+        free[2] = c + 1 < width and not occ[cur + 1]
+        free[3] = c > 0 and not occ[cur - 1]
+        free[4] = free[0] and free[2] and not occ[cur + width + 1]
+        free[5] = free[0] and free[3] and not occ[cur + width - 1]
+        free[6] = free[1] and free[2] and not occ[cur - width + 1]
+        free[7] = free[1] and free[3] and not occ[cur - width - 1]
+        for d in range(8):
+            if not free[d]:
+                continue
+            nb = cur + dr[d] * width + dc[d]
+            s = state[nb]
+            if s == 2:
+                continue
+            w = step[d]
+            if use_cost:
+                w *= 1.0 + 0.5 * (cost[cur] + cost[nb])
+            gn = gcur + w
+            if s == 0:
+                g[nb] = gn
+                came[nb] = d
+                state[nb] = 1
+                heap_f[size] = gn + _octile(r + dr[d], c + dc[d], gr, gcol)
+                heap_i[size] = nb
+                size += 1
+                _sift_up(size - 1, heap_f, heap_i, pos, g)
+            elif gn < g[nb]:
+                i = pos[nb]
+                heap_f[i] = gn + _octile(r + dr[d], c + dc[d], gr, gcol)
+                g[nb] = gn
+                came[nb] = d
+                _sift_up(i, heap_f, heap_i, pos, g)
+    return 1, expansions
+
+
+@njit(cache=True)
+def _trace(came, width, start, goal):
+    """Walk the entry directions back from the goal: (k, 2) int64 (row, col), start first,
+    and the number of diagonal steps."""
+    dr = (1, -1, 0, 0, 1, 1, -1, -1)
+    dc = (0, 0, 1, -1, 1, -1, 1, -1)
+    k = 1
+    cur = goal
+    while cur != start:
+        d = came[cur]
+        cur -= dr[d] * width + dc[d]
+        k += 1
+    out = np.empty((k, 2), dtype=np.int64)
+    cur = goal
+    diagonal = 0
+    for i in range(k - 1, -1, -1):
+        r = cur // width
+        out[i, 0] = r
+        out[i, 1] = cur - r * width
+        if i > 0:
+            d = came[cur]
+            if d >= 4:
+                diagonal += 1
+            cur -= dr[d] * width + dc[d]
+    return out, diagonal
+
+
+# --------------------------------------------------------------------------- astar
+
+
+def _cell(point: Any, name: str) -> tuple[int, int]:
+    try:
+        arr = np.asarray(point)
+        ok = arr.shape == (2,) and np.issubdtype(arr.dtype, np.integer)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InvalidInput(f"{name} must be a (row, col) pair of ints, got {point!r}", field=name)
+    return int(arr[0]), int(arr[1])
+
+
+def _blocked_cell(kind: type[PointBlocked], name: str, cell: tuple[int, int],
+                  occupied: np.ndarray) -> PointBlocked:
+    """The error for a start or goal cell outside the array or on a blocked cell; x, y are
+    the column and row (the array's own frame), nearest_free in cells."""
+    r, c = cell
+    h, w = occupied.shape
+    nearest = _nearest_free_cells(occupied, cell)
+    tail = "" if nearest is None else f"; the nearest free cell is {nearest:.2f} cells away"
+    if not (0 <= r < h and 0 <= c < w):
+        what = f"is outside the {h}x{w} array"
+    else:
+        what = "is on a blocked cell"
+    return kind(f"{name} (row, col) = ({r}, {c}) {what}{tail}",
+                x=float(c), y=float(r), nearest_free=nearest, field=name)
+
+
+def _nearest_free_cells(occupied: np.ndarray, cell: tuple[int, int]) -> float | None:
+    free = np.argwhere(~occupied)
+    if free.size == 0:
+        return None
+    return float(np.sqrt(((free - np.asarray(cell)) ** 2).sum(axis=1).min()))
+
+
+def _check_cost(cost: Any, shape: tuple[int, int]) -> np.ndarray:
+    cost = np.asarray(cost)
+    if cost.shape != shape:
+        raise InvalidInput(f"cost has shape {cost.shape}, the grid {shape}", field="cost")
+    if not np.issubdtype(cost.dtype, np.floating) or cost.dtype not in (np.float32, np.float64):
+        cost = cost.astype(np.float64)
+    if not np.isfinite(cost).all() or (cost < 0).any():
+        raise InvalidInput("cost must be finite and >= 0 everywhere", field="cost")
+    return np.ascontiguousarray(cost).ravel()
+
+
+def astar(
+    occupied: np.ndarray,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    *,
+    cost: np.ndarray | None = None,
+    max_expansions: int | None = None,
+) -> SearchResult:
+    """Optimal 8-connected path on ``occupied`` from ``start`` to ``goal`` (both (row, col)).
+
+    occupied: bool, shape (rows, cols); True is blocked. cost: optional float array of the
+    same shape, >= 0, scaling each step by ``1 + (cost[a] + cost[b]) / 2``. max_expansions:
+    raise :class:`DeadlineExceeded` rather than expand more cells than this.
+
+    Raises StartBlocked / GoalBlocked (outside the array or blocked; x, y are the column and
+    row, ``nearest_free`` in cells), NoPath, DeadlineExceeded, InvalidInput.
+    """
+    occ = np.asarray(occupied)
+    if occ.ndim != 2 or occ.size == 0:
+        raise InvalidInput(f"occupied must be a non-empty 2-D array, got shape {occ.shape}",
+                           field="occupied")
+    occ = np.ascontiguousarray(occ, dtype=np.bool_)
+    height, width = occ.shape
+    s = _cell(start, "start")
+    t = _cell(goal, "goal")
+    for kind, name, cell in ((StartBlocked, "start", s), (GoalBlocked, "goal", t)):
+        r, c = cell
+        if not (0 <= r < height and 0 <= c < width) or occ[r, c]:
+            raise _blocked_cell(kind, name, cell, occ)
+    if max_expansions is None:
+        budget = np.iinfo(np.int64).max
+    elif isinstance(max_expansions, int | np.integer) and max_expansions >= 0:
+        budget = int(max_expansions)
+    else:
+        raise InvalidInput(f"max_expansions must be an int >= 0 or None, got {max_expansions!r}",
+                           field="max_expansions")
+    use_cost = cost is not None
+    flat_cost = _check_cost(cost, occ.shape) if use_cost else np.zeros(1, dtype=np.float64)
+
+    n = occ.size
+    g = np.empty(n, dtype=np.float64)
+    heap_f = np.empty(n, dtype=np.float64)
+    heap_i = np.empty(n, dtype=np.int32)
+    pos = np.empty(n, dtype=np.int32)
+    came = np.empty(n, dtype=np.uint8)
+    state = np.zeros(n, dtype=np.uint8)
+    si = s[0] * width + s[1]
+    ti = t[0] * width + t[1]
+    status, expansions = _kernel(occ.ravel(), flat_cost, use_cost, width, si, ti, budget,
+                                 g, heap_f, heap_i, pos, came, state)
+    if status == _DEADLINE:
+        raise DeadlineExceeded(
+            f"A* from {s} to {t} (row, col) stopped after max_expansions = {budget} expansions",
+            field="max_expansions")
+    if status == _NO_PATH:
+        raise NoPath(f"no path from (row, col) = {s} to {t}: the goal is not reachable "
+                     f"({expansions} cells reachable)")
+    cells, diagonal = _trace(came, width, si, ti)
+    straight = len(cells) - 1 - diagonal
+    length = straight + SQRT2 * diagonal
+    return SearchResult(cells=cells, length=float(length),
+                        cost=float(g[ti]) if use_cost else float(length),
+                        expansions=int(expansions))
+
+
+# --------------------------------------------------------------------------- route
+
+
+def _world_point(point: Any, name: str) -> tuple[float, float]:
+    x = getattr(point, "x", None)
+    y = getattr(point, "y", None)
+    try:
+        xy = (float(x), float(y)) if x is not None and y is not None else \
+            tuple(float(v) for v in np.asarray(point, dtype=float).reshape(-1)[:2])
+        ok = len(xy) == 2 and all(math.isfinite(v) for v in xy)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InvalidInput(f"{name} must be a finite (x, y) point in m, got {point!r}", field=name)
+    return xy
+
+
+def _describe(name: str, xy: tuple[float, float]) -> str:
+    where = f"at ({xy[0]:.2f}, {xy[1]:.2f})"
+    return {"start": f"the start {where}", "goal": f"the goal {where}"}.get(name,
+                                                                           f"{name} {where}")
+
+
+def _nearest_free_m(grid: Any, lethal: np.ndarray, xy: tuple[float, float]) -> float | None:
+    """Distance in m from ``xy`` to the nearest non-lethal cell centre (error path only)."""
+    free = np.argwhere(~lethal)
+    if free.size == 0:
+        return None
+    centres = np.asarray(grid.cell_to_world(free), dtype=float)
+    return float(np.hypot(centres[:, 0] - xy[0], centres[:, 1] - xy[1]).min())
+
+
+def route(
+    grid: Any,
+    lethal: np.ndarray,
+    start_xy: Any,
+    goal_xy: Any,
+    key_points_xy: Any = (),
+    *,
+    cost: np.ndarray | None = None,
+    max_expansions: int | None = None,
+) -> Route:
+    """Optimal grid route start -> each key point in order -> goal, in world coordinates.
+
+    grid: a :class:`planner.maps.OccupancyGrid` (only its world <-> cell conversions,
+    ``in_bounds`` and ``resolution`` are used). lethal: bool, the grid's shape, True where
+    the robot may not be (obstacles inflated by its radius). start_xy, goal_xy: (x, y) in m
+    (a pair or an object with ``x`` and ``y``); key_points_xy: a sequence of such points.
+    cost: optional step-cost array (see :func:`astar`). max_expansions: budget for the whole
+    route, over all legs.
+
+    Raises StartBlocked, GoalBlocked, KeyPointBlocked(index=i) for a point outside the map or
+    in a lethal cell (message with its world coordinates and the distance to the nearest free
+    cell); NoPath(leg=i) naming both ends of the unreachable leg; DeadlineExceeded.
+    """
+    lethal = np.ascontiguousarray(np.asarray(lethal), dtype=np.bool_)
+    named = [("start", _world_point(start_xy, "start"))]
+    named += [(f"key_points[{i}]", _world_point(p, f"key_points[{i}]"))
+              for i, p in enumerate(key_points_xy)]
+    named.append(("goal", _world_point(goal_xy, "goal")))
+
+    xy = np.array([p for _, p in named], dtype=float)
+    cells = np.asarray(grid.world_to_cell(xy), dtype=np.int64).reshape(-1, 2)
+    inside = np.asarray(grid.in_bounds(cells), dtype=bool).reshape(-1)
+    for j, (name, p) in enumerate(named):
+        if inside[j] and not lethal[cells[j, 0], cells[j, 1]]:
+            continue
+        nearest = _nearest_free_m(grid, lethal, p)
+        what = "is outside the map" if not inside[j] else "is in a blocked or inflated cell"
+        tail = "" if nearest is None else f"; the nearest free cell is {nearest:.2f} m away"
+        msg = f"{_describe(name, p)} {what}{tail}"
+        fields = dict(x=p[0], y=p[1], nearest_free=nearest)
+        if name == "start":
+            raise StartBlocked(msg, field="start", **fields)
+        if name == "goal":
+            raise GoalBlocked(msg, field="goal", **fields)
+        raise KeyPointBlocked(msg, index=j - 1, **fields)
+
+    budget = max_expansions
+    pieces = [cells[:1]]
+    waypoint_index = [0]
+    length = 0.0
+    expansions = 0
+    for leg in range(len(named) - 1):
+        a, b = tuple(cells[leg]), tuple(cells[leg + 1])
+        try:
+            res = astar(lethal, a, b, cost=cost, max_expansions=budget)
+        except NoPath:
+            raise NoPath(f"no path from {_describe(*named[leg])} to "
+                         f"{_describe(*named[leg + 1])}", leg=leg,
+                         field=named[leg + 1][0]) from None
+        except DeadlineExceeded:
+            raise DeadlineExceeded(
+                f"the route ran out of its A* budget (max_expansions = {max_expansions}) on "
+                f"the leg from {_describe(*named[leg])} to {_describe(*named[leg + 1])}",
+                field="max_expansions") from None
+        expansions += res.expansions
+        if budget is not None:
+            budget -= res.expansions
+        pieces.append(res.cells[1:])
+        waypoint_index.append(waypoint_index[-1] + len(res.cells) - 1)
+        length += res.length
+    joined = np.concatenate(pieces, axis=0)
+    return Route(
+        cells=joined,
+        xy=np.asarray(grid.cell_to_world(joined), dtype=float).reshape(-1, 2),
+        waypoint_index=np.asarray(waypoint_index, dtype=np.int64),
+        length=float(length * grid.resolution),
+        expansions=int(expansions),
+    )
