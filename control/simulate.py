@@ -1,0 +1,432 @@
+"""Replay a trajectory with the bounded tracking controller on a simulated unicycle.
+
+``simulate(reference, robot=..., ...)`` runs the closed loop at a fixed step ``dt``:
+
+1. the reference is interpolated at the simulation times (:func:`reference_at`): cubic Hermite
+   on x, y, theta using their derivatives v cos theta, v sin theta and omega (so the samples are
+   met exactly and the interpolant is fourth-order accurate between them), linear on v, omega;
+2. at each control instant the error (10) and law (11) give the command, saturated to the
+   robot's limits (``control.tracking``) and held until the next control instant;
+3. the robot moves along the exact arc of the command (``control.unicycle``), with the
+   disturbances below applied to the true pose.
+
+Time: the simulation starts at the reference's first sample time, at the reference's first
+pose unless ``initial_pose`` is given, and runs ``duration`` s (default: the reference's
+duration). Beyond the reference's end the reference holds its final pose with v_r = omega_r = 0;
+the speed's lower bound then follows v_r down to 0 (API.md), so the robot can stop there
+instead of being pushed on by v_min, and law (11) reduces to aligning the heading and closing
+the along-track error. A warning says when that happens.
+
+Disturbances (:class:`Disturbance`), drawn from ``numpy.random.default_rng`` streams spawned
+from ``seed``, one stream per kind, so a seed reproduces a run exactly and switching one kind on
+does not change another's realisation:
+- position_noise, heading_noise: independent Gaussian kicks of that standard deviation added to
+  the true x, y (m) and theta (rad) after every step (process noise: the robot is pushed);
+- wheel_slip = s: each step each wheel delivers a fraction (1 - u) of its commanded ground
+  speed, u uniform in [0, s], independently per wheel (with ``track_width``; without it, v and
+  omega are each reduced by their own such fraction);
+- control_period: the command is recomputed every round(control_period / dt) steps and held
+  in between (zero-order hold);
+- terrain_amplitude = A (Test 2's "rough terrain, maximum fluctuation up to 0.5 m"): the true
+  position is displaced by d(t) = A tanh(|u(t)|) u(t) / |u(t)|, where each component of u(t) is
+  a sum of 8 sinusoids with random frequencies in [0.05, 0.25] Hz (bumps a few metres apart at
+  walking speed) and random phases, shifted so u(0) = 0 and scaled to unit variance. d is
+  smooth, starts at 0 (zero initial error, as in Test 2) and |d| < A always; the true position
+  is the controlled one plus d. The heading is not displaced (heading_noise does that).
+
+Metrics (:class:`SimMetrics`, API.md): position error |p_r - p| per sample, its rms, max and
+final value, the settling time (first time after which the error stays below 0.05 m), the
+fraction of samples whose command was saturated, and bound violations (samples whose commanded
+v or omega lies outside the limits, checked independently of the saturation step: always 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from control.tracking import (
+    Gains,
+    SimRobot,
+    gains_within_limits,
+    law_scalar,
+    saturate_scalar,
+    speed_floor,
+)
+from control.unicycle import arc_step
+from planner.errors import InvalidInput
+from planner.trajectory import Trajectory
+
+__all__ = [
+    "Disturbance",
+    "Gains",
+    "SETTLING_THRESHOLD",
+    "SimMetrics",
+    "SimResult",
+    "SimRobot",
+    "reference_at",
+    "simulate",
+    "terrain_displacement",
+]
+
+SETTLING_THRESHOLD = 0.05  # m (API.md: settling_time)
+MAX_STEPS = 2_000_000  # guards memory: 2e6 samples of 10 float arrays is 160 MB
+TERRAIN_SINUSOIDS = 8
+TERRAIN_BAND = (0.05, 0.25)  # Hz
+# Slack of the independent bound check, relative to the limit (saturation is exact to ~1 ulp).
+BOUND_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Disturbances of a run (see the module docstring for their models).
+
+    position_noise: m, std of the Gaussian kick to x and y per step.
+    heading_noise: rad, std of the Gaussian kick to theta per step.
+    wheel_slip: fraction in [0, 1), the largest loss of a wheel's ground speed per step.
+    control_period: s or None (every step), zero-order hold of the commands; >= dt.
+    terrain_amplitude: m, bound of the rough-terrain position displacement.
+    seed: int >= 0, seeds every random stream.
+    """
+
+    position_noise: float = 0.0
+    heading_noise: float = 0.0
+    wheel_slip: float = 0.0
+    control_period: float | None = None
+    terrain_amplitude: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("position_noise", self.position_noise >= 0 if _real(self.position_noise) else False,
+             ">= 0"),
+            ("heading_noise", self.heading_noise >= 0 if _real(self.heading_noise) else False,
+             ">= 0"),
+            ("wheel_slip", 0 <= self.wheel_slip < 1 if _real(self.wheel_slip) else False,
+             "in [0, 1)"),
+            ("terrain_amplitude",
+             self.terrain_amplitude >= 0 if _real(self.terrain_amplitude) else False, ">= 0"),
+        ]
+        if self.control_period is not None:
+            checks.append(("control_period",
+                           self.control_period > 0 if _real(self.control_period) else False,
+                           "> 0 or null"))
+        for name, ok, rule in checks:
+            if not ok:
+                raise InvalidInput(
+                    f"disturbance.{name} must be finite and {rule}, got {getattr(self, name)!r}",
+                    field=f"disturbance.{name}",
+                )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) \
+                or self.seed < 0:
+            raise InvalidInput(
+                f"disturbance.seed must be an integer >= 0, got {self.seed!r}",
+                field="disturbance.seed",
+            )
+
+
+def _real(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+@dataclass(frozen=True, eq=False)
+class SimMetrics:
+    """How well the robot tracked.
+
+    rms_error, max_error, final_error: m, of the position error over the samples.
+    settling_time: s from the start, first time after which the error stays below 0.05 m;
+        None if the final error is not below it.
+    saturation_fraction: fraction of samples whose command was changed by saturation.
+    bound_violations: samples whose commanded v or omega (or wheel speed) is outside the limits.
+    """
+
+    rms_error: float
+    max_error: float
+    final_error: float
+    settling_time: float | None
+    saturation_fraction: float
+    bound_violations: int
+
+
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """The time series of a run; every array is (n,), one entry per sample.
+
+    t: s. x, y: m, theta: rad (continuous), the robot's true pose.
+    v: m/s, omega: rad/s, the COMMANDED (saturated) velocities held from t[i] to t[i+1]
+        (with wheel slip the robot's actual velocities are lower).
+    x_ref, y_ref: m, theta_ref: rad, the reference at t. error: m, the position error.
+    saturated: bool, whether sample i's command was saturated.
+    metrics: the summary; warnings: human-readable notes (gain check, held reference, ...).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    x_ref: np.ndarray
+    y_ref: np.ndarray
+    theta_ref: np.ndarray
+    error: np.ndarray
+    saturated: np.ndarray
+    metrics: SimMetrics
+    warnings: tuple[str, ...]
+
+
+def reference_at(reference: Trajectory, t: np.ndarray):
+    """The reference at times ``t`` (s, array): (x, y, theta, v, omega), each like ``t``.
+
+    Cubic Hermite on x, y, theta with the derivatives eq. (9) gives at the samples
+    (v cos theta, v sin theta, omega); linear on v and omega. Before the first sample the
+    first is used; after the last, the final pose is held with v = omega = 0.
+    """
+    tr = reference.t
+    t = np.asarray(t, dtype=float)
+    k = np.clip(np.searchsorted(tr, t, side="right") - 1, 0, tr.size - 2)
+    h = tr[k + 1] - tr[k]
+    s = np.clip((t - tr[k]) / h, 0.0, 1.0)
+    s2, s3 = s * s, s * s * s
+    h00, h10 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s
+    h01, h11 = -2 * s3 + 3 * s2, s3 - s2
+
+    def hermite(p: np.ndarray, dp: np.ndarray) -> np.ndarray:
+        return h00 * p[k] + h10 * h * dp[k] + h01 * p[k + 1] + h11 * h * dp[k + 1]
+
+    v, th, w = reference.v, reference.theta, reference.omega
+    x = hermite(reference.x, v * np.cos(th))
+    y = hermite(reference.y, v * np.sin(th))
+    theta = hermite(th, w)
+    v_r = np.interp(t, tr, v)
+    w_r = np.interp(t, tr, w)
+    after = t > tr[-1]
+    v_r = np.where(after, 0.0, v_r)
+    w_r = np.where(after, 0.0, w_r)
+    return x, y, theta, v_r, w_r
+
+
+def terrain_displacement(t: np.ndarray, amplitude: float, rng: np.random.Generator):
+    """Rough-terrain displacement d(t) (m), shape (n, 2), |d| < amplitude, d(t[0]) = 0.
+
+    See the module docstring: a tanh-squashed sum of random sinusoids per axis.
+    """
+    t = np.asarray(t, dtype=float)
+    if amplitude == 0.0:
+        return np.zeros((t.size, 2))
+    lo, hi = TERRAIN_BAND
+    freq = rng.uniform(lo, hi, size=(2, TERRAIN_SINUSOIDS))
+    phase = rng.uniform(0.0, 2 * np.pi, size=(2, TERRAIN_SINUSOIDS))
+    arg = 2 * np.pi * freq[:, :, None] * (t - t[0])[None, None, :] + phase[:, :, None]
+    # sin(arg) - sin(phase) has variance 1 (1/2 + 1/2) per term; 1/sqrt(K) gives unit variance.
+    u = ((np.sin(arg) - np.sin(phase)[:, :, None]).sum(axis=1)
+         / math.sqrt(TERRAIN_SINUSOIDS)).T
+    r = np.hypot(u[:, 0], u[:, 1])
+    scale = np.where(r > 0, np.tanh(r) / np.where(r > 0, r, 1.0), 1.0)
+    return amplitude * u * scale[:, None]
+
+
+@njit(cache=True)
+def _closed_loop(dts, xr, yr, thr, vr, wr, lo, x0, y0, th0, c1, c2, c3, v_max, omega_max,
+                 half_b, wheel_lin_max, hold, slip_a, slip_b, slip_wheels,
+                 kick_x, kick_y, kick_th):
+    """The step loop: n = dts.size steps, n + 1 samples. slip_a/slip_b are the retained
+    fractions of the right/left wheel (or of v/omega when slip_wheels is False)."""
+    n = dts.size
+    x = np.empty(n + 1)
+    y = np.empty(n + 1)
+    th = np.empty(n + 1)
+    v_out = np.empty(n + 1)
+    w_out = np.empty(n + 1)
+    sat_out = np.empty(n + 1, dtype=np.bool_)
+    x[0] = x0
+    y[0] = y0
+    th[0] = th0
+    vc = 0.0
+    wc = 0.0
+    sat = False
+    for i in range(n + 1):
+        if i % hold == 0:
+            v, w = law_scalar(x[i], y[i], th[i], xr[i], yr[i], thr[i], vr[i], wr[i], c1, c2, c3)
+            vc, wc, sat = saturate_scalar(v, w, lo[i], v_max, omega_max, half_b, wheel_lin_max)
+        v_out[i] = vc
+        w_out[i] = wc
+        sat_out[i] = sat
+        if i == n:
+            break
+        if slip_wheels:
+            right = (vc + wc * half_b) * slip_a[i]
+            left = (vc - wc * half_b) * slip_b[i]
+            ve = 0.5 * (right + left)
+            we = (right - left) / (2.0 * half_b)
+        else:
+            ve = vc * slip_a[i]
+            we = wc * slip_b[i]
+        xn, yn, thn = arc_step(x[i], y[i], th[i], ve, we, dts[i])
+        x[i + 1] = xn + kick_x[i]
+        y[i + 1] = yn + kick_y[i]
+        th[i + 1] = thn + kick_th[i]
+    return x, y, th, v_out, w_out, sat_out
+
+
+def _positive(name: str, value) -> float:
+    if not _real(value) or value <= 0:
+        raise InvalidInput(f"{name} must be finite and > 0, got {value!r}", field=name)
+    return float(value)
+
+
+def simulate(
+    reference: Trajectory,
+    *,
+    robot: SimRobot,
+    gains: Gains = Gains(),
+    dt: float = 0.01,
+    duration: float | None = None,
+    initial_pose: tuple[float, float, float] | None = None,
+    disturbance: Disturbance = Disturbance(),
+) -> SimResult:
+    """Track ``reference`` with law (11) on a unicycle with ``robot``'s limits.
+
+    dt: s, the integration step (and the control step unless disturbance.control_period).
+    duration: s, default the reference's duration. initial_pose: (x m, y m, theta rad),
+    default the reference's first pose; theta is taken as an unwrapped heading (PAPER.md
+    note 9), so 3.56 and 3.56 - 2 pi are different starting conditions for the law.
+    Raises InvalidInput naming the field for a bad dt, duration, initial_pose or
+    control_period.
+    """
+    dt = _positive("dt", dt)
+    duration = reference.duration if duration is None else _positive("duration", duration)
+    if duration <= 0:
+        raise InvalidInput("the reference has zero duration", field="duration")
+    n = int(math.ceil(duration / dt - 1e-9))
+    if n > MAX_STEPS:
+        raise InvalidInput(
+            f"duration / dt = {duration / dt:.0f} steps exceeds the limit of {MAX_STEPS}",
+            field="duration",
+        )
+    warnings: list[str] = []
+    t0 = float(reference.t[0])
+    times = t0 + dt * np.arange(n + 1)
+    times[-1] = t0 + duration  # the last step may be shorter than dt
+    dts = np.diff(times)
+
+    if initial_pose is None:
+        pose0 = (float(reference.x[0]), float(reference.y[0]), float(reference.theta[0]))
+    else:
+        if len(initial_pose) != 3:
+            raise InvalidInput("initial_pose must be (x, y, theta)", field="initial_pose")
+        for name, value in zip(("x", "y", "theta"), initial_pose, strict=True):
+            if not (_real(value) or isinstance(value, np.floating)) or not math.isfinite(value):
+                raise InvalidInput(
+                    f"initial_pose.{name} must be a finite number, got {value!r}",
+                    field=f"initial_pose.{name}",
+                )
+        pose0 = tuple(float(p) for p in initial_pose)
+
+    hold = 1
+    if disturbance.control_period is not None:
+        if disturbance.control_period < dt * (1 - 1e-9):
+            raise InvalidInput(
+                f"disturbance.control_period = {disturbance.control_period!r} s is shorter "
+                f"than dt = {dt!r} s",
+                field="disturbance.control_period",
+            )
+        hold = max(1, int(round(disturbance.control_period / dt)))
+        if abs(hold * dt - disturbance.control_period) > 1e-9 * disturbance.control_period:
+            warnings.append(
+                f"control_period {disturbance.control_period:g} s is not a multiple of dt; "
+                f"the command is held for {hold} steps ({hold * dt:g} s)"
+            )
+
+    ok, message = gains_within_limits(reference, gains, robot)
+    if not ok:
+        warnings.append(message)
+    if times[-1] > reference.t[-1] + 1e-9:
+        warnings.append(
+            f"the simulation ({duration:g} s) outlasts the reference ({reference.duration:g} s):"
+            f" after t = {reference.t[-1]:g} s the reference holds its final pose with v_r = "
+            "omega_r = 0"
+        )
+
+    xr, yr, thr, vr, wr = reference_at(reference, times)
+    lo = speed_floor(robot, vr)
+
+    d = disturbance
+    streams = np.random.default_rng(d.seed).spawn(5)
+    ones = np.ones(n)
+    kick_x = np.zeros(n)
+    kick_y = np.zeros(n)
+    kick_th = np.zeros(n)
+    if d.position_noise > 0:
+        kick = streams[0].normal(0.0, d.position_noise, size=(n, 2))
+        kick_x += kick[:, 0]
+        kick_y += kick[:, 1]
+    if d.heading_noise > 0:
+        kick_th += streams[1].normal(0.0, d.heading_noise, size=n)
+    slip_wheels = robot.track_width is not None
+    slip_a, slip_b = ones, ones
+    if d.wheel_slip > 0:
+        slip = 1.0 - streams[2].uniform(0.0, d.wheel_slip, size=(n, 2))
+        slip_a, slip_b = slip[:, 0].copy(), slip[:, 1].copy()
+        if not slip_wheels:
+            warnings.append(
+                "wheel_slip without robot.track_width: v and omega are each reduced by their "
+                "own random fraction instead of per wheel"
+            )
+    if d.terrain_amplitude > 0:
+        disp = terrain_displacement(times, d.terrain_amplitude, streams[3])
+        step_disp = np.diff(disp, axis=0)
+        kick_x += step_disp[:, 0]
+        kick_y += step_disp[:, 1]
+
+    x, y, th, v, w, sat = _closed_loop(
+        dts, xr, yr, thr, vr, wr, lo, pose0[0], pose0[1], pose0[2],
+        float(gains.c1), float(gains.c2), float(gains.c3),
+        float(robot.v_max), float(robot.omega_max), float(robot.half_track),
+        float(robot.wheel_ground_speed_max), hold, slip_a, slip_b, slip_wheels,
+        kick_x, kick_y, kick_th,
+    )
+
+    error = np.hypot(xr - x, yr - y)
+    # The bound of a held command is the one at the instant it was computed.
+    lo_cmd = lo[(np.arange(n + 1) // hold) * hold]
+    metrics = SimMetrics(
+        rms_error=float(np.sqrt(np.mean(error * error))),
+        max_error=float(error.max()),
+        final_error=float(error[-1]),
+        settling_time=_settling_time(times - t0, error),
+        saturation_fraction=float(np.mean(sat)),
+        bound_violations=count_bound_violations(v, w, robot, lo_cmd),
+    )
+    arrays = dict(t=times, x=x, y=y, theta=th, v=v, omega=w, x_ref=xr, y_ref=yr,
+                  theta_ref=thr, error=error, saturated=sat)
+    for arr in arrays.values():
+        arr.setflags(write=False)
+    return SimResult(**arrays, metrics=metrics, warnings=tuple(warnings))
+
+
+def _settling_time(t: np.ndarray, error: np.ndarray) -> float | None:
+    """First time after which error stays below the threshold (None if it ends above)."""
+    above = np.flatnonzero(error >= SETTLING_THRESHOLD)
+    if above.size == 0:
+        return float(t[0])
+    last = int(above[-1])
+    if last == error.size - 1:
+        return None
+    return float(t[last + 1])
+
+
+def count_bound_violations(v: np.ndarray, omega: np.ndarray, robot: SimRobot,
+                           v_floor: np.ndarray) -> int:
+    """Samples whose commanded (v, omega) are outside [v_floor, v_max] x [-omega_max,
+    omega_max] or exceed the wheel-speed limit, with a relative slack of 1e-9."""
+    tol_v = BOUND_RTOL * max(robot.v_max, 1.0)
+    bad = (v < v_floor - tol_v) | (v > robot.v_max + tol_v)
+    bad |= np.abs(omega) > robot.omega_max * (1 + BOUND_RTOL)
+    if robot.wheel_speed_max is not None:
+        fast = (np.abs(v) + np.abs(omega) * robot.half_track) / robot.wheel_radius
+        bad |= fast > robot.wheel_speed_max * (1 + BOUND_RTOL)
+    return int(np.count_nonzero(bad))
