@@ -1,0 +1,692 @@
+"""Maps: the occupancy grid every stage works on, and its loaders.
+
+:class:`OccupancyGrid` is a boolean array indexed ``[row, col]`` with row 0 at the LOWEST y
+(the ROS ``nav_msgs/OccupancyGrid`` convention), a resolution (m per cell) and the world pose
+``origin = (x, y, yaw)`` of the lower-left corner of cell ``[0, 0]``. Text and images are
+written top row first, so the loaders flip rows exactly once; nothing else in the code thinks
+about image order.
+
+Loaders:
+
+- :meth:`OccupancyGrid.from_ros_yaml` -- ROS map_server / nav2 YAML + PGM (P5, P2) or PNG.
+- :meth:`OccupancyGrid.from_image` -- the same image semantics on in-memory bytes.
+- :meth:`OccupancyGrid.from_movingai` -- MovingAI ``.map`` benchmark files.
+- :meth:`OccupancyGrid.from_rows` -- inline text rows (``.`` free, ``@ # O T`` blocked,
+  ``?`` unknown).
+
+Every bad input raises :class:`planner.errors.MapError` (or :class:`~planner.errors.MapTooLarge`)
+with a message naming the problem; sizes are checked against the cell limit before the big
+arrays are allocated.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from PIL import Image, UnidentifiedImageError
+
+from planner.errors import InvalidInput, MapError, MapTooLarge
+
+DEFAULT_MAX_CELLS = 25_000_000
+"""Largest grid (rows * cols) the loaders accept unless told otherwise."""
+
+MapMode = Literal["trinary", "scale", "raw"]
+MAP_MODES: tuple[str, ...] = ("trinary", "scale", "raw")
+
+# Inline rows (API.md PlanRequest.map.rows).
+ROW_FREE = frozenset(".")
+ROW_BLOCKED = frozenset("@#OT")
+ROW_UNKNOWN = frozenset("?")
+# MovingAI .map terrain (../shared/data/README.md): S (swamp) and G are passable.
+MOVINGAI_FREE = frozenset(".GS")
+MOVINGAI_BLOCKED = frozenset("@OTW")
+
+
+@dataclass(frozen=True, eq=False)
+class OccupancyGrid:
+    """A 2-D occupancy grid in the world.
+
+    occupied: np.ndarray bool, shape (rows, cols); row 0 is the lowest y, column 0 the lowest x
+        (in the grid's own frame, rotated by ``origin[2]``).
+    resolution: m per cell (square cells), finite and > 0.
+    origin: (x m, y m, yaw rad), the world pose of the lower-left corner of cell [0, 0].
+    unknown: np.ndarray bool, shape (rows, cols), cells nobody has observed; ``None`` becomes an
+        all-False array. Unknown cells are blocked unless ``blocked(unknown_is_free=True)``.
+
+    The arrays are stored as read-only views; integer arrays holding only 0 and 1 are accepted
+    and converted to bool.
+    """
+
+    occupied: np.ndarray
+    resolution: float
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    unknown: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        occupied = _bool_grid(self.occupied, "occupied")
+        if self.unknown is None:
+            unknown = np.zeros(occupied.shape, dtype=bool)
+        else:
+            unknown = _bool_grid(self.unknown, "unknown")
+            if unknown.shape != occupied.shape:
+                raise MapError(
+                    f"unknown has shape {unknown.shape} but occupied has shape {occupied.shape}",
+                    field="unknown",
+                )
+        unknown = unknown.view()
+        unknown.flags.writeable = False
+        object.__setattr__(self, "occupied", occupied)
+        object.__setattr__(self, "unknown", unknown)
+        object.__setattr__(self, "resolution", _check_resolution(self.resolution))
+        object.__setattr__(self, "origin", _check_origin(self.origin))
+
+    # ----------------------------------------------------------------- shape
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols)."""
+        return self.occupied.shape  # type: ignore[return-value]
+
+    @property
+    def rows(self) -> int:
+        return int(self.occupied.shape[0])
+
+    @property
+    def cols(self) -> int:
+        return int(self.occupied.shape[1])
+
+    @property
+    def size(self) -> tuple[float, float]:
+        """(width, height) in m along the grid's own x and y axes."""
+        return (self.cols * self.resolution, self.rows * self.resolution)
+
+    def blocked(self, unknown_is_free: bool = False) -> np.ndarray:
+        """bool (rows, cols): cells the robot may not occupy, a fresh array.
+
+        Occupied cells, plus unknown cells unless ``unknown_is_free``.
+        """
+        if unknown_is_free:
+            return self.occupied.copy()
+        return self.occupied | self.unknown
+
+    # ----------------------------------------------------- world <-> cell
+    def world_to_local(self, xy: np.ndarray) -> np.ndarray:
+        """(n, 2) world x, y in m -> (n, 2) float (u, v) in cells in the grid frame.
+
+        u runs along the columns and v along the rows, measured from the lower-left corner of
+        cell [0, 0]: cell (row, col) covers u in [col, col + 1), v in [row, row + 1).
+        """
+        pts = _points(xy, "xy")
+        ox, oy, yaw = self.origin
+        dx = pts[:, 0] - ox
+        dy = pts[:, 1] - oy
+        c, s = math.cos(yaw), math.sin(yaw)
+        # Rotate by -yaw into the grid frame, then scale to cells.
+        u = (c * dx + s * dy) / self.resolution
+        v = (-s * dx + c * dy) / self.resolution
+        return np.stack([u, v], axis=1)
+
+    def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
+        """(n, 2) world x, y in m -> (n, 2) int64 (row, col) of the containing cells.
+
+        Cells are half-open: a point on the border between two cells belongs to the upper /
+        right one. The result may lie outside the grid (see :meth:`in_bounds`). A single point
+        of shape (2,) gives shape (1, 2). Non-finite coordinates raise InvalidInput.
+        """
+        uv = self.world_to_local(xy)
+        # Bound before the int cast so points far outside cannot overflow int64.
+        uv = np.clip(np.floor(uv), -(2.0**52), 2.0**52)
+        return np.stack([uv[:, 1], uv[:, 0]], axis=1).astype(np.int64)
+
+    def cell_to_world(self, cells: np.ndarray) -> np.ndarray:
+        """(n, 2) (row, col) -> (n, 2) float world x, y in m of the cell CENTRES.
+
+        Accepts cells outside the grid (they are extrapolated); (2,) gives (1, 2).
+        """
+        rc = _points(cells, "cells")
+        ox, oy, yaw = self.origin
+        u = (rc[:, 1] + 0.5) * self.resolution
+        v = (rc[:, 0] + 0.5) * self.resolution
+        c, s = math.cos(yaw), math.sin(yaw)
+        return np.stack([ox + c * u - s * v, oy + s * u + c * v], axis=1)
+
+    def in_bounds(self, cells: np.ndarray) -> np.ndarray:
+        """(n, 2) (row, col) -> (n,) bool: the cell lies inside the grid."""
+        rc = np.asarray(cells)
+        rc = rc.reshape(-1, 2) if rc.size else rc.reshape(0, 2)
+        return (rc[:, 0] >= 0) & (rc[:, 0] < self.rows) & (rc[:, 1] >= 0) & (rc[:, 1] < self.cols)
+
+    # -------------------------------------------------------------- identity
+    def content_hash(self) -> str:
+        """sha256 hex digest of shape, occupied, unknown, resolution and origin.
+
+        Two grids with equal content (bit for bit, floats exactly) have equal hashes; this is
+        the map store's content address and the costmap cache key.
+        """
+        h = hashlib.sha256()
+        ox, oy, yaw = self.origin
+        header = "trackplan-grid-v1|{}x{}|{}|{}|{}|{}".format(
+            self.rows,
+            self.cols,
+            # + 0.0 folds -0.0 into 0.0 so the two hash alike.
+            *(float(v + 0.0).hex() for v in (self.resolution, ox, oy, yaw)),
+        )
+        h.update(header.encode())
+        h.update(np.packbits(np.ascontiguousarray(self.occupied), axis=None).tobytes())
+        h.update(b"|unknown|")
+        h.update(np.packbits(np.ascontiguousarray(self.unknown), axis=None).tobytes())
+        return h.hexdigest()
+
+    # --------------------------------------------------------------- loaders
+    @classmethod
+    def from_ros_yaml(
+        cls, path: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS
+    ) -> OccupancyGrid:
+        """Load a ROS map_server / nav2 map: a YAML file naming a PGM or PNG image.
+
+        Keys: ``image`` (relative to the YAML file's folder unless absolute), ``resolution``
+        (m/pixel), ``origin`` ([x, y, yaw]) are required; ``negate`` (0/1 or bool, default 0),
+        ``occupied_thresh`` (default 0.65), ``free_thresh`` (default 0.196) and ``mode``
+        (``trinary`` default, ``scale``, ``raw``) are optional. Pixel semantics: see
+        :func:`classify_pixels`.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise MapError(f"cannot read map YAML {str(path)!r}: {exc}", field="map") from exc
+        try:
+            doc = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise MapError(f"map YAML {str(path)!r} is not valid YAML: {exc}", field="map") from exc
+        if not isinstance(doc, dict):
+            raise MapError(
+                f"map YAML {str(path)!r} must be a mapping of keys, got {type(doc).__name__}",
+                field="map",
+            )
+        for key in ("image", "resolution", "origin"):
+            if key not in doc:
+                raise MapError(
+                    f"map YAML {str(path)!r} is missing the required key {key!r}", field=key
+                )
+        image = doc["image"]
+        if not isinstance(image, str) or not image:
+            raise MapError(
+                f"map YAML {str(path)!r}: 'image' must be a file name, got {image!r}",
+                field="image",
+            )
+        image_path = Path(image)
+        if not image_path.is_absolute():
+            image_path = path.parent / image_path
+        origin = doc["origin"]
+        if not isinstance(origin, list | tuple) or len(origin) != 3:
+            raise MapError(
+                f"map YAML {str(path)!r}: 'origin' must be [x, y, yaw], got {origin!r}",
+                field="origin",
+            )
+        negate = doc.get("negate", 0)
+        if negate not in (0, 1) or isinstance(negate, float):
+            raise MapError(
+                f"map YAML {str(path)!r}: 'negate' must be 0, 1, true or false, got {negate!r}",
+                field="negate",
+            )
+        mode = doc.get("mode", "trinary")
+        try:
+            data = image_path.read_bytes()
+        except OSError as exc:
+            raise MapError(
+                f"cannot read the map image {str(image_path)!r} named by {str(path)!r}: "
+                f"{exc.strerror or exc}",
+                field="image",
+            ) from exc
+        return cls.from_image(
+            data,
+            resolution=doc["resolution"],
+            origin=tuple(origin),
+            negate=bool(negate),
+            occupied_thresh=doc.get("occupied_thresh", 0.65),
+            free_thresh=doc.get("free_thresh", 0.196),
+            mode=mode,
+            max_cells=max_cells,
+            source=str(image_path),
+        )
+
+    @classmethod
+    def from_image(
+        cls,
+        png_bytes: bytes,
+        resolution: float,
+        origin: Sequence[float] = (0.0, 0.0, 0.0),
+        negate: bool = False,
+        occupied_thresh: float = 0.65,
+        free_thresh: float = 0.196,
+        *,
+        mode: str = "trinary",
+        max_cells: int = DEFAULT_MAX_CELLS,
+        source: str = "the map image",
+    ) -> OccupancyGrid:
+        """Build a grid from an encoded image (PNG, PGM P5/P2, anything Pillow reads).
+
+        The image's top row is the map's highest y. ``source`` names the image in error
+        messages (the loaders pass its path). Pixel semantics: see :func:`classify_pixels`.
+        """
+        if not isinstance(png_bytes, bytes | bytearray | memoryview):
+            raise MapError(
+                f"{source}: expected image bytes, got {type(png_bytes).__name__}", field="image"
+            )
+        if mode not in MAP_MODES:
+            raise MapError(
+                f"unsupported map mode {mode!r}: use one of {', '.join(MAP_MODES)}", field="mode"
+            )
+        occupied_thresh, free_thresh = _check_thresholds(occupied_thresh, free_thresh)
+        resolution = _check_resolution(resolution)
+        origin = _check_origin(origin)
+        with warnings.catch_warnings():
+            # We apply our own cell limit before decoding; Pillow's bomb warning is redundant.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            try:
+                img = Image.open(io.BytesIO(bytes(png_bytes)))
+            except Image.DecompressionBombError as exc:
+                raise MapTooLarge(
+                    f"{source} is too large to decode: {exc}", cells=-1, limit=max_cells
+                ) from exc
+            except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+                raise MapError(
+                    f"cannot read {source}: not a PNG or PGM image Pillow can decode ({exc})",
+                    field="image",
+                ) from exc
+            width, height = img.size
+            _check_cells(height, width, max_cells, source)
+            try:
+                img.load()
+                pixels, alpha, maxval = _pixel_channels(img, source)
+            except MapError:
+                raise
+            except (OSError, ValueError, SyntaxError, EOFError) as exc:
+                raise MapError(
+                    f"cannot read {source}: the image data is damaged or truncated ({exc})",
+                    field="image",
+                ) from exc
+        occupied, unknown = classify_pixels(
+            pixels,
+            alpha,
+            maxval,
+            negate=bool(negate),
+            occupied_thresh=occupied_thresh,
+            free_thresh=free_thresh,
+            mode=mode,
+        )
+        # Image row 0 is the top (highest y); the grid's row 0 is the lowest y.
+        return cls(
+            occupied=np.ascontiguousarray(occupied[::-1]),
+            resolution=resolution,
+            origin=origin,
+            unknown=np.ascontiguousarray(unknown[::-1]),
+        )
+
+    @classmethod
+    def from_movingai(
+        cls,
+        path: str | Path,
+        *,
+        resolution: float = 1.0,
+        origin: Sequence[float] = (0.0, 0.0, 0.0),
+        max_cells: int = DEFAULT_MAX_CELLS,
+    ) -> OccupancyGrid:
+        """Load a MovingAI ``.map`` file (``type octile``, ``height H``, ``width W``, ``map``,
+        then H rows of W characters; ``. G S`` passable, ``@ O T W`` blocked).
+
+        The file's first row is the TOP; a scenario's (x, y) is (column, file row), see
+        :func:`movingai_cell`. ``resolution`` defaults to 1 m per cell so lengths in metres
+        equal the benchmark's lengths in cells.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="ascii", errors="strict")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise MapError(f"cannot read MovingAI map {str(path)!r}: {exc}", field="map") from exc
+        lines = text.splitlines()
+        header: dict[str, str] = {}
+        i = 0
+        while i < len(lines):
+            line = lines[i].strip()
+            i += 1
+            if not line:
+                continue
+            if line == "map":
+                break
+            key, _, value = line.partition(" ")
+            header[key] = value.strip()
+        else:
+            raise MapError(f"MovingAI map {str(path)!r} has no 'map' line", field="map")
+        dims = {}
+        for key in ("height", "width"):
+            try:
+                dims[key] = int(header[key])
+            except KeyError:
+                raise MapError(
+                    f"MovingAI map {str(path)!r} is missing the header line {key!r}", field="map"
+                ) from None
+            except ValueError:
+                raise MapError(
+                    f"MovingAI map {str(path)!r}: {key} {header[key]!r} is not an integer",
+                    field="map",
+                ) from None
+            if dims[key] <= 0:
+                raise MapError(
+                    f"MovingAI map {str(path)!r}: {key} must be positive, got {dims[key]}",
+                    field="map",
+                )
+        height, width = dims["height"], dims["width"]
+        if header.get("type", "octile") != "octile":
+            raise MapError(
+                f"MovingAI map {str(path)!r}: unsupported type {header['type']!r} (want octile)",
+                field="map",
+            )
+        _check_cells(height, width, max_cells, f"MovingAI map {str(path)!r}")
+        rows = [ln.rstrip("\r\n") for ln in lines[i:]]
+        while rows and not rows[-1].strip():
+            rows.pop()
+        if len(rows) != height:
+            raise MapError(
+                f"MovingAI map {str(path)!r}: header says height {height} but there are "
+                f"{len(rows)} map rows",
+                field="map",
+            )
+        blocked = _parse_rows(
+            rows,
+            MOVINGAI_FREE,
+            MOVINGAI_BLOCKED,
+            frozenset(),
+            f"MovingAI map {str(path)!r}",
+            width=width,
+        )[0]
+        return cls(
+            occupied=np.ascontiguousarray(blocked[::-1]), resolution=resolution, origin=origin
+        )
+
+    @classmethod
+    def from_rows(
+        cls,
+        rows: Sequence[str],
+        resolution: float,
+        origin: Sequence[float] = (0.0, 0.0, 0.0),
+        *,
+        max_cells: int = DEFAULT_MAX_CELLS,
+    ) -> OccupancyGrid:
+        """Build a grid from text rows, TOP row first: ``.`` free; ``@ # O T`` occupied;
+        ``?`` unknown (API.md PlanRequest.map.rows)."""
+        if isinstance(rows, str) or not isinstance(rows, Sequence):
+            raise MapError(
+                f"map rows must be a list of strings, got {type(rows).__name__}", field="map.rows"
+            )
+        if len(rows) == 0:
+            raise MapError("map rows are empty: give at least one row", field="map.rows")
+        for i, row in enumerate(rows):
+            if not isinstance(row, str):
+                raise MapError(
+                    f"map row {i} must be a string, got {type(row).__name__}",
+                    field=f"map.rows[{i}]",
+                )
+        resolution = _check_resolution(resolution)
+        origin = _check_origin(origin)
+        _check_cells(len(rows), len(rows[0]), max_cells, "the map rows")
+        occupied, unknown = _parse_rows(rows, ROW_FREE, ROW_BLOCKED, ROW_UNKNOWN, "map", width=None)
+        return cls(
+            occupied=np.ascontiguousarray(occupied[::-1]),
+            resolution=resolution,
+            origin=origin,
+            unknown=np.ascontiguousarray(unknown[::-1]),
+        )
+
+
+# -------------------------------------------------------------------- helpers
+def movingai_cell(x: int, y: int, height: int) -> tuple[int, int]:
+    """A MovingAI scenario's (x, y) -> the grid's (row, col).
+
+    MovingAI's x is the column and y the file row counted from the TOP; the grid's row 0 is
+    the bottom, so row = height - 1 - y.
+    """
+    return (int(height) - 1 - int(y), int(x))
+
+
+def classify_pixels(
+    pixels: np.ndarray,
+    alpha: np.ndarray | None,
+    maxval: int,
+    *,
+    negate: bool,
+    occupied_thresh: float,
+    free_thresh: float,
+    mode: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """nav2 map_server pixel semantics -> (occupied, unknown), bool arrays of ``pixels``' shape.
+
+    pixels: integer array (h, w) or (h, w, 3), intensities in [0, maxval] (grey, or RGB whose
+        channels are averaged); alpha: (h, w) in [0, maxval] (maxval = opaque) or None.
+    shade = mean channel / maxval; p = 1 - shade, or shade when ``negate``.
+
+    - trinary: p > occupied_thresh -> occupied; p < free_thresh -> free; else unknown. As in
+      nav2, an alpha channel is averaged in with the colour channels.
+    - scale: any pixel that is not fully opaque -> unknown; p > occupied_thresh -> occupied;
+      every other pixel is free. nav2 turns the in-between p into a graded cost 1..99, which
+      nav2's static costmap layer (trinary_costmap: true, its default) reads as free again;
+      a boolean grid keeps that default reading.
+    - raw: the pixel value v = round(shade * 255) is an occupancy percentage (nav2: 0..100,
+      anything above is unknown; ``negate`` is ignored as in nav2). v > 100 -> unknown;
+      v / 100 > occupied_thresh -> occupied; else free.
+    """
+    wide = np.int64 if maxval > 255 else np.int32
+    if pixels.ndim == 3:
+        channel_sum = pixels.sum(axis=2, dtype=wide)
+        count = pixels.shape[2]
+    else:
+        channel_sum = pixels
+        count = 1
+    if mode == "trinary" and alpha is not None:
+        # nav2 averages (r, g, b, alpha) in trinary mode; a grey pixel has r = g = b.
+        channel_sum = channel_sum.astype(wide) * (3 // count) + alpha
+        count = 4
+    levels = np.arange(count * maxval + 1, dtype=np.float64)
+    # Classify via lookup tables over every possible channel sum: exact, and no float image.
+    shade = levels / (count * float(maxval))
+    occ = shade if negate else 1.0 - shade
+    if mode == "raw":
+        value = np.rint(shade * 255.0)
+        unknown_lut = value > 100
+        occupied_lut = ~unknown_lut & (value / 100.0 > occupied_thresh)
+    else:
+        occupied_lut = occ > occupied_thresh
+        if mode == "trinary":
+            unknown_lut = ~occupied_lut & ~(occ < free_thresh)
+        else:
+            unknown_lut = np.zeros_like(occupied_lut)
+    idx = np.asarray(channel_sum)
+    occupied = occupied_lut[idx]
+    unknown = unknown_lut[idx]
+    if mode == "scale" and alpha is not None:
+        transparent = alpha != maxval
+        unknown |= transparent
+        occupied &= ~transparent
+    return occupied, unknown
+
+
+def _pixel_channels(img: Image.Image, source: str) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """A decoded Pillow image -> (pixels, alpha, maxval) for :func:`classify_pixels`.
+
+    pixels: (h, w) grey, or (h, w, 3) RGB; alpha: (h, w) or None; maxval 255 or 65535.
+    """
+    mode = img.mode
+    if mode in ("1", "L"):
+        return np.asarray(img.convert("L")), None, 255
+    if mode in ("I;16", "I;16L", "I;16B", "I;16N", "I"):
+        arr = np.asarray(img)
+        if arr.size and (arr.min() < 0 or arr.max() > 65535):
+            raise MapError(f"{source}: 32-bit pixel values outside 0..65535", field="image")
+        return arr.astype(np.int32 if arr.dtype.itemsize >= 4 else np.uint16), None, 65535
+    if mode in ("LA", "La"):
+        arr = np.asarray(img.convert("LA"))
+        return arr[..., 0], arr[..., 1], 255
+    if mode == "P":
+        img = img.convert("RGBA" if "transparency" in img.info else "RGB")
+        mode = img.mode
+    if mode in ("PA", "RGBa", "RGBA"):
+        arr = np.asarray(img.convert("RGBA"))
+        return arr[..., :3], arr[..., 3], 255
+    if mode in ("RGB", "RGBX", "CMYK", "YCbCr", "LAB", "HSV"):
+        arr = np.asarray(img.convert("RGB"))
+        return arr, None, 255
+    raise MapError(
+        f"{source}: unsupported image mode {mode!r} (use 8- or 16-bit grey, RGB, or RGBA)",
+        field="image",
+    )
+
+
+def _parse_rows(
+    rows: Sequence[str],
+    free: frozenset[str],
+    blocked: frozenset[str],
+    unknown: frozenset[str],
+    what: str,
+    *,
+    width: int | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Text rows (top first, as written) -> (blocked, unknown) bool arrays, top row first."""
+    expected = len(rows[0]) if width is None else width
+    if expected == 0:
+        raise MapError(f"{what} row 0 is empty: rows need at least one cell", field="map.rows")
+    for i, row in enumerate(rows):
+        if len(row) != expected:
+            raise MapError(
+                f"{what} row {i} has {len(row)} cells but "
+                + ("row 0 has" if width is None else "the header width is")
+                + f" {expected}: rows must all have the same length",
+                field=f"map.rows[{i}]" if width is None else "map",
+            )
+    try:
+        text = "".join(rows).encode("ascii")
+    except UnicodeEncodeError:
+        text = None
+    allowed = free | blocked | unknown
+    if text is not None:
+        codes = np.frombuffer(text, dtype=np.uint8).reshape(len(rows), expected)
+        lut_ok = np.zeros(256, dtype=bool)
+        lut_blocked = np.zeros(256, dtype=bool)
+        lut_unknown = np.zeros(256, dtype=bool)
+        for ch in allowed:
+            lut_ok[ord(ch)] = True
+        for ch in blocked:
+            lut_blocked[ord(ch)] = True
+        for ch in unknown:
+            lut_unknown[ord(ch)] = True
+        bad = ~lut_ok[codes]
+        if not bad.any():
+            return lut_blocked[codes], lut_unknown[codes]
+        r, c = np.argwhere(bad)[0]
+    else:
+        r, c = next(
+            (i, j) for i, row in enumerate(rows) for j, ch in enumerate(row) if ch not in allowed
+        )
+    ch = rows[r][c]
+    legend = "".join(sorted(allowed))
+    raise MapError(
+        f"{what} row {r}, column {c}: unknown character {ch!r} (allowed: {legend!r})",
+        field=f"map.rows[{r}]" if width is None else "map",
+    )
+
+
+def _bool_grid(arr: object, name: str) -> np.ndarray:
+    a = np.asarray(arr)
+    if a.ndim != 2:
+        raise MapError(f"{name} must be a 2-D array, got {a.ndim} dimension(s)", field=name)
+    if a.shape[0] == 0 or a.shape[1] == 0:
+        raise MapError(f"{name} must not be empty, got shape {a.shape}", field=name)
+    if a.dtype != np.bool_:
+        if not np.issubdtype(a.dtype, np.integer):
+            raise MapError(f"{name} must be a bool array, got dtype {a.dtype}", field=name)
+        if ((a != 0) & (a != 1)).any():
+            raise MapError(f"{name} must hold only 0 and 1 (or bool), got other values", field=name)
+        a = a.astype(bool)
+    a = a.view()
+    a.flags.writeable = False
+    return a
+
+
+def _check_resolution(resolution: object) -> float:
+    try:
+        res = float(resolution)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise MapError(
+            f"resolution must be a number of m per cell, got {resolution!r}", field="resolution"
+        ) from None
+    if isinstance(resolution, bool) or not math.isfinite(res) or res <= 0:
+        raise MapError(f"resolution must be finite and > 0, got {resolution!r}", field="resolution")
+    return res
+
+
+def _check_origin(origin: object) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in origin)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise MapError(
+            f"origin must be (x, y, yaw) numbers, got {origin!r}", field="origin"
+        ) from None
+    if len(values) != 3:
+        raise MapError(
+            f"origin must have 3 entries (x, y, yaw), got {len(values)}: {origin!r}", field="origin"
+        )
+    if not all(math.isfinite(v) for v in values):
+        raise MapError(f"origin must be finite, got {origin!r}", field="origin")
+    return values  # type: ignore[return-value]
+
+
+def _check_thresholds(occupied_thresh: object, free_thresh: object) -> tuple[float, float]:
+    out = []
+    for name, value in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
+        try:
+            v = float(value)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise MapError(
+                f"{name} must be a number in [0, 1], got {value!r}", field=name
+            ) from None
+        if isinstance(value, bool) or not (0.0 <= v <= 1.0):
+            raise MapError(f"{name} must be a number in [0, 1], got {value!r}", field=name)
+        out.append(v)
+    occ, free = out
+    if free > occ:
+        raise MapError(
+            f"free_thresh {free_thresh!r} must not exceed occupied_thresh {occupied_thresh!r}",
+            field="free_thresh",
+        )
+    return occ, free
+
+
+def _check_cells(rows: int, cols: int, max_cells: int, what: str) -> None:
+    cells = int(rows) * int(cols)
+    if cells > max_cells:
+        raise MapTooLarge(
+            f"{what} has {rows} x {cols} = {cells:,} cells, above the limit of {max_cells:,}",
+            cells=cells,
+            limit=int(max_cells),
+        )
+
+
+def _points(arr: object, name: str) -> np.ndarray:
+    a = np.asarray(arr, dtype=np.float64)
+    if a.ndim == 1 and a.shape[0] == 2:
+        a = a.reshape(1, 2)
+    elif a.size == 0:
+        return a.reshape(0, 2)
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise InvalidInput(f"{name} must have shape (n, 2), got {a.shape}", field=name)
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{name} contains a non-finite coordinate (nan or inf)", field=name)
+    return a
