@@ -505,7 +505,7 @@ class InitialPoseIn(_Request):
 class SimRobotIn(_Request):
     """The simulated robot's limits; the wheel fields add a differential-drive model."""
 
-    v_min: float = Field(..., gt=0, le=_RATE, description="m/s")
+    v_min: float = Field(..., ge=0, le=_RATE, description="m/s, >= 0")
     v_max: float = Field(..., gt=0, le=_RATE, description="m/s, >= v_min")
     omega_max: float = Field(..., gt=0, le=_RATE, description="rad/s")
     wheel_radius: float | None = Field(None, gt=0, le=100, description="m")
