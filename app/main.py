@@ -1,0 +1,411 @@
+"""The FastAPI application: ``create_app(settings) -> FastAPI``.
+
+Lifespan: open the map store, start the worker pool and warm it in the background (``/readyz``
+answers 503 "unavailable" until every worker has built its solvers); on shutdown mark the
+service draining (``/readyz`` 503 again), wait up to ``graceful_shutdown_timeout`` for admitted
+jobs, stop the workers and close the store. SIGTERM marks it draining at once (the handler is
+chained in front of uvicorn's, which then stops accepting connections and lets in-flight
+requests finish before the lifespan's shutdown runs).
+
+Every error leaves as ``application/problem+json`` built by :func:`app.errors.problem_for`:
+validation errors (422 with each field's ``loc``), unknown routes and methods (404 / 405,
+``about:blank``), library errors (their own types), and anything unexpected (a generic 500,
+logged with its traceback, never sent). The outermost middleware (:class:`RequestContext`)
+enforces the body limit before the body is read (413 from Content-Length, or while counting a
+streamed body), honours or creates ``X-Request-ID`` and returns it, records the request
+metrics and writes one JSON access-log line per request.
+
+The docs pages (/docs, /redoc) load their scripts and styles from this service
+(``/static/docs/``, the files of the ``fastapi-offline`` package), never from another host.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import copy
+import logging
+import re
+import signal
+import threading
+import time
+import uuid
+from collections.abc import AsyncIterator
+from importlib import resources
+
+from fastapi import FastAPI
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import ValidationError
+from starlette.datastructures import MutableHeaders
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from app import __version__
+from app.errors import (
+    PROBLEM_MEDIA_TYPE,
+    MapNotFound,
+    NotReady,
+    Overloaded,
+    PayloadTooLarge,
+    RequestDeadline,
+    problem_for,
+    problem_headers,
+)
+from app.logs import configure_logging
+from app.metrics import Metrics
+from app.settings import Settings, get_settings
+from app.store import MapStore
+from app.workers import WorkerCrashed, WorkerPool
+from planner.errors import TrackplanError
+
+log = logging.getLogger("trackplan.http")
+
+DOCS_STATIC = "/static/docs"
+REQUEST_ID_HEADER = "X-Request-ID"
+# A client's request id is echoed only if it is short and plain (it goes into logs).
+_REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
+# Problem responses every operation may give (the OpenAPI document declares them all).
+COMMON_PROBLEMS = {
+    "400": "The body could not be parsed (malformed multipart)",
+    "404": "Unknown map_id, or no such resource",
+    "413": "The request body or the map exceeds the configured limit",
+    "422": "Invalid request, or an infeasible planning problem (its own problem type)",
+    "500": "Unexpected server error (generic detail)",
+    "503": "Overloaded, starting or draining; see Retry-After",
+}
+
+
+class ServiceState:
+    """What the routes share: settings, metrics, the map store and the worker pool, and the
+    readiness flags. One per app, at ``app.state.service``."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.metrics = Metrics()
+        self.store: MapStore | None = None
+        self.pool: WorkerPool | None = None
+        self.ready = False
+        self.draining = False
+        self.warm_task: asyncio.Task | None = None
+
+    def require_store(self) -> MapStore:
+        if self.store is None:
+            raise NotReady(message="the map store is not open (the service is not running)")
+        return self.store
+
+    def require_pool(self) -> WorkerPool:
+        if self.pool is None:
+            raise NotReady(message="the worker pool is not running")
+        return self.pool
+
+
+def problem_response(exc: BaseException) -> JSONResponse:
+    """The problem+json response of ``exc``."""
+    status, body = problem_for(exc)
+    return JSONResponse(body, status_code=status, headers=problem_headers(exc),
+                        media_type=PROBLEM_MEDIA_TYPE)
+
+
+# -- lifespan ---------------------------------------------------------------------------------
+async def _warm(state: ServiceState) -> None:
+    pool = state.require_pool()
+    for attempt in range(1, 4):
+        try:
+            pids = await pool.warm()
+            state.ready = not state.draining
+            log.info("ready: %d worker processes warmed", len(pids), extra={"pids": pids})
+            return
+        except Exception:
+            log.exception("warming the worker pool failed (attempt %d of 3)", attempt)
+            pool._replace(pool.generation, "warm-up failed")
+    log.error("the worker pool could not be started; /readyz stays 503")
+
+
+def _chain_sigterm(state: ServiceState):
+    """Mark the service draining on SIGTERM, then run the previous handler (uvicorn's)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None  # TestClient runs the lifespan in another thread; no signals there
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def handler(signum, frame):
+        state.draining = True
+        state.ready = False
+        if callable(previous):
+            previous(signum, frame)
+        elif previous == signal.SIG_DFL:
+            raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, handler)
+    return previous
+
+
+@contextlib.asynccontextmanager
+async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
+    state: ServiceState = app.state.service
+    s = state.settings
+    state.store = MapStore(s.db, map_cache=s.map_cache, costmap_cache=s.costmap_cache)
+    state.pool = WorkerPool(s, on_event=state.metrics.event)
+    state.pool.start()
+    pool = state.pool
+    state.metrics.jobs_in_flight.set_function(lambda: pool.admitted)
+    state.warm_task = asyncio.create_task(_warm(state))
+    previous = _chain_sigterm(state)
+    log.info("starting", extra={"db": s.db, "workers": s.workers,
+                                "admission_limit": s.admission_limit})
+    try:
+        yield
+    finally:
+        state.draining = True
+        state.ready = False
+        drained = await pool.drain(s.graceful_shutdown_timeout)
+        if not drained:
+            log.warning("shutting down with %d jobs still admitted", pool.admitted)
+        if state.warm_task is not None and not state.warm_task.done():
+            state.warm_task.cancel()
+        await asyncio.get_running_loop().run_in_executor(None, pool.shutdown)
+        state.store.close()
+        if previous is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, previous)
+        log.info("stopped")
+
+
+# -- middleware -------------------------------------------------------------------------------
+class _BodyTooLarge(StarletteHTTPException):
+    """Raised from ``receive`` when a streamed body passes the limit; an HTTPException so that
+    FastAPI's body parsing re-raises it instead of turning it into a 400."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(status_code=413, detail=f"the request body exceeds {limit} bytes")
+        self.limit = limit
+
+
+class RequestContext:
+    """Request id, body limit, metrics and the access log, as a pure ASGI middleware (it sees
+    the body as it streams, which ``BaseHTTPMiddleware`` would buffer)."""
+
+    def __init__(self, app: ASGIApp, *, state: ServiceState, fastapi_app: FastAPI) -> None:
+        self.app = app
+        self.state = state
+        self.fastapi_app = fastapi_app
+
+    def _route(self, scope: Scope) -> str:
+        route = scope.get("route")
+        if route is not None and getattr(route, "path", None):
+            return route.path
+        for candidate in self.fastapi_app.router.routes:
+            match, _ = candidate.matches(scope)
+            if match == Match.FULL:
+                return getattr(candidate, "path", "unmatched")
+        return "unmatched"
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = time.perf_counter()
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
+        given = headers.get(REQUEST_ID_HEADER.lower(), "")
+        request_id = given if _REQUEST_ID_RE.match(given) else uuid.uuid4().hex
+        scope.setdefault("state", {})["request_id"] = request_id
+        limit = self.state.settings.max_body_bytes
+        status = 500
+        response_started = False
+        metrics = self.state.metrics
+
+        async def send_with_id(message: Message) -> None:
+            nonlocal status, response_started
+            if message["type"] == "http.response.start":
+                status = message["status"]
+                response_started = True
+                MutableHeaders(scope=message)[REQUEST_ID_HEADER] = request_id
+            await send(message)
+
+        received = 0
+
+        async def counted_receive() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > limit:
+                    raise _BodyTooLarge(limit)
+            return message
+
+        metrics.in_progress.inc()
+        try:
+            declared = headers.get("content-length")
+            too_large = declared is not None and declared.isdigit() and int(declared) > limit
+            if too_large:
+                metrics.rejected.labels("payload_too_large").inc()
+                # Answer before reading: the server discards the rest of the body.
+                await problem_response(PayloadTooLarge(limit, int(declared)))(
+                    scope, receive, send_with_id)
+            else:
+                try:
+                    await self.app(scope, counted_receive, send_with_id)
+                except _BodyTooLarge:
+                    metrics.rejected.labels("payload_too_large").inc()
+                    if response_started:
+                        raise
+                    await problem_response(PayloadTooLarge(limit))(scope, receive, send_with_id)
+                except Exception as exc:
+                    log.error("unhandled error", exc_info=exc, extra={"request_id": request_id})
+                    if response_started:
+                        raise
+                    status = 500
+                    await problem_response(exc if _is_known(exc) else _Internal())(
+                        scope, receive, send_with_id)
+        finally:
+            metrics.in_progress.dec()
+            elapsed = time.perf_counter() - started
+            route = self._route(scope)
+            metrics.observe_request(scope["method"], route, status, elapsed)
+            log.info(
+                "%s %s %d", scope["method"], scope["path"], status,
+                extra={"request_id": request_id, "method": scope["method"], "route": route,
+                       "path": scope["path"], "status": status,
+                       "duration_ms": round(elapsed * 1000, 3)},
+            )
+
+
+class _Internal(Exception):
+    """Stands in for an unexpected exception so its text never reaches the client."""
+
+
+def _is_known(exc: BaseException) -> bool:
+    return isinstance(exc, TrackplanError | MapNotFound | Overloaded | NotReady | RequestDeadline
+                      | PayloadTooLarge | ValidationError | RequestValidationError)
+
+
+# -- handlers ---------------------------------------------------------------------------------
+def _install_handlers(app: FastAPI) -> None:
+    async def on_http(request, exc: StarletteHTTPException):
+        if isinstance(exc, _BodyTooLarge):
+            app.state.service.metrics.rejected.labels("payload_too_large").inc()
+            return problem_response(PayloadTooLarge(exc.limit))
+        return problem_response(exc)
+
+    async def on_known(request, exc: Exception):
+        return problem_response(exc)
+
+    async def on_crash(request, exc: WorkerCrashed):
+        return problem_response(NotReady(retry_after=app.state.service.settings.retry_after,
+                                         message=str(exc)))
+
+    async def on_unexpected(request, exc: Exception):
+        log.error("unhandled error", exc_info=exc,
+                  extra={"request_id": request.scope.get("state", {}).get("request_id")})
+        return problem_response(_Internal())
+
+    app.add_exception_handler(StarletteHTTPException, on_http)
+    for cls in (RequestValidationError, ValidationError, TrackplanError, MapNotFound, Overloaded,
+                NotReady, RequestDeadline, PayloadTooLarge):
+        app.add_exception_handler(cls, on_known)
+    app.add_exception_handler(WorkerCrashed, on_crash)
+    app.add_exception_handler(Exception, on_unexpected)
+
+
+# -- docs and OpenAPI -------------------------------------------------------------------------
+def _docs_assets() -> str:
+    return str(resources.files("fastapi_offline") / "static")
+
+
+def _install_docs(app: FastAPI) -> None:
+    app.mount(DOCS_STATIC, StaticFiles(directory=_docs_assets()), name="docs-static")
+
+    @app.get("/docs", include_in_schema=False)
+    async def swagger_ui() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url, title=f"{app.title} - API",
+            swagger_js_url=f"{DOCS_STATIC}/swagger-ui-bundle.js",
+            swagger_css_url=f"{DOCS_STATIC}/swagger-ui.css",
+            swagger_favicon_url=f"{DOCS_STATIC}/favicon.png",
+            # The default validator badge loads an image from another host.
+            swagger_ui_parameters={"validatorUrl": None, "tryItOutEnabled": True},
+        )
+
+    @app.get("/redoc", include_in_schema=False)
+    async def redoc() -> HTMLResponse:
+        return get_redoc_html(
+            openapi_url=app.openapi_url, title=f"{app.title} - ReDoc",
+            redoc_js_url=f"{DOCS_STATIC}/redoc.standalone.js",
+            redoc_favicon_url=f"{DOCS_STATIC}/favicon.png", with_google_fonts=False,
+        )
+
+
+def _problem_content() -> dict:
+    return {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/ProblemDocument"}}}
+
+
+def _openapi(app: FastAPI) -> dict:
+    """FastAPI's document with the problem responses declared on every operation (and
+    FastAPI's default application/json 422 replaced by the problem+json one)."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    from app.schemas import ProblemDocument
+
+    doc = get_openapi(title=app.title, version=app.version, description=app.description,
+                      routes=app.routes)
+    components = doc.setdefault("components", {}).setdefault("schemas", {})
+    problem_schema = ProblemDocument.model_json_schema(ref_template="#/components/schemas/{model}")
+    for name, sub in problem_schema.pop("$defs", {}).items():
+        components.setdefault(name, sub)
+    components["ProblemDocument"] = problem_schema
+    for path_item in doc.get("paths", {}).values():
+        for method, operation in path_item.items():
+            if method not in ("get", "post", "put", "delete", "patch"):
+                continue
+            responses = operation.setdefault("responses", {})
+            for code, description in COMMON_PROBLEMS.items():
+                if code == "400" and "requestBody" not in operation:
+                    continue
+                entry = copy.deepcopy(responses.get(code, {}))
+                entry["description"] = entry.get("description") or description
+                if code == "422" or "content" not in entry:
+                    entry["content"] = _problem_content()
+                if code == "503":
+                    entry["headers"] = {"Retry-After": {
+                        "description": "seconds to wait before retrying",
+                        "schema": {"type": "integer", "minimum": 1}}}
+                responses[code] = entry
+    app.openapi_schema = doc
+    return doc
+
+
+# -- the app ----------------------------------------------------------------------------------
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The trackplan service with ``settings`` (default: :func:`app.settings.get_settings`)."""
+    from app.routes import health, maps, plans, simulations
+
+    settings = settings or get_settings()
+    configure_logging(settings.log_level)
+    # The access log is RequestContext's JSON line; uvicorn's own would log each request twice.
+    logging.getLogger("uvicorn.access").disabled = True
+    state = ServiceState(settings)
+    app = FastAPI(
+        title="trackplan",
+        version=__version__,
+        description=(
+            "Timed, trackable trajectories for differential-drive robots. Store a site map "
+            "once (`POST /v1/maps`), then plan by `map_id` (`POST /v1/plans`) and replay a "
+            "trajectory with the bounded tracking controller (`POST /v1/simulations`). "
+            "Every error is `application/problem+json` (RFC 9457)."
+        ),
+        docs_url=None,
+        redoc_url=None,
+        lifespan=_lifespan,
+    )
+    app.state.service = state
+    for module in (plans, simulations, maps, health):
+        app.include_router(module.router)
+    _install_docs(app)
+    _install_handlers(app)
+    app.add_middleware(RequestContext, state=state, fastapi_app=app)
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    return app
+

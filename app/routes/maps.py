@@ -1,0 +1,230 @@
+"""``/v1/maps``: store, list, read and delete site maps.
+
+``POST /v1/maps`` dispatches on the Content-Type:
+
+- ``application/json``: an inline map as in ``PlanRequest.map`` (``rows`` or ``png_base64``,
+  with ``resolution``, ``origin`` and an optional ``name``).
+- ``multipart/form-data``: a ROS map_server map as its files, fields ``yaml`` (the map YAML)
+  and ``image`` (its PGM or PNG), and an optional ``name`` (default: the YAML file's stem).
+  The YAML's ``resolution``, ``origin``, ``negate``, ``occupied_thresh``, ``free_thresh`` and
+  ``mode`` are read as map_server reads them; its ``image:`` key is ignored in favour of the
+  uploaded image.
+
+Both answer 201 with the :class:`~app.schemas.MapInfo`; storing the same map again answers the
+same id (maps are content-addressed). Decoding, hashing and compressing run in a thread, off
+the event loop.
+"""
+
+from __future__ import annotations
+
+from pathlib import PurePath
+from typing import TYPE_CHECKING, Any
+
+import yaml
+from fastapi import APIRouter, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from pydantic import TypeAdapter
+from starlette.datastructures import UploadFile
+
+from app import schemas
+from app.errors import PROBLEM_MEDIA_TYPE, MapNotFound
+from planner.errors import MapError
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from app.main import ServiceState
+    from app.store import MapRecord
+    from planner.maps import OccupancyGrid
+
+router = APIRouter(tags=["maps"])
+
+_INLINE = TypeAdapter(schemas.InlineMapSpec)
+_ROS_KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
+
+
+def map_info(record: MapRecord) -> schemas.MapInfo:
+    """The API's view of a store record."""
+    ox, oy, oyaw = record.origin
+    return schemas.MapInfo(
+        map_id=record.map_id, name=record.name, rows=record.rows, cols=record.cols,
+        resolution=record.resolution, origin={"x": ox, "y": oy, "yaw": oyaw},
+        created_at=record.created_at,
+    )
+
+
+def _inline_schema_ref() -> dict:
+    return {"oneOf": [{"$ref": "#/components/schemas/RowsMap"},
+                      {"$ref": "#/components/schemas/PngMap"}]}
+
+
+_ROS_UPLOAD_SCHEMA = {
+    "type": "object",
+    "required": ["yaml", "image"],
+    "properties": {
+        "yaml": {"type": "string", "format": "binary",
+                 "description": "the map_server YAML (resolution, origin, negate, thresholds, "
+                 "mode; its image key is ignored)"},
+        "image": {"type": "string", "format": "binary",
+                  "description": "the map image the YAML describes (PGM or PNG)"},
+        "name": {"type": "string", "maxLength": 200,
+                 "description": "a label; default the YAML file's name without extension"},
+    },
+}
+
+_POST_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "an inline map (JSON), or a ROS map_server YAML and its image "
+                       "(multipart/form-data)",
+        "content": {
+            "application/json": {
+                "schema": _inline_schema_ref(),
+                "examples": {
+                    "rows": {"summary": "Inline text rows (top row first)",
+                             "value": {**schemas._grid_map_example(), "name": "wall"}},
+                    "png": {"summary": "Inline base64 PNG",
+                            "value": schemas.PngMap.model_config["json_schema_extra"][
+                                "examples"][0]},
+                },
+            },
+            "multipart/form-data": {"schema": _ROS_UPLOAD_SCHEMA},
+        },
+    }
+}
+
+
+def _parse_ros_yaml(text: bytes, source: str) -> dict[str, Any]:
+    """The map_server keys of an uploaded YAML, checked; raises MapError naming the key."""
+    try:
+        doc = yaml.safe_load(text.decode("utf-8"))
+    except (UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise MapError(f"yaml: {source} is not valid UTF-8 YAML: {exc}", field="yaml") from None
+    if not isinstance(doc, dict):
+        raise MapError(f"yaml: {source} must be a mapping of map_server keys, got "
+                       f"{type(doc).__name__}", field="yaml")
+    for key in ("resolution", "origin"):
+        if key not in doc:
+            raise MapError(f"yaml: {source} is missing the required key {key!r}",
+                           field=f"yaml.{key}")
+    origin = doc["origin"]
+    if not isinstance(origin, list | tuple) or len(origin) != 3:
+        raise MapError(f"yaml.origin must be [x, y, yaw], got {origin!r}", field="yaml.origin")
+    negate = doc.get("negate", 0)
+    if isinstance(negate, float) or negate not in (0, 1):
+        raise MapError(f"yaml.negate must be 0, 1, true or false, got {negate!r}",
+                       field="yaml.negate")
+    mode = doc.get("mode", "trinary")
+    if not isinstance(mode, str):
+        raise MapError(f"yaml.mode must be trinary, scale or raw, got {mode!r}",
+                       field="yaml.mode")
+    return {
+        "resolution": doc["resolution"],
+        "origin": tuple(origin),
+        "negate": bool(negate),
+        "occupied_thresh": doc.get("occupied_thresh", 0.65),
+        "free_thresh": doc.get("free_thresh", 0.196),
+        "mode": mode,
+    }
+
+
+def _ros_grid(yaml_bytes: bytes, yaml_name: str, image: bytes, image_name: str,
+              max_cells: int) -> OccupancyGrid:
+    from planner.maps import OccupancyGrid
+
+    keys = _parse_ros_yaml(yaml_bytes, yaml_name)
+    return OccupancyGrid.from_image(
+        image, keys["resolution"], keys["origin"], keys["negate"], keys["occupied_thresh"],
+        keys["free_thresh"], mode=keys["mode"], max_cells=max_cells, source=f"image {image_name}",
+    )
+
+
+async def _multipart(request: Request, state: ServiceState) -> tuple[OccupancyGrid, str | None]:
+    form = await request.form(max_files=2, max_fields=4)
+    try:
+        parts = {}
+        for field in ("yaml", "image"):
+            part = form.get(field)
+            if part is None:
+                raise MapError(f"{field}: the multipart upload needs a {field!r} file field",
+                               field=field)
+            if isinstance(part, UploadFile):
+                parts[field] = (await part.read(), part.filename or field)
+            else:
+                parts[field] = (part.encode(), field)
+        name = form.get("name")
+        yaml_bytes, yaml_name = parts["yaml"]
+        image_bytes, image_name = parts["image"]
+    finally:
+        await form.close()
+    if name is not None and not isinstance(name, str):
+        raise MapError("name: must be a text field", field="name")
+    if name is None and yaml_name != "yaml":
+        name = PurePath(yaml_name).stem or None
+    if name is not None and len(name) > 200:
+        raise MapError("name: at most 200 characters", field="name")
+    grid = await run_in_threadpool(_ros_grid, yaml_bytes, yaml_name, image_bytes, image_name,
+                                   state.settings.max_cells)
+    return grid, name
+
+
+@router.post(
+    "/v1/maps",
+    status_code=201,
+    response_model=schemas.MapInfo,
+    summary="Store a map (inline JSON, or a ROS map_server YAML + image upload)",
+    openapi_extra=_POST_BODY,
+    responses={415: {"description": "neither application/json nor multipart/form-data",
+                     "content": {PROBLEM_MEDIA_TYPE: {
+                         "schema": {"$ref": "#/components/schemas/ProblemDocument"}}}}},
+)
+async def create_map(request: Request) -> Response:
+    state: ServiceState = request.app.state.service
+    store = state.require_store()
+    content_type = request.headers.get("content-type", "application/json").lower()
+    if content_type.startswith("multipart/form-data"):
+        grid, name = await _multipart(request, state)
+    elif content_type.startswith("application/json") or content_type.endswith("+json"):
+        spec = _INLINE.validate_json(await request.body())
+        name = spec.name
+        grid = await run_in_threadpool(schemas.to_grid, spec, max_cells=state.settings.max_cells)
+    else:
+        from starlette.exceptions import HTTPException
+
+        raise HTTPException(415, f"Content-Type {content_type!r}: send application/json (an "
+                                 "inline map) or multipart/form-data (yaml and image files)")
+    record = await run_in_threadpool(store.put, grid, name)
+    info = map_info(record)
+    return Response(info.model_dump_json(), status_code=201, media_type="application/json",
+                    headers={"Location": f"/v1/maps/{record.map_id}"})
+
+
+@router.get("/v1/maps", response_model=schemas.MapList, summary="List the stored maps")
+async def list_maps(request: Request) -> schemas.MapList:
+    state: ServiceState = request.app.state.service
+    records = await run_in_threadpool(state.require_store().list)
+    return schemas.MapList(maps=[map_info(r) for r in records])
+
+
+@router.get("/v1/maps/{map_id}", response_model=schemas.MapInfo,
+            summary="A stored map's metadata")
+async def get_map(request: Request, map_id: str) -> schemas.MapInfo:
+    state: ServiceState = request.app.state.service
+    try:
+        record = await run_in_threadpool(state.require_store().info, map_id)
+    except MapNotFound:
+        raise _path_not_found(map_id) from None
+    return map_info(record)
+
+
+@router.delete("/v1/maps/{map_id}", status_code=204, response_class=Response,
+               summary="Delete a stored map")
+async def delete_map(request: Request, map_id: str) -> Response:
+    state: ServiceState = request.app.state.service
+    if not await run_in_threadpool(state.require_store().delete, map_id):
+        raise _path_not_found(map_id)
+    return Response(status_code=204)
+
+
+def _path_not_found(map_id: str) -> MapNotFound:
+    exc = MapNotFound(map_id, f"map_id: no stored map has map_id {map_id!r}")
+    exc.field = "map_id"  # the path parameter, not a body field
+    return exc

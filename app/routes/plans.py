@@ -1,0 +1,53 @@
+"""``POST /v1/plans``: plan a timed trajectory in a worker process."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Annotated
+
+from fastapi import APIRouter, Body, Request, Response
+
+from app import schemas, workers
+from app.errors import PROBLEM_MEDIA_TYPE
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from app.main import ServiceState
+
+router = APIRouter(tags=["plans"])
+
+PLAN_EXAMPLES = {
+    "wall": {
+        "summary": "Over a wall through a key point (inline rows)",
+        "value": schemas.PLAN_REQUEST_EXAMPLE,
+    },
+}
+
+
+def job_response(result: workers.JobResult, *, status: int = 200) -> Response:
+    """The HTTP response of a worker's :class:`~app.workers.JobResult` (its body is already
+    JSON, so it is sent as it is, without a second validation pass)."""
+    if result.ok:
+        return Response(result.body, status_code=status, media_type="application/json",
+                        headers=result.headers)
+    return Response(result.body, status_code=result.status, media_type=PROBLEM_MEDIA_TYPE,
+                    headers=result.headers)
+
+
+@router.post(
+    "/v1/plans",
+    response_model=schemas.PlanResponse,
+    summary="Plan a timed trajectory",
+    description=(
+        "A* on the (inflated) map, spline smoothing through the key points, the curvature "
+        "check, velocity assignment and NLP timing; returns samples at `options.sample_dt`. "
+        "`map` is inline (`rows` or `png_base64`) or `{\"map_id\": ...}` of a stored map. "
+        "Infeasible problems answer 422 with their own problem `type`."
+    ),
+)
+async def create_plan(
+    request: Request,
+    body: Annotated[schemas.PlanRequest, Body(openapi_examples=PLAN_EXAMPLES)],
+) -> Response:
+    state: ServiceState = request.app.state.service
+    result = await state.require_pool().run(workers.plan_job, body)
+    state.metrics.observe_plan(result.report, result.problem_type)
+    return job_response(result)

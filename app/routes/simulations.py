@@ -1,0 +1,41 @@
+"""``POST /v1/simulations``: replay a trajectory with the bounded tracking controller."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Annotated
+
+from fastapi import APIRouter, Body, Request, Response
+
+from app import schemas, workers
+from app.routes.plans import job_response
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from app.main import ServiceState
+
+router = APIRouter(tags=["simulations"])
+
+SIMULATION_EXAMPLES = {
+    "paper_test1": {
+        "summary": "The paper's Test 1: figure-eight from a distant start",
+        "value": schemas.SIMULATION_REQUEST_EXAMPLE,
+    },
+}
+
+
+@router.post(
+    "/v1/simulations",
+    response_model=schemas.SimulationResponse,
+    summary="Replay a trajectory with the tracking controller",
+    description=(
+        "Give either `trajectory` (samples as returned by `POST /v1/plans`) or a built-in "
+        "`reference` (`paper_test1`, `paper_test2`). Commands are saturated to the robot's "
+        "limits; `metrics` summarise the tracking error."
+    ),
+)
+async def create_simulation(
+    request: Request,
+    body: Annotated[schemas.SimulationRequest, Body(openapi_examples=SIMULATION_EXAMPLES)],
+) -> Response:
+    state: ServiceState = request.app.state.service
+    result = await state.require_pool().run(workers.simulate_job, body)
+    return job_response(result)

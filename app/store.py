@@ -1,0 +1,359 @@
+"""The map store: content-addressed occupancy grids in one SQLite file.
+
+A map's id is :meth:`OccupancyGrid.content_hash` (grid, resolution and origin), so storing the
+same map twice gives the same id and the second ``put`` changes nothing. The arrays are kept
+as ``zlib(np.packbits(mask))`` blobs (a site map of 25 M cells is a few hundred kB).
+
+Durability and sharing:
+
+- The database runs in WAL mode with ``synchronous=FULL``: a ``put`` returns only after its
+  transaction is in the WAL and fsync'ed, so an acknowledged map survives kill -9 of the
+  process and a power cut (NORMAL would survive kill -9 too, since the WAL pages sit in the OS
+  cache, but maps are written rarely and FULL costs one extra fsync per write).
+- Several processes (the service's workers, replicas on one host behind nginx) open the same
+  file; WAL lets readers proceed during a write, and ``busy_timeout`` makes writers wait for
+  each other instead of failing with "database is locked". WAL needs a local file system
+  (not NFS).
+- Each thread gets its own connection (sqlite3 connections are not shared across threads).
+
+Caches (per process, bounded LRU): decoded grids by map_id, and inflated costmaps by
+(map_id, radius, inflation_radius, cost_scaling, unknown_is_free). ``load`` still checks the
+row exists on every call, so a map deleted by another process is reported missing at once;
+its content cannot change, because the id is its content hash.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+import zlib
+from collections import OrderedDict
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from app.errors import MapNotFound
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from planner.costmap import Costmap
+    from planner.maps import OccupancyGrid
+
+BUSY_TIMEOUT_MS = 30_000
+SCHEMA_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS maps (
+    map_id      TEXT PRIMARY KEY,
+    name        TEXT,
+    rows        INTEGER NOT NULL,
+    cols        INTEGER NOT NULL,
+    resolution  REAL NOT NULL,
+    origin_x    REAL NOT NULL,
+    origin_y    REAL NOT NULL,
+    origin_yaw  REAL NOT NULL,
+    occupied    BLOB NOT NULL,
+    unknown     BLOB NOT NULL,
+    occupied_cells INTEGER NOT NULL,
+    unknown_cells  INTEGER NOT NULL,
+    created_at  TEXT NOT NULL
+)
+"""
+_INFO_COLUMNS = (
+    "map_id, name, rows, cols, resolution, origin_x, origin_y, origin_yaw, "
+    "occupied_cells, unknown_cells, created_at"
+)
+
+
+@dataclass(frozen=True)
+class MapRecord:
+    """Metadata of a stored map.
+
+    rows, cols: grid shape (row 0 = lowest y). resolution: m per cell. origin: (x m, y m,
+    yaw rad) of the lower-left corner of cell [0, 0]. occupied_cells, unknown_cells: counts.
+    created_at: ISO 8601 UTC time of the first store.
+    """
+
+    map_id: str
+    name: str | None
+    rows: int
+    cols: int
+    resolution: float
+    origin: tuple[float, float, float]
+    occupied_cells: int
+    unknown_cells: int
+    created_at: str
+
+    @property
+    def cells(self) -> int:
+        return self.rows * self.cols
+
+    @property
+    def width(self) -> float:
+        """Extent along the map's x axis, m."""
+        return self.cols * self.resolution
+
+    @property
+    def height(self) -> float:
+        """Extent along the map's y axis, m."""
+        return self.rows * self.resolution
+
+
+def pack_mask(mask: np.ndarray) -> bytes:
+    """A boolean (rows, cols) array as zlib-compressed packed bits (row-major)."""
+    return zlib.compress(np.packbits(np.ascontiguousarray(mask, dtype=bool), axis=None), 6)
+
+
+def unpack_mask(blob: bytes, rows: int, cols: int) -> np.ndarray:
+    """Inverse of :func:`pack_mask`: a bool array of shape (rows, cols)."""
+    bits = np.frombuffer(zlib.decompress(blob), dtype=np.uint8)
+    return np.unpackbits(bits, count=rows * cols).astype(bool).reshape(rows, cols)
+
+
+def _record(row: tuple) -> MapRecord:
+    map_id, name, rows, cols, res, ox, oy, oyaw, occ, unk, created = row
+    return MapRecord(
+        map_id=map_id,
+        name=name,
+        rows=int(rows),
+        cols=int(cols),
+        resolution=float(res),
+        origin=(float(ox), float(oy), float(oyaw)),
+        occupied_cells=int(occ),
+        unknown_cells=int(unk),
+        created_at=created,
+    )
+
+
+class _LRU:
+    """A small thread-safe LRU mapping of at most ``size`` entries (0 disables it)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._data: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key):
+        with self._lock:
+            value = self._data.get(key)
+            if value is not None:
+                self._data.move_to_end(key)
+            return value
+
+    def put(self, key, value) -> None:
+        if self.size <= 0:
+            return
+        with self._lock:
+            self._data[key] = value
+            self._data.move_to_end(key)
+            while len(self._data) > self.size:
+                self._data.popitem(last=False)
+
+    def drop(self, predicate) -> None:
+        with self._lock:
+            for key in [k for k in self._data if predicate(k)]:
+                del self._data[key]
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+
+class MapStore:
+    """Maps in the SQLite file at ``path`` (created with its directory if missing).
+
+    ``map_cache`` and ``costmap_cache`` bound the per-process LRUs (entries).
+    """
+
+    def __init__(self, path: str | Path, *, map_cache: int = 16, costmap_cache: int = 16) -> None:
+        self.path = Path(path)
+        if str(self.path) != ":memory:":
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._local = threading.local()
+        self._connections: list[sqlite3.Connection] = []
+        self._connections_lock = threading.Lock()
+        self._grids = _LRU(map_cache)
+        self._costmaps = _LRU(costmap_cache)
+        conn = self._conn()
+        with conn:
+            conn.execute(_SCHEMA)
+            conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    # -- connections -------------------------------------------------------------------------
+    def _conn(self) -> sqlite3.Connection:
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE for writes).
+            conn = sqlite3.connect(
+                str(self.path), timeout=BUSY_TIMEOUT_MS / 1000, isolation_level=None,
+                check_same_thread=False,
+            )
+            conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+            mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+            if str(mode).lower() != "wal" and str(self.path) != ":memory:":
+                raise OSError(f"cannot put the map store {self.path} in WAL mode (got {mode!r})")
+            conn.execute("PRAGMA synchronous = FULL")
+            self._local.conn = conn
+            with self._connections_lock:
+                self._connections.append(conn)
+        return conn
+
+    def close(self) -> None:
+        """Close every connection this store opened (any thread's)."""
+        with self._connections_lock:
+            for conn in self._connections:
+                try:
+                    conn.close()
+                except sqlite3.Error:  # pragma: no cover - closing is best effort
+                    pass
+            self._connections.clear()
+        self._local = threading.local()
+
+    # -- writes ------------------------------------------------------------------------------
+    def put(self, grid: OccupancyGrid, name: str | None = None) -> MapRecord:
+        """Store ``grid`` and return its record; an already stored map is returned unchanged
+        (its first name and creation time are kept)."""
+        map_id = grid.content_hash()
+        occupied = np.asarray(grid.occupied, dtype=bool)
+        unknown = _unknown_mask(grid)
+        rows, cols = occupied.shape
+        ox, oy, oyaw = (float(v) for v in grid.origin)
+        created = datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+        conn = self._conn()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            conn.execute(
+                "INSERT OR IGNORE INTO maps (map_id, name, rows, cols, resolution, origin_x, "
+                "origin_y, origin_yaw, occupied, unknown, occupied_cells, unknown_cells, "
+                "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    map_id, name, rows, cols, float(grid.resolution), ox, oy, oyaw,
+                    pack_mask(occupied), pack_mask(unknown), int(occupied.sum()),
+                    int(unknown.sum()), created,
+                ),
+            )
+            row = conn.execute(
+                f"SELECT {_INFO_COLUMNS} FROM maps WHERE map_id = ?", (map_id,)
+            ).fetchone()
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        self._grids.put(map_id, grid)
+        return _record(row)
+
+    def delete(self, map_id: str) -> bool:
+        """Remove a map; True if it existed."""
+        conn = self._conn()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            cursor = conn.execute("DELETE FROM maps WHERE map_id = ?", (map_id,))
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        self._grids.drop(lambda key: key == map_id)
+        self._costmaps.drop(lambda key: key[0] == map_id)
+        return cursor.rowcount > 0
+
+    # -- reads -------------------------------------------------------------------------------
+    def info(self, map_id: str) -> MapRecord:
+        """The record of ``map_id``; raises :class:`app.errors.MapNotFound`."""
+        row = self._conn().execute(
+            f"SELECT {_INFO_COLUMNS} FROM maps WHERE map_id = ?", (map_id,)
+        ).fetchone()
+        if row is None:
+            raise _not_found(map_id)
+        return _record(row)
+
+    def list(self) -> list[MapRecord]:
+        """Every stored map's record, newest first."""
+        rows = self._conn().execute(
+            f"SELECT {_INFO_COLUMNS} FROM maps ORDER BY created_at DESC, map_id"
+        ).fetchall()
+        return [_record(row) for row in rows]
+
+    def __contains__(self, map_id: object) -> bool:
+        if not isinstance(map_id, str):
+            return False
+        row = self._conn().execute("SELECT 1 FROM maps WHERE map_id = ?", (map_id,)).fetchone()
+        return row is not None
+
+    def load(self, map_id: str) -> OccupancyGrid:
+        """The grid of ``map_id``; raises :class:`app.errors.MapNotFound`."""
+        if map_id not in self:
+            self._grids.drop(lambda key: key == map_id)
+            raise _not_found(map_id)
+        cached = self._grids.get(map_id)
+        if cached is not None:
+            return cached
+        row = self._conn().execute(
+            "SELECT rows, cols, resolution, origin_x, origin_y, origin_yaw, occupied, unknown "
+            "FROM maps WHERE map_id = ?",
+            (map_id,),
+        ).fetchone()
+        if row is None:  # deleted between the two statements
+            raise _not_found(map_id)
+        rows, cols, res, ox, oy, oyaw, occ_blob, unk_blob = row
+        grid = _grid_from_arrays(
+            unpack_mask(occ_blob, rows, cols),
+            unpack_mask(unk_blob, rows, cols),
+            float(res),
+            (float(ox), float(oy), float(oyaw)),
+        )
+        self._grids.put(map_id, grid)
+        return grid
+
+    def costmap(
+        self,
+        map_id: str,
+        *,
+        radius: float,
+        inflation_radius: float | None = None,
+        cost_scaling: float = 3.0,
+        unknown_is_free: bool = False,
+    ) -> Costmap:
+        """The inflated costmap of a stored map for these robot and band settings, cached
+        per (map_id, radius, inflation_radius, cost_scaling, unknown_is_free).
+
+        Raises :class:`app.errors.MapNotFound`.
+        """
+        from planner.costmap import inflate
+
+        grid = self.load(map_id)
+        key = (map_id, float(radius), inflation_radius, float(cost_scaling), bool(unknown_is_free))
+        cached = self._costmaps.get(key)
+        if cached is not None:
+            return cached
+        result = inflate(
+            grid.blocked(unknown_is_free=unknown_is_free),
+            grid.resolution,
+            radius,
+            origin=grid.origin,
+            inflation_radius=inflation_radius,
+            cost_scaling=cost_scaling,
+        )
+        self._costmaps.put(key, result)
+        return result
+
+
+def _unknown_mask(grid: OccupancyGrid) -> np.ndarray:
+    unknown = getattr(grid, "unknown", None)
+    occupied = np.asarray(grid.occupied, dtype=bool)
+    if unknown is None:
+        return np.zeros_like(occupied)
+    return np.asarray(unknown, dtype=bool)
+
+
+def _grid_from_arrays(
+    occupied: np.ndarray, unknown: np.ndarray, resolution: float,
+    origin: tuple[float, float, float],
+) -> OccupancyGrid:
+    from planner.maps import OccupancyGrid
+
+    return OccupancyGrid(occupied=occupied, unknown=unknown, resolution=resolution, origin=origin)
+
+
+def _not_found(map_id: str) -> MapNotFound:
+    return MapNotFound(map_id)
