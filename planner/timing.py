@@ -208,10 +208,12 @@ def speed_lower_bounds(
 # --- the NLP ---------------------------------------------------------------------------------
 
 # IPOPT settings. tol 1e-10 puts the interior solution within ~1e-9 relative of active bounds,
-# well inside the 1e-6 segment-time agreement with the closed form; the solution is then clipped
-# to the original bounds (IPOPT relaxes them by bound_relax_factor). The warm start from the
-# forward-backward profile, which is usually the optimum or close to it, is kept close to where
-# it is (small warm_start_bound_push / mu_init) instead of being pushed 1e-2 into the interior.
+# well inside the 1e-6 segment-time agreement with the closed form. bound_relax_factor 0: by
+# default IPOPT relaxes every bound by 1e-8 absolute, and projecting b back into its bounds
+# then changes a_i = (b_{i+1} - b_i) / (2 ds_i) by up to 1e-8 / (2 ds), ~1e-6 of a_max on
+# fine paths; unrelaxed, the solution meets the limits to rounding. The warm start from the
+# forward-backward profile, usually the optimum or close to it, is kept where it is (small
+# warm_start_* pushes, small mu_init) instead of being pushed 1e-2 into the interior.
 IPOPT_OPTIONS: dict[str, object] = {
     "print_level": 0,
     "sb": "yes",
@@ -227,6 +229,7 @@ IPOPT_OPTIONS: dict[str, object] = {
     "warm_start_slack_bound_frac": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
     "honor_original_bounds": "yes",
+    "bound_relax_factor": 0.0,
 }
 
 # Relative tolerance of the constraint check on an NLP or fallback solution.
@@ -255,9 +258,9 @@ def _build_solver(n: int, accel: bool, alpha: bool, start_fixed: bool, end_fixed
     """The NLP over N = n segments as a CasADi nlpsol, parametric in the path.
 
     x = b (N+1,); p = [ds (N), b_start, b_end] plus, with alpha, [kappa (N+1), dkappa_ds (N+1)].
-    Every bound (u^2, v_min^2 and the ramps, fixed end speeds, 2 a_max ds, alpha_max) is an
+    Every bound (u^2, v_min^2 and the ramps, fixed end speeds, a_max, alpha_max) is an
     lbx / ubx / lbg / ubg number of the call, so one solver serves every path with N segments.
-    g rows: [b_{i+1} - b_i (N) if accel] + [alpha at node i, alpha at node i+1 (2N) if alpha].
+    g rows: [a_i = (b_{i+1} - b_i) / (2 ds_i) (N) if accel] + [alpha at node i, alpha at node i+1 (2N) if alpha].
     A fixed end speed enters the objective as the parameter b_start (b_end), not as the (fixed)
     variable: at rest, b = 0, d sqrt(b) / db is infinite, and IPOPT evaluates the gradient of
     fixed variables too.
@@ -270,15 +273,17 @@ def _build_solver(n: int, accel: bool, alpha: bool, start_fixed: bool, end_fixed
     root = ca.sqrt(b_obj)
     # Total time, exact for constant acceleration between nodes.
     f = ca.sum1(2.0 * ds / (root[:-1] + root[1:]))
-    db = b[1:] - b[:-1]
+    # Rows in physical units (a in m/s^2, alpha in rad/s^2), not 2 a ds: IPOPT relaxes every
+    # bound by bound_relax_factor * max(1, |bound|) absolute, which is then small relative to
+    # the limit.
+    a = (b[1:] - b[:-1]) / (2.0 * ds)
     rows = []
     if accel:
-        rows.append(db)  # = 2 a_i ds_i, bounded by +-2 a_max ds_i
+        rows.append(a)
     if alpha:
         kappa = ca.SX.sym("kappa", n + 1)
         dkappa = ca.SX.sym("dkappa", n + 1)
         params += [kappa, dkappa]
-        a = db / (2.0 * ds)
         rows.append(dkappa[:-1] * b[:-1] + kappa[:-1] * a)
         rows.append(dkappa[1:] * b[1:] + kappa[1:] * a)
     g = ca.vertcat(*rows) if rows else ca.SX(0, 1)
@@ -354,8 +359,8 @@ def solve_nlp(
     params = [ds, [lb2[0], lb2[-1]]]
     lbg, ubg = [], []
     if a_max is not None:
-        lbg.append(-2.0 * a_max * ds)
-        ubg.append(2.0 * a_max * ds)
+        lbg.append(np.full(n, -a_max))
+        ubg.append(np.full(n, a_max))
     if alpha_max is not None:
         params += [np.asarray(kappa, dtype=float), np.asarray(dkappa_ds, dtype=float)]
         lbg.append(np.full(2 * n, -alpha_max))

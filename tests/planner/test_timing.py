@@ -1,0 +1,435 @@
+"""Time assignment: eq. (8) against arc length over speed, the NLP against the closed form and
+against an independent forward-backward loop, limits on the solution, caching, fallback."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from planner import timing
+from planner.errors import CurvatureInfeasible, InvalidInput, SolverFailed
+from planner.timing import (
+    NlpResult,
+    angular_accelerations,
+    arc_segment_times,
+    assign_time,
+    closed_form_segment_times,
+    forward_backward,
+)
+
+LIMITS = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}
+
+
+# --- geometry: a path made of exact circular arcs between nodes ------------------------------
+
+
+def arc_chord(theta0, kappa, length):
+    """Chord (dx, dy) of an arc with start heading theta0, curvature kappa, length length:
+    |chord| = 2 sin(kappa L / 2) / kappa, along the mean heading theta0 + kappa L / 2."""
+    half = 0.5 * np.asarray(kappa) * np.asarray(length)
+    chord = np.asarray(length) * np.sinc(half / np.pi)  # np.sinc(x) = sin(pi x) / (pi x)
+    return chord * np.cos(theta0 + half), chord * np.sin(theta0 + half)
+
+
+def arc_path(kappa_of_s, length, n, theta0=0.0):
+    """Timing inputs for a path of n circular-arc segments whose node curvature is
+    kappa_of_s(s); segment i has the mean curvature of its two nodes."""
+    s = np.linspace(0.0, length, n + 1)
+    kappa = np.asarray(kappa_of_s(s), dtype=float) * np.ones_like(s)
+    ds = np.diff(s)
+    kseg = 0.5 * (kappa[:-1] + kappa[1:])
+    theta = theta0 + np.concatenate([[0.0], np.cumsum(kseg * ds)])
+    dx, dy = arc_chord(theta[:-1], kseg, ds)
+    kabs = np.abs(kappa)
+    kabs[:-1] = np.maximum(kabs[:-1], np.abs(kseg))
+    kabs[1:] = np.maximum(kabs[1:], np.abs(kseg))
+    dkappa = np.gradient(kappa, s)
+    return {"s": s, "theta": theta, "kappa_seg": kseg, "kappa": kappa, "dkappa_ds": dkappa,
+            "kappa_abs_max": kabs, "dx": dx, "dy": dy}
+
+
+def run(path, **kwargs):
+    args = [path[k] for k in ("s", "theta", "kappa_seg", "kappa", "dkappa_ds", "kappa_abs_max",
+                              "dx", "dy")]
+    return assign_time(*args, **{**LIMITS, **kwargs})
+
+
+def wavy(s):
+    """Curvature from straight to beyond kappa_min = 0.785 and back, both turn directions."""
+    return 2.0 * np.sin(s / 2.5) * np.exp(-0.02 * s)
+
+
+def fb_loop(s, u, a_max, v_start=None, v_end=None):
+    """The textbook forward-backward pass, written as plain loops (oracle)."""
+    b = [x * x for x in u]
+    if v_start is not None:
+        b[0] = v_start**2
+    if v_end is not None:
+        b[-1] = v_end**2
+    for i in range(len(b) - 1):
+        b[i + 1] = min(b[i + 1], b[i] + 2 * a_max * (s[i + 1] - s[i]))
+    for i in range(len(b) - 2, -1, -1):
+        b[i] = min(b[i], b[i + 1] + 2 * a_max * (s[i + 1] - s[i]))
+    return np.sqrt(b)
+
+
+def duration_of(s, v):
+    return float(np.sum(2 * np.diff(s) / (v[:-1] + v[1:])))
+
+
+# --- eq. (8) ---------------------------------------------------------------------------------
+
+HEADINGS = np.concatenate([np.linspace(-math.pi, math.pi, 25), [math.pi / 2, -math.pi / 2]])
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+@pytest.mark.parametrize("turn", [1e-9, 1e-6, 1e-4, 2e-4, 0.01, 0.3, 1.0, 2.0, 3.0, 3.1])
+def test_eq8_equals_arc_length_over_speed_on_arcs(sign, turn):
+    # Every heading, including vertical ones and arcs that turn back through +-pi/2.
+    length = 0.7
+    kappa = sign * turn / length
+    theta0 = np.concatenate([HEADINGS, HEADINGS + 4 * math.pi])  # unwrapped headings too
+    dx, dy = arc_chord(theta0, kappa, length)
+    vbar = np.full(theta0.size, 0.37)
+    k = np.full(theta0.size, kappa)
+    dt = closed_form_segment_times(theta0, k, dx, dy, vbar)
+    assert_allclose(dt, arc_segment_times(np.full(theta0.size, length), vbar), rtol=1e-9)
+
+
+@pytest.mark.parametrize("turn", [3.5, 4.5, 6.0])
+def test_eq8_takes_the_other_branch_beyond_180_degrees(turn):
+    length = 2.0
+    for sign in (1.0, -1.0):
+        dx, dy = arc_chord(HEADINGS, sign * turn / length, length)
+        n = HEADINGS.size
+        dt = closed_form_segment_times(HEADINGS, np.full(n, sign * turn / length), dx, dy,
+                                       np.full(n, 1.3))
+        assert_allclose(dt, length / 1.3, rtol=1e-9)
+
+
+def test_eq8_straight_segments_omega_zero():
+    theta0 = HEADINGS
+    length = np.linspace(0.01, 3.0, theta0.size)
+    dx, dy = length * np.cos(theta0), length * np.sin(theta0)
+    dt = closed_form_segment_times(theta0, np.zeros(theta0.size), dx, dy, np.full(theta0.size, 2))
+    assert_allclose(dt, length / 2.0, rtol=1e-12)
+
+
+def test_eq8_is_the_papers_formula_where_that_is_defined():
+    # In world axes, for headings that stay inside (-pi/2, pi/2), eq. (8) literally.
+    rng = np.random.default_rng(3)
+    theta0 = rng.uniform(-1.0, 1.0, 200)
+    kappa = rng.uniform(-1.0, 1.0, 200)
+    length = rng.uniform(0.05, 0.5, 200)
+    dx, dy = arc_chord(theta0, kappa, length)
+    v = rng.uniform(0.1, 3.0, 200)
+    literal = (np.arcsin(kappa * dx + np.sin(theta0)) - theta0) / (kappa * v)
+    assert_allclose(closed_form_segment_times(theta0, kappa, dx, dy, v), literal, rtol=1e-9)
+
+
+def test_eq8_accepts_node_headings_of_length_n_plus_1():
+    path = arc_path(wavy, 20.0, 50)
+    vbar = np.full(50, 0.5)
+    dt = closed_form_segment_times(path["theta"], path["kappa_seg"], path["dx"], path["dy"], vbar)
+    assert_allclose(dt, np.diff(path["s"]) / 0.5, rtol=1e-9)
+
+
+# --- forward-backward ------------------------------------------------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    a_max=st.floats(0.05, 5.0),
+    ends=st.sampled_from([(None, None), (0.0, None), (None, 0.0), (0.0, 0.0), (0.3, 0.2)]),
+)
+def test_forward_backward_matches_the_textbook_loop(seed, a_max, ends):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 80))
+    s = np.cumsum(np.concatenate([[rng.uniform(-5, 5)], rng.uniform(0.01, 1.0, n)]))
+    u = rng.uniform(0.1, 2.0, n + 1)
+    v = forward_backward(s, u, a_max=a_max, v_start=ends[0], v_end=ends[1])
+    assert_allclose(v, fb_loop(s, u, a_max, *ends), rtol=1e-9, atol=1e-12)
+    b = v**2
+    assert np.all(np.abs(np.diff(b)) <= 2 * a_max * np.diff(s) * (1 + 1e-9) + 1e-12)
+
+
+def test_forward_backward_without_a_max_is_the_limit():
+    s = np.linspace(0, 1, 5)
+    u = np.array([1.0, 0.5, 0.7, 0.2, 1.0])
+    assert_allclose(forward_backward(s, u, a_max=None), u)
+    assert_allclose(forward_backward(s, u, a_max=None, v_start=0.3)[0], 0.3)
+
+
+# --- the NLP against the oracles -------------------------------------------------------------
+
+
+def test_circle_at_constant_speed():
+    radius = 2.0
+    path = arc_path(lambda s: 1.0 / radius, 2 * math.pi * radius, 400, theta0=0.3)
+    v = min(LIMITS["v_max"], LIMITS["omega_max"] * radius)  # omega-limited: 1.57 > 1 -> v_max
+    for method in ("closed_form", "nlp"):
+        profile, report, warnings = run(path, method=method)
+        assert warnings == []
+        assert_allclose(profile.duration, 2 * math.pi * radius / v, rtol=1e-6)
+    # A tighter circle where omega_max limits the speed: v = omega_max * R.
+    radius = 0.5
+    path = arc_path(lambda s: -1.0 / radius, 2 * math.pi * radius, 200)
+    for method in ("closed_form", "nlp"):
+        profile, report, _ = run(path, method=method)
+        assert_allclose(profile.duration, 2 * math.pi / LIMITS["omega_max"], rtol=1e-6)
+        assert_allclose(report.closed_form_duration, 2 * math.pi / LIMITS["omega_max"],
+                        rtol=1e-9)
+
+
+def test_straight_corridor():
+    path = arc_path(lambda s: 0.0, 12.5, 200, theta0=math.pi / 2)
+    profile, report, _ = run(path)
+    assert_allclose(profile.duration, 12.5 / LIMITS["v_max"], rtol=1e-6)
+    assert_allclose(report.closed_form_duration, 12.5 / LIMITS["v_max"], rtol=1e-12)
+    assert report.status == "Solve_Succeeded"
+    assert report.method == "nlp" and profile.method == "nlp"
+
+
+def test_nlp_matches_closed_form_without_a_max():
+    path = arc_path(wavy, 40.0, 500)
+    profile, report, warnings = run(path)
+    assert warnings == []
+    assert report.status == "Solve_Succeeded"
+    assert report.points == 501
+    u = timing.speed_limits(path["kappa_abs_max"], **LIMITS)
+    dt_cf = closed_form_segment_times(path["theta"], path["kappa_seg"], path["dx"], path["dy"],
+                                      0.5 * (u[:-1] + u[1:]))
+    deviation = np.max(np.abs(profile.dt - dt_cf) / dt_cf)
+    assert deviation <= 1e-6
+    assert report.max_relative_dt_deviation <= 1e-6
+    assert_allclose(report.max_relative_dt_deviation, deviation, rtol=1e-6, atol=1e-12)
+    assert_allclose(report.nlp_duration, profile.duration)
+    assert_allclose(report.closed_form_duration, float(np.sum(dt_cf)), rtol=1e-12)
+    # The curvature limit really binds somewhere, so this is not the trivial all-v_max case.
+    assert np.min(profile.v) < 0.5
+
+
+def check_limits(path, profile, *, a_max=None, ramp_start=None, ramp_end=None):
+    s, v = path["s"], profile.v
+    lb2 = np.full(s.size, LIMITS["v_min"] ** 2)
+    if ramp_start is not None:
+        lb2 = np.minimum(lb2, ramp_start**2 + 2 * a_max * s)
+    if ramp_end is not None:
+        lb2 = np.minimum(lb2, ramp_end**2 + 2 * a_max * (s[-1] - s))
+    assert np.all(v**2 >= lb2 * (1 - 1e-9))
+    assert np.all(v <= LIMITS["v_max"] * (1 + 1e-12))
+    assert np.all(path["kappa_abs_max"] * v <= LIMITS["omega_max"] + 1e-9)
+    assert np.all(np.abs(path["kappa"] * v) <= LIMITS["omega_max"] + 1e-9)
+    a = np.diff(v**2) / (2 * np.diff(s))
+    assert_allclose(profile.a, a, rtol=1e-9, atol=1e-12)
+    if a_max is not None:
+        assert np.all(np.abs(a) <= a_max * (1 + 1e-6))
+    assert np.all(np.diff(profile.t) > 0) and profile.t[0] == 0.0
+    assert_allclose(profile.dt, np.diff(profile.t), rtol=1e-12)
+
+
+@pytest.mark.parametrize("a_max", [0.05, 0.2])
+def test_nlp_with_a_max_equals_forward_backward(a_max):
+    path = arc_path(wavy, 40.0, 400)
+    profile, report, warnings = run(path, a_max=a_max)
+    assert warnings == [] and report.method == "nlp"
+    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path["kappa_abs_max"])
+    oracle = duration_of(path["s"], fb_loop(path["s"], u, a_max))
+    assert_allclose(profile.duration, oracle, rtol=1e-4)
+    assert_allclose(report.nlp_duration, profile.duration)
+    # a_max is active: the spatial profile (no a_max) is faster.
+    assert profile.duration > duration_of(path["s"], u) * (1 + 1e-3)
+    check_limits(path, profile, a_max=a_max)
+
+
+def test_start_and_stop_at_rest():
+    a_max = 0.3
+    path = arc_path(wavy, 30.0, 300)
+    profile, report, warnings = run(path, a_max=a_max, start_speed=0.0, end_speed=0.0)
+    assert warnings == [] and report.method == "nlp"
+    assert profile.v[0] == 0.0 and profile.v[-1] == 0.0
+    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path["kappa_abs_max"])
+    oracle = duration_of(path["s"], fb_loop(path["s"], u, a_max, 0.0, 0.0))
+    assert_allclose(profile.duration, oracle, rtol=1e-4)
+    check_limits(path, profile, a_max=a_max, ramp_start=0.0, ramp_end=0.0)
+    # Below v_min only on the ramps: v^2 <= 2 a_max s there.
+    slow = profile.v < LIMITS["v_min"] * (1 - 1e-9)
+    s = path["s"]
+    assert np.all(np.minimum(s, s[-1] - s)[slow] <= LIMITS["v_min"] ** 2 / (2 * a_max) + 1e-9)
+
+
+def test_fixed_end_speeds_without_rest():
+    path = arc_path(lambda s: 0.1 * np.ones_like(s), 10.0, 100)
+    profile, report, _ = run(path, start_speed=0.4, end_speed=0.6, a_max=0.5)
+    assert_allclose(profile.v[[0, -1]], [0.4, 0.6], rtol=1e-12)
+    u = np.full(101, LIMITS["v_max"])
+    assert_allclose(profile.duration, duration_of(path["s"], fb_loop(path["s"], u, 0.5, 0.4,
+                                                                     0.6)), rtol=1e-4)
+
+
+def test_alpha_max_holds_on_the_solution():
+    path = arc_path(wavy, 30.0, 300)
+    base, _, _ = run(path, a_max=0.5)
+    alpha_base = np.max(np.abs(angular_accelerations(path["kappa"], path["dkappa_ds"], base.v,
+                                                     base.a)))
+    alpha_max = 0.5 * alpha_base  # binding
+    profile, report, warnings = run(path, a_max=0.5, alpha_max=alpha_max)
+    assert report.method == "nlp" and warnings == []
+    # alpha = d(kappa v)/dt = kappa' v^2 + kappa a, at both ends of every segment (oracle
+    # written out independently of the module).
+    k, dk, v, a = path["kappa"], path["dkappa_ds"], profile.v, profile.a
+    alpha = np.concatenate([dk[:-1] * v[:-1] ** 2 + k[:-1] * a, dk[1:] * v[1:] ** 2 + k[1:] * a])
+    assert np.max(np.abs(alpha)) <= alpha_max * (1 + 1e-6)
+    assert profile.duration > base.duration
+    check_limits(path, profile, a_max=0.5)
+    assert report.max_relative_dt_deviation > 1e-6  # alpha legitimately changes the timing
+
+
+def test_closed_form_method_with_a_max_uses_forward_backward_and_eq8():
+    path = arc_path(wavy, 30.0, 300)
+    profile, report, _ = run(path, a_max=0.1, method="closed_form", start_speed=0.0)
+    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path["kappa_abs_max"])
+    v = fb_loop(path["s"], u, 0.1, 0.0)
+    assert_allclose(profile.v, v, rtol=1e-9, atol=1e-12)
+    assert_allclose(profile.duration, duration_of(path["s"], v), rtol=1e-9)
+    assert report.method == "closed_form" and report.nlp_duration is None
+    assert_allclose(report.closed_form_duration, profile.duration, rtol=1e-12)
+    check_limits(path, profile, a_max=0.1, ramp_start=0.0)
+
+
+@settings(max_examples=8, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    n=st.sampled_from([60, 120]),
+    a_max=st.one_of(st.none(), st.floats(0.05, 2.0)),
+    v_min=st.floats(0.05, 0.3),
+    v_max=st.floats(0.5, 2.0),
+)
+def test_random_paths_nlp_against_oracles(seed, n, a_max, v_min, v_max):
+    rng = np.random.default_rng(seed)
+    omega_max = 0.785
+    kappa_max = omega_max / v_min
+    amps = rng.normal(size=4) * kappa_max / 6
+    freqs = rng.uniform(0.1, 1.5, 4)
+
+    def kappa(s):
+        return np.clip(sum(a * np.sin(f * s) for a, f in zip(amps, freqs, strict=True)),
+                       -0.9 * kappa_max, 0.9 * kappa_max)
+
+    path = arc_path(kappa, float(rng.uniform(5, 40)), n)
+    limits = {"v_min": v_min, "v_max": v_max, "omega_max": omega_max}
+    args = [path[k] for k in ("s", "theta", "kappa_seg", "kappa", "dkappa_ds", "kappa_abs_max",
+                              "dx", "dy")]
+    profile, report, warnings = assign_time(*args, **limits, a_max=a_max)
+    assert warnings == []
+    u = np.minimum(v_max, omega_max / path["kappa_abs_max"])
+    if a_max is None:
+        assert report.max_relative_dt_deviation <= 1e-6
+    oracle = fb_loop(path["s"], u, a_max if a_max is not None else 1e300)
+    assert_allclose(profile.duration, duration_of(path["s"], oracle), rtol=1e-4)
+    assert np.all(profile.v >= v_min * (1 - 1e-9)) and np.all(profile.v <= v_max * (1 + 1e-12))
+    assert np.all(path["kappa_abs_max"] * profile.v <= omega_max + 1e-9)
+    if a_max is not None:
+        assert np.all(np.abs(profile.a) <= a_max * (1 + 1e-6))
+
+
+# --- solver cache, fallback, failure ---------------------------------------------------------
+
+
+def test_solver_is_built_once_per_size():
+    path = arc_path(wavy, 20.0, 137)
+    run(path, a_max=0.4)
+    builds = timing.solver_builds()
+    other = arc_path(lambda s: 0.3 * np.cos(s), 15.0, 137)
+    _, report, _ = run(other, a_max=0.9)
+    assert report.status == "Solve_Succeeded"
+    assert timing.solver_builds() == builds
+    run(arc_path(wavy, 20.0, 138), a_max=0.4)  # another size: one more build
+    assert timing.solver_builds() == builds + 1
+
+
+def test_fallback_on_wall_time_gives_a_warning():
+    path = arc_path(wavy, 40.0, 400)
+    profile, report, warnings = run(path, a_max=0.2, max_wall_time=1e-9)
+    assert report.status == "Maximum_WallTime_Exceeded"
+    assert report.method == profile.method == "forward_backward"
+    assert len(warnings) == 1 and "Maximum_WallTime_Exceeded" in warnings[0]
+    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path["kappa_abs_max"])
+    assert_allclose(profile.v, fb_loop(path["s"], u, 0.2), rtol=1e-9)
+
+
+def test_fallback_on_failure_gives_a_warning(monkeypatch):
+    def failing(s, u, lb, **kwargs):
+        return NlpResult(v=np.full(s.size, np.nan), status="Restoration_Failed", success=False,
+                         iterations=7, solve_time=0.0)
+
+    monkeypatch.setattr(timing, "solve_nlp", failing)
+    path = arc_path(wavy, 10.0, 50)
+    profile, report, warnings = run(path, a_max=0.3, start_speed=0.0)
+    assert report.status == "Restoration_Failed" and report.method == "forward_backward"
+    assert "Restoration_Failed" in warnings[0]
+    check_limits(path, profile, a_max=0.3, ramp_start=0.0)
+
+
+def test_wall_time_with_an_invalid_fallback_raises_solver_failed():
+    path = arc_path(wavy, 40.0, 400)
+    with pytest.raises(SolverFailed, match="Maximum_WallTime_Exceeded") as err:
+        run(path, a_max=0.2, alpha_max=0.05, max_wall_time=1e-9)
+    assert err.value.status == "Maximum_WallTime_Exceeded"
+
+
+def test_infeasible_alpha_limit_raises_solver_failed():
+    # alpha = kappa' v^2 >= kappa' v_min^2 on a clothoid: no speed meets a tiny alpha_max.
+    path = arc_path(lambda s: 0.2 * s, 3.0, 60)
+    with pytest.raises(SolverFailed, match="alpha_max") as err:
+        run(path, a_max=1.0, alpha_max=1e-4)
+    assert err.value.status != "Solve_Succeeded"
+
+
+# --- input errors ----------------------------------------------------------------------------
+
+
+def test_rest_without_a_max_names_the_option():
+    path = arc_path(wavy, 10.0, 50)
+    with pytest.raises(InvalidInput, match=r"options\.start_speed") as err:
+        run(path, start_speed=0.0)
+    assert err.value.field == "options.start_speed"
+    with pytest.raises(InvalidInput, match=r"options\.end_speed"):
+        run(path, end_speed=0.0, method="closed_form")
+
+
+def test_start_speed_above_the_limit_names_the_option():
+    path = arc_path(lambda s: 0.785 / 0.2 * np.ones_like(s), 1.0, 20)  # u = 0.2 m/s
+    with pytest.raises(InvalidInput, match=r"options\.start_speed") as err:
+        run(path, start_speed=0.5, a_max=1.0)
+    assert err.value.field == "options.start_speed"
+
+
+def test_unbrakeable_start_speed_names_the_option():
+    # Full speed at the start, a tight turn 0.5 m ahead, and weak brakes.
+    path = arc_path(lambda s: np.where(s > 0.5, 3.0, 0.0), 2.0, 40)
+    with pytest.raises(InvalidInput, match=r"options\.start_speed"):
+        run(path, start_speed=1.0, a_max=0.1)
+
+
+def test_curvature_above_kappa_max_names_s():
+    path = arc_path(lambda s: np.where(s > 1.2, 9.0, 0.0), 2.0, 20)
+    with pytest.raises(CurvatureInfeasible, match=r"s = 1\.[0-9]+ m"):
+        run(path)
+
+
+def test_bad_arrays_name_the_input():
+    path = arc_path(wavy, 10.0, 50)
+    bad = dict(path, s=path["s"][::-1].copy())
+    with pytest.raises(InvalidInput, match="arc length") as err:
+        run(bad)
+    assert err.value.field == "s"
+    with pytest.raises(InvalidInput, match="dx") as err:
+        run(dict(path, dx=path["dx"][:-1]))
+    assert err.value.field == "dx"
+    with pytest.raises(InvalidInput, match="options.timing"):
+        run(path, method="magic")
