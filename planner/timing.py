@@ -260,7 +260,8 @@ def _build_solver(n: int, accel: bool, alpha: bool, start_fixed: bool, end_fixed
     x = b (N+1,); p = [ds (N), b_start, b_end] plus, with alpha, [kappa (N+1), dkappa_ds (N+1)].
     Every bound (u^2, v_min^2 and the ramps, fixed end speeds, a_max, alpha_max) is an
     lbx / ubx / lbg / ubg number of the call, so one solver serves every path with N segments.
-    g rows: [a_i = (b_{i+1} - b_i) / (2 ds_i) (N) if accel] + [alpha at node i, alpha at node i+1 (2N) if alpha].
+    g rows: [a_i = (b_{i+1} - b_i) / (2 ds_i) (N) if accel] + [alpha at node i (N), alpha at
+    node i+1 (N), both with a_i, if alpha].
     A fixed end speed enters the objective as the parameter b_start (b_end), not as the (fixed)
     variable: at rest, b = 0, d sqrt(b) / db is infinite, and IPOPT evaluates the gradient of
     fixed variables too.
