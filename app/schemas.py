@@ -479,7 +479,8 @@ class SampleIn(_Request):
 class TrajectoryIn(_Request):
     """A reference trajectory to track (as in a PlanResponse)."""
 
-    samples: list[SampleIn] = Field(..., min_length=2, max_length=MAX_TRAJECTORY_SAMPLES)
+    samples: list[SampleIn] = Field(..., min_length=2, max_length=MAX_TRAJECTORY_SAMPLES,
+                                    description="at least 2, t strictly increasing")
 
     @field_validator("samples")
     @classmethod
@@ -537,9 +538,9 @@ class SimRobotIn(_Request):
 class ControllerIn(_Request):
     """Gains of the bounded tracking law (PAPER.md eq. 11)."""
 
-    c1: float = Field(0.5, gt=0, le=1e4)
-    c2: float = Field(10.0, gt=0, le=1e4)
-    c3: float = Field(5.0, gt=0, le=1e4)
+    c1: float = Field(0.5, gt=0, le=1e4, description="m/s, bounds the speed correction")
+    c2: float = Field(10.0, gt=0, le=1e4, description="1/m, lateral error gain")
+    c3: float = Field(5.0, gt=0, le=1e4, description="rad/s, bounds the turn-rate correction")
 
 
 class DisturbanceIn(_Request):
@@ -582,7 +583,8 @@ class SimulationRequest(_Request):
                                    description="s; null: the reference's duration")
     output_dt: float | None = Field(None, gt=0, le=MAX_SIM_DURATION,
                                     description="s, spacing of returned samples; null: every step")
-    disturbance: DisturbanceIn = Field(default_factory=DisturbanceIn)
+    disturbance: DisturbanceIn = Field(default_factory=DisturbanceIn,
+                                       description="seeded disturbances; none by default")
 
     @model_validator(mode="after")
     def _one_reference(self) -> SimulationRequest:
