@@ -1,0 +1,123 @@
+"""``python -m bench plan``: the timing NLP beside the closed form (issue 3, section 7).
+
+NLP part (:func:`nlp_table`): paths of N = 200, 1000 and 3000 segments, 0.1 m apart (nodes two
+cells apart on a 0.05 m grid, as the pipeline spaces them), made of circular arcs whose
+curvature swings past kappa_min in both directions, so the omega limit binds on long stretches.
+Robot: v in [0.1, 1.0] m/s, omega_max 0.785 rad/s; "a_max" adds a_max = 0.5 m/s^2 and a start
+and stop at rest. Each run times a fresh path (random phase) through a solver built once
+before the runs and warm-started from the forward-backward profile. Times are medians over
+``--runs`` runs after one warm-up; "solve" is IPOPT's call alone (SpeedProfile.solve_time),
+"stage" is the whole ``timing.assign_time``. Checks printed beside: the NLP's largest relative
+segment-time deviation from the closed form (no a_max) and its duration against the
+forward-backward oracle (a_max).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from planner import timing
+
+SIZES = (200, 1000, 3000)
+SPACING = 0.1  # m between timing nodes
+LIMITS = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}
+A_MAX = 0.5
+
+
+def bench_path(n: int, phase: float) -> dict[str, np.ndarray]:
+    """assign_time's inputs for n circular-arc segments SPACING apart."""
+    s = np.linspace(0.0, n * SPACING, n + 1)
+    kappa = 2.0 * np.sin(s / 2.5 + phase) + 0.3 * np.sin(s / 0.7)
+    ds = np.diff(s)
+    kseg = 0.5 * (kappa[:-1] + kappa[1:])
+    theta = np.concatenate([[phase], phase + np.cumsum(kseg * ds)])
+    half = 0.5 * kseg * ds
+    chord = ds * np.sinc(half / np.pi)
+    kabs = np.abs(kappa)
+    kabs[:-1] = np.maximum(kabs[:-1], np.abs(kseg))
+    kabs[1:] = np.maximum(kabs[1:], np.abs(kseg))
+    return {"s": s, "theta": theta, "kappa_seg": kseg, "kappa": kappa,
+            "dkappa_ds": np.gradient(kappa, s), "kappa_abs_max": kabs,
+            "dx": chord * np.cos(theta[:-1] + half), "dy": chord * np.sin(theta[:-1] + half)}
+
+
+def _assign(path: dict[str, np.ndarray], **kwargs):
+    args = [path[k] for k in ("s", "theta", "kappa_seg", "kappa", "dkappa_ds", "kappa_abs_max",
+                              "dx", "dy")]
+    t0 = time.perf_counter()
+    profile, report, warnings = timing.assign_time(*args, **LIMITS, **kwargs)
+    return profile, report, warnings, time.perf_counter() - t0
+
+
+def _case(n: int, runs: int, rng: np.random.Generator, **kwargs) -> dict[str, float]:
+    """Median times (s) and the worst checks over the runs of one configuration."""
+    t0 = time.perf_counter()
+    builds = timing.solver_builds()
+    _assign(bench_path(n, 0.0), **kwargs)  # warm-up, builds the solver if not cached
+    build = time.perf_counter() - t0 if timing.solver_builds() > builds else 0.0
+    solve, stage, iters, dev, fb_err, statuses = [], [], [], 0.0, 0.0, set()
+    for _ in range(runs):
+        path = bench_path(n, float(rng.uniform(0, 2 * np.pi)))
+        profile, report, warnings, wall = _assign(path, **kwargs)
+        solve.append(profile.solve_time)
+        stage.append(wall)
+        iters.append(profile.iterations)
+        statuses.add(report.status)
+        if kwargs.get("method", "nlp") == "nlp":
+            dev = max(dev, report.max_relative_dt_deviation)
+            u = timing.speed_limits(path["kappa_abs_max"], **LIMITS)
+            fb = timing.forward_backward(path["s"], u, a_max=kwargs.get("a_max"),
+                                         v_start=kwargs.get("start_speed"),
+                                         v_end=kwargs.get("end_speed"))
+            oracle = float(np.sum(timing.node_segment_times(np.diff(path["s"]), fb)))
+            fb_err = max(fb_err, abs(profile.duration / oracle - 1.0))
+    return {"solve": statistics.median(solve), "stage": statistics.median(stage),
+            "iters": statistics.median(iters), "build": build, "dev": dev, "fb": fb_err,
+            "status": "/".join(sorted(statuses))}
+
+
+def nlp_table(runs: int = 15, sizes: tuple[int, ...] = SIZES, seed: int = 0) -> str:
+    """The markdown table of NLP solve times beside the closed form's, at each size."""
+    rng = np.random.default_rng(seed)
+    rest = {"a_max": A_MAX, "start_speed": 0.0, "end_speed": 0.0}
+    lines = [
+        f"Timing stage, median of {runs} runs (ms); solver built once per size, warm-started "
+        "from forward-backward.",
+        "",
+        "| N | closed form | NLP solve | NLP stage | iters | max dt dev. | "
+        "NLP solve, a_max | NLP stage, a_max | iters | vs forward-backward | build (s) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for n in sizes:
+        cf = _case(n, runs, rng, method="closed_form")
+        free = _case(n, runs, rng)
+        acc = _case(n, runs, rng, **rest)
+        lines.append(
+            f"| {n} | {cf['stage'] * 1e3:.2f} | {free['solve'] * 1e3:.1f} | "
+            f"{free['stage'] * 1e3:.1f} | {free['iters']:.0f} | {free['dev']:.1e} | "
+            f"{acc['solve'] * 1e3:.1f} | {acc['stage'] * 1e3:.1f} | {acc['iters']:.0f} | "
+            f"{acc['fb']:.1e} | {free['build'] + acc['build']:.2f} |"
+        )
+    statuses = sorted({free["status"], acc["status"]})
+    lines += ["", f"IPOPT status: {', '.join(statuses)}. Closed form: eq. (8) on the spatial "
+              "speeds; a_max: a_max = 0.5 m/s^2, from and to rest."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench plan", description=__doc__)
+    parser.add_argument("--runs", type=int, default=15, help="timed runs per case")
+    parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES),
+                        help="numbers of timing segments N")
+    args = parser.parse_args(argv)
+    print(nlp_table(runs=args.runs, sizes=tuple(args.sizes)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
