@@ -1,0 +1,223 @@
+"""The ``trackplan`` command in-process: plan and simulate print the response or a problem."""
+
+from __future__ import annotations
+
+import copy
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+
+from app import __version__, schemas
+from app.cli import main
+
+BLOCKED_START = {
+    "map": {"resolution": 0.1, "rows": ["..........", "..@@......", ".........."]},
+    "start": {"x": 0.25, "y": 0.15},  # cell (row 1 from the bottom, col 2): '@'
+    "goal": {"x": 0.85, "y": 0.15},
+    "robot": {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785},
+}
+
+
+def write(tmp_path, body, name="request.json"):
+    path = tmp_path / name
+    path.write_text(body if isinstance(body, str) else json.dumps(body), encoding="utf-8")
+    return str(path)
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture
+def no_store(monkeypatch, tmp_path):
+    """TRACKPLAN_DB pointing at a file that does not exist, settings re-read."""
+    from app.settings import get_settings
+
+    monkeypatch.setenv("TRACKPLAN_DB", str(tmp_path / "absent.db"))
+    get_settings.cache_clear()
+    yield
+    get_settings.cache_clear()
+
+
+def test_help_lists_the_commands(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    for command in ("serve", "plan", "simulate"):
+        assert command in out
+
+
+def test_no_command_prints_help(capsys):
+    code, out, _ = run([], capsys)
+    assert code == 0 and "plan" in out
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"trackplan {__version__}"
+
+
+def test_plan_prints_a_plan_response(tmp_path, capsys, no_store):
+    body = schemas.PLAN_REQUEST_EXAMPLE
+    code, out, err = run(["plan", write(tmp_path, body)], capsys)
+    assert code == 0, err
+    resp = schemas.PlanResponse.model_validate_json(out)
+    samples = resp.trajectory.samples
+    t = np.array([s.t for s in samples])
+    assert t[0] == 0.0 and np.all(np.diff(t) > 0)
+    # spacing sample_dt, plus the final point (API.md)
+    dt = body["options"]["sample_dt"]
+    np.testing.assert_allclose(np.diff(t)[:-1], dt, rtol=1e-9)
+    assert 0 < t[-1] - t[-2] <= dt + 1e-9
+    res = body["map"]["resolution"]
+    assert math.hypot(samples[0].x - body["start"]["x"], samples[0].y - body["start"]["y"]) < res
+    assert math.hypot(samples[-1].x - body["goal"]["x"], samples[-1].y - body["goal"]["y"]) < res
+    # the limits within 0.1 %: the planner's own property tests check them tightly; this one
+    # checks the CLI passes the robot through (a unit slip would break them by far more)
+    robot = body["robot"]
+    for s in samples:
+        assert robot["v_min"] * (1 - 1e-3) <= s.v <= robot["v_max"] * (1 + 1e-3)
+        assert abs(s.omega) <= robot["omega_max"] * (1 + 1e-3)
+    assert [k.status for k in resp.key_points] in (["passed"], ["removed"])
+    assert resp.report.duration == pytest.approx(t[-1], rel=1e-6)
+    assert err == ""
+
+
+def test_plan_from_stdin(monkeypatch, capsys, no_store):
+    monkeypatch.setattr("sys.stdin", io.StringIO(json.dumps(schemas.PLAN_REQUEST_EXAMPLE)))
+    code, out, err = run(["plan", "-"], capsys)
+    assert code == 0, err
+    assert schemas.PlanResponse.model_validate_json(out).trajectory.samples
+
+
+def test_plan_blocked_start_is_a_problem_on_stderr(tmp_path, capsys, no_store):
+    code, out, err = run(["plan", write(tmp_path, BLOCKED_START)], capsys)
+    assert code == 1 and out == ""
+    doc = json.loads(err)
+    assert doc["type"].endswith("/start-blocked") and doc["status"] == 422
+    assert "start" in doc["detail"]
+    assert (doc["x"], doc["y"]) == (0.25, 0.15)
+
+
+def test_plan_invalid_request_names_the_field(tmp_path, capsys, no_store):
+    body = copy.deepcopy(BLOCKED_START)
+    body["robot"]["v_max"] = 0.01
+    code, out, err = run(["plan", write(tmp_path, body)], capsys)
+    doc = json.loads(err)
+    assert code == 1 and doc["status"] == 422 and doc["field"] == "robot.v_max"
+
+
+def test_plan_bad_json(tmp_path, capsys, no_store):
+    code, _, err = run(["plan", write(tmp_path, '{"map": [')], capsys)
+    doc = json.loads(err)
+    assert code == 1 and doc["type"].endswith("/invalid-request")
+    assert "JSON" in doc["detail"]
+
+
+def test_plan_missing_file(tmp_path, capsys, no_store):
+    missing = str(tmp_path / "nowhere.json")
+    code, _, err = run(["plan", missing], capsys)
+    assert code == 1 and missing in json.loads(err)["detail"]
+
+
+def test_plan_unknown_map_id_without_store(tmp_path, capsys, no_store):
+    body = dict(BLOCKED_START, map={"map_id": "0123abcd"})
+    code, _, err = run(["plan", write(tmp_path, body)], capsys)
+    doc = json.loads(err)
+    assert code == 1 and doc["status"] == 404 and doc["map_id"] == "0123abcd"
+
+
+def test_plan_by_map_id_from_the_store(tmp_path, capsys, monkeypatch):
+    from app.settings import get_settings
+    from app.store import MapStore
+
+    db = tmp_path / "maps.db"
+    example = schemas.PLAN_REQUEST_EXAMPLE
+    grid = schemas.to_grid(schemas.RowsMap.model_validate(example["map"]))
+    store = MapStore(db)
+    map_id = store.put(grid, name="wall").map_id
+    store.close()
+    monkeypatch.setenv("TRACKPLAN_DB", str(db))
+    get_settings.cache_clear()
+    try:
+        code, out, err = run(["plan", write(tmp_path, dict(example, map={"map_id": map_id}))],
+                             capsys)
+        inline_code, inline_out, _ = run(["plan", write(tmp_path, example, "inline.json")],
+                                         capsys)
+        unknown = dict(example, map={"map_id": "not-" + map_id})
+        missing_code, _, missing_err = run(["plan", write(tmp_path, unknown, "u.json")], capsys)
+    finally:
+        get_settings.cache_clear()
+    assert code == 0 and inline_code == 0, err
+    by_id = schemas.PlanResponse.model_validate_json(out)
+    inline = schemas.PlanResponse.model_validate_json(inline_out)
+    # the stored map is the same grid, so the same trajectory
+    assert by_id.trajectory == inline.trajectory
+    assert missing_code == 1 and json.loads(missing_err)["status"] == 404
+
+
+SIM_TEST1 = {
+    "reference": "paper_test1",
+    "initial_pose": {"x": -2.0, "y": -1.0, "theta": 3.56},
+    "robot": {"v_min": 0.5, "v_max": 1.5, "omega_max": 5.0},
+    "dt": 0.01, "duration": 3.0,
+}
+
+
+def test_simulate_paper_test1(tmp_path, capsys):
+    code, out, err = run(["simulate", write(tmp_path, SIM_TEST1)], capsys)
+    assert code == 0, err
+    resp = schemas.SimulationResponse.model_validate_json(out)
+    first = resp.samples[0]
+    assert (first.x, first.y, first.theta) == (-2.0, -1.0, 3.56)
+    assert resp.samples[-1].t == pytest.approx(3.0)
+    assert len(resp.samples) == 301
+    assert resp.metrics.bound_violations == 0
+    for s in resp.samples:
+        assert 0.5 - 1e-9 <= s.v <= 1.5 + 1e-9 and abs(s.omega) <= 5.0 + 1e-9
+        assert s.error == pytest.approx(math.hypot(s.x_ref - s.x, s.y_ref - s.y), abs=1e-9)
+    # the reference starts at the origin: the first error is |(-2, -1)|
+    assert first.error == pytest.approx(math.sqrt(5.0), abs=1e-9)
+
+
+def test_simulate_output_dt_thins_the_samples(tmp_path, capsys):
+    code, out, err = run(["simulate", write(tmp_path, dict(SIM_TEST1, output_dt=0.5))], capsys)
+    assert code == 0, err
+    resp = schemas.SimulationResponse.model_validate_json(out)
+    np.testing.assert_allclose([s.t for s in resp.samples], np.arange(0.0, 3.01, 0.5),
+                               atol=1e-9)
+
+
+def test_simulate_tracks_a_given_straight_line_exactly(tmp_path, capsys):
+    # zero initial error on a straight line at a speed inside the limits: the law's
+    # correction terms vanish, so the robot follows the reference to rounding error
+    t = np.linspace(0.0, 2.0, 21)
+    samples = [{"t": float(ti), "x": float(ti), "y": 1.0, "theta": 0.0, "v": 1.0, "omega": 0.0}
+               for ti in t]
+    body = {"trajectory": {"samples": samples},
+            "robot": {"v_min": 0.5, "v_max": 1.5, "omega_max": 5.0}, "dt": 0.01}
+    code, out, err = run(["simulate", write(tmp_path, body)], capsys)
+    assert code == 0, err
+    resp = schemas.SimulationResponse.model_validate_json(out)
+    assert resp.metrics.max_error < 1e-9
+    assert resp.samples[-1].t == pytest.approx(2.0)
+    assert resp.samples[-1].x == pytest.approx(2.0, abs=1e-9)
+
+
+def test_simulate_both_references_is_a_problem(tmp_path, capsys):
+    body = dict(SIM_TEST1, trajectory={"samples": [
+        {"t": 0.0, "x": 0.0, "y": 0.0, "theta": 0.0, "v": 1.0, "omega": 0.0},
+        {"t": 1.0, "x": 1.0, "y": 0.0, "theta": 0.0, "v": 1.0, "omega": 0.0}]})
+    code, out, err = run(["simulate", write(tmp_path, body)], capsys)
+    doc = json.loads(err)
+    assert code == 1 and out == ""
+    assert doc["status"] == 422 and doc["field"] == "reference"
+    assert "trajectory or reference" in doc["detail"]
