@@ -5,8 +5,11 @@
 1. the reference is interpolated at the simulation times (:func:`reference_at`): cubic Hermite
    on x, y, theta using their derivatives v cos theta, v sin theta and omega (so the samples are
    met exactly and the interpolant is fourth-order accurate between them), linear on v, omega;
-2. at each control instant the error (10) and law (11) give the command, saturated to the
-   robot's limits (``control.tracking``) and held until the next control instant;
+2. at each control instant t_i the error (10) of the pose at t_i and law (11) give the
+   command, saturated to the robot's limits (``control.tracking``) and held until the next
+   control instant t_j; the law's feedforward (v_r, omega_r) is the reference's at the middle
+   of that interval, (t_i + t_j) / 2 (the sampled-data reading of the continuous law: without
+   error the robot then follows the reference to O(dt^3) per step instead of lagging by dt/2);
 3. the robot moves along the exact arc of the command (``control.unicycle``), with the
    disturbances below applied to the true pose.
 
@@ -159,6 +162,8 @@ class SimResult:
     v: m/s, omega: rad/s, the COMMANDED (saturated) velocities held from t[i] to t[i+1]
         (with wheel slip the robot's actual velocities are lower).
     x_ref, y_ref: m, theta_ref: rad, the reference at t. error: m, the position error.
+    v_ref: m/s, omega_ref: rad/s, the law's feedforward for the command of sample i (the
+        reference's velocities at the middle of the interval the command is held over).
     saturated: bool, whether sample i's command was saturated.
     metrics: the summary; warnings: human-readable notes (gain check, held reference, ...).
     """
@@ -174,6 +179,8 @@ class SimResult:
     theta_ref: np.ndarray
     error: np.ndarray
     saturated: np.ndarray
+    v_ref: np.ndarray
+    omega_ref: np.ndarray
     metrics: SimMetrics
     warnings: tuple[str, ...]
 
@@ -351,7 +358,13 @@ def simulate(
             "omega_r = 0"
         )
 
-    xr, yr, thr, vr, wr = reference_at(reference, times)
+    xr, yr, thr, _, _ = reference_at(reference, times)
+    # Feedforward at the middle of each hold interval: the command is held over
+    # [t_i, t_i + hold dt], and the arc of the interval's mid-time velocities reproduces the
+    # reference to O(dt^3) per step, where the start-time values would lag it by dt / 2
+    # (a lag the weak along-track gain c1 corrects only slowly).
+    ends = times[np.minimum(np.arange(n + 1) + hold, n)]
+    _, _, _, vr, wr = reference_at(reference, 0.5 * (times + ends))
     lo = speed_floor(robot, vr)
 
     d = disturbance
@@ -402,7 +415,7 @@ def simulate(
         bound_violations=count_bound_violations(v, w, robot, lo_cmd),
     )
     arrays = dict(t=times, x=x, y=y, theta=th, v=v, omega=w, x_ref=xr, y_ref=yr,
-                  theta_ref=thr, error=error, saturated=sat)
+                  theta_ref=thr, v_ref=vr, omega_ref=wr, error=error, saturated=sat)
     for arr in arrays.values():
         arr.setflags(write=False)
     return SimResult(**arrays, metrics=metrics, warnings=tuple(warnings))
