@@ -220,7 +220,7 @@ IPOPT_OPTIONS: dict[str, object] = {
     "tol": 1e-10,
     "acceptable_tol": 1e-8,
     "max_iter": 500,
-    "mu_strategy": "monotone",
+    "mu_strategy": "adaptive",
     "mu_init": 1e-6,
     "warm_start_init_point": "yes",
     "warm_start_bound_push": 1e-9,
