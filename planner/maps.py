@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import io
 import math
+import struct
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -289,11 +290,15 @@ class OccupancyGrid:
         occupied_thresh, free_thresh = _check_thresholds(occupied_thresh, free_thresh)
         resolution = _check_resolution(resolution)
         origin = _check_origin(origin)
+        data = bytes(png_bytes)
+        declared = _declared_size(data)
+        if declared is not None:
+            _check_cells(declared[1], declared[0], max_cells, source)
         with warnings.catch_warnings():
             # We apply our own cell limit before decoding; Pillow's bomb warning is redundant.
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             try:
-                img = Image.open(io.BytesIO(bytes(png_bytes)))
+                img = Image.open(io.BytesIO(data))
             except Image.DecompressionBombError as exc:
                 raise MapTooLarge(
                     f"{source} is too large to decode: {exc}", cells=-1, limit=max_cells
@@ -517,6 +522,35 @@ def classify_pixels(
         unknown |= transparent
         occupied &= ~transparent
     return occupied, unknown
+
+
+def _declared_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a PNG or PNM header without decoding anything, else None.
+
+    Lets the cell limit fire with the real numbers before Pillow's own (larger) bomb limit.
+    """
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR" and len(data) >= 24:
+        w, h = struct.unpack(">II", data[16:24])
+        return int(w), int(h)
+    if len(data) >= 2 and data[:1] == b"P" and data[1:2] in b"123456":
+        tokens: list[bytes] = []
+        i, n = 2, min(len(data), 4096)
+        while len(tokens) < 2 and i < n:
+            ch = data[i : i + 1]
+            if ch == b"#":
+                j = data.find(b"\n", i)
+                i = n if j < 0 else j + 1
+            elif ch.isspace():
+                i += 1
+            else:
+                j = i
+                while j < n and not data[j : j + 1].isspace() and data[j : j + 1] != b"#":
+                    j += 1
+                tokens.append(data[i:j])
+                i = j
+        if len(tokens) == 2 and all(t.isdigit() for t in tokens):
+            return int(tokens[0]), int(tokens[1])
+    return None
 
 
 def _pixel_channels(img: Image.Image, source: str) -> tuple[np.ndarray, np.ndarray | None, int]:
