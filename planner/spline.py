@@ -56,6 +56,8 @@ __all__ = ["KeyPointFit", "SmoothPath", "SplineFit", "fit_path", "curvature"]
 _DEGREE = 3
 # Gauss-Legendre nodes on [-1, 1] for the arc-length quadrature of |r'(u)| per knot interval.
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+# fewer nodes for the partial interval of a query (its Newton step only corrects an O(h^4) guess)
+_GL4_X, _GL4_W = np.polynomial.legendre.leggauss(4)
 _MERGE_EPS = 1e-6  # m: consecutive route sites closer than this are one site
 _KP_WINDOW_SITES = 3  # note 7: the adjusted span is 3 l on either side of a key point
 _KP_WINDOW_WEIGHT = 1e-3
@@ -67,6 +69,7 @@ _LAM_FLOOR = 3e-3
 _W_CAP = 1e6
 _KAPPA_TARGET = 0.999  # aim just under kappa_max so that sampling cannot hide a violation
 _CHECK_PER_CELL = 8  # check samples per resolution of arc length
+_DEBUG = False
 
 
 def curvature(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
@@ -80,6 +83,37 @@ def curvature(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class _Cubic:
+    """A C2 cubic r(u) (values (n, 2)) held per knot interval in local power form,
+    r(u) = sum_k P[i, k] (u - breaks[i])^k, so that evaluation is a few vectorised multiply-adds.
+    Called like :class:`scipy.interpolate.BSpline`: ``r(u, nu)`` is the nu-th derivative."""
+
+    def __init__(self, knots: np.ndarray, coefficients: np.ndarray):
+        spline = BSpline(knots, coefficients, _DEGREE, extrapolate=False)
+        self.breaks = np.unique(knots)
+        left = self.breaks[:-1]
+        # Taylor coefficients at each interval's left end (BSpline takes the right-hand piece)
+        self.P = np.stack([spline(left, k) / math.factorial(k) for k in range(4)], axis=1)
+
+    def interval(self, u: np.ndarray) -> np.ndarray:
+        return np.clip(np.searchsorted(self.breaks, u, side="right") - 1, 0, self.breaks.size - 2)
+
+    def __call__(self, u: np.ndarray, nu: int = 0) -> np.ndarray:
+        u = np.asarray(u, dtype=float).ravel()
+        i = self.interval(u)
+        tau = (u - self.breaks[i])[:, None]
+        P = self.P[i]
+        if nu == 0:
+            return ((P[:, 3] * tau + P[:, 2]) * tau + P[:, 1]) * tau + P[:, 0]
+        if nu == 1:
+            return (3.0 * P[:, 3] * tau + 2.0 * P[:, 2]) * tau + P[:, 1]
+        if nu == 2:
+            return 6.0 * P[:, 3] * tau + 2.0 * P[:, 2]
+        if nu == 3:
+            return 6.0 * P[:, 3]
+        return np.zeros((u.size, 2))
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,7 +131,7 @@ class SmoothPath:
     knots: np.ndarray = field(repr=False)
     coefficients: np.ndarray = field(repr=False)
     spacing: float = field(repr=False)
-    _spline: BSpline = field(repr=False)
+    _spline: _Cubic = field(repr=False)
     _breaks: np.ndarray = field(repr=False)  # (b,) distinct knots
     _s_breaks: np.ndarray = field(repr=False)  # (b,) arc length at the distinct knots
     _u_of_s: CubicHermiteSpline = field(repr=False)
@@ -109,8 +143,8 @@ class SmoothPath:
         """Build the arc-length parametrisation of the cubic B-spline (knots, coefficients)."""
         knots = np.asarray(knots, dtype=float)
         coefficients = np.asarray(coefficients, dtype=float)
-        spline = BSpline(knots, coefficients, _DEGREE, extrapolate=False)
-        breaks = np.unique(knots)
+        spline = _Cubic(knots, coefficients)
+        breaks = spline.breaks
         seg = _segment_lengths(spline, breaks)
         s_breaks = np.concatenate(([0.0], np.cumsum(seg)))
         length = float(s_breaks[-1])
@@ -281,10 +315,10 @@ def _arc_length(spline, breaks, s_breaks, u):
     i = np.clip(np.searchsorted(breaks, u, side="right") - 1, 0, breaks.size - 2)
     a = breaks[i]
     half = 0.5 * (u - a)
-    nodes = (a + half)[:, None] + half[:, None] * _GL_X[None, :]
+    nodes = (a + half)[:, None] + half[:, None] * _GL4_X[None, :]
     d1 = spline(nodes.ravel(), 1)
     speed = np.hypot(d1[:, 0], d1[:, 1]).reshape(nodes.shape)
-    return s_breaks[i] + half * (speed @ _GL_W)
+    return s_breaks[i] + half * (speed @ _GL4_W)
 
 
 def _clamped_knots(u: np.ndarray) -> np.ndarray:
@@ -303,16 +337,6 @@ def _second_derivative_operator(t: np.ndarray, n: int) -> sparse.csr_matrix:
     d1 = diff_op(t, 3, n)
     d2 = diff_op(t[1:-1], 2, n - 1)
     return (d2 @ d1).tocsr()
-
-
-def _hat_gram(u: np.ndarray, lam: np.ndarray) -> sparse.csr_matrix:
-    """(m, m) integral of lambda(u) phi_i phi_j over hat functions at the sites u (m,), lambda
-    constant per interval (m - 1,)."""
-    h = np.diff(u) * lam
-    main = np.zeros(u.size)
-    main[:-1] += h / 3.0
-    main[1:] += h / 3.0
-    return sparse.diags([h / 6.0, main, h / 6.0], [-1, 0, 1], format="csr")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -381,63 +405,98 @@ def _route_sites(grid_xy, waypoint_index, key_points_xy, start_xy, goal_xy) -> _
 
 
 class _Fitter:
-    """Solves (S) for given weights and constraints; the matrices that do not change between
-    rounds are built once."""
+    """Solves (S) for given weights and constraints. (S) is linear in the weights and in lambda,
+    so the banded normal matrix is assembled each round from templates built once."""
 
     def __init__(self, sites: _Sites, h0: float):
         self.sites = sites
         u = sites.u
-        self.m = u.size
-        self.n = self.m + 2
+        self.m = m = u.size
+        self.n = n = m + 2
         self.t = _clamped_knots(u)
         self.origin = sites.xy[0].copy()
         self.p = sites.xy - self.origin
-        self.B = BSpline.design_matrix(u, self.t, _DEGREE).tocsr()
-        self.D = _second_derivative_operator(self.t, self.n)
-        spacing = np.zeros(self.m)
+        B = BSpline.design_matrix(u, self.t, _DEGREE).tocsr()
+        B.sort_indices()
+        self.Bt = B.T.tocsr()
+        spacing = np.zeros(m)
         spacing[:-1] += 0.5 * np.diff(u)
         spacing[1:] += 0.5 * np.diff(u)
         self.spacing = spacing
         self.lam0 = h0**4
+        # data term: site j's basis values V[j, q] at columns first[j] + q
+        counts = np.diff(B.indptr)
+        first = B.indices[B.indptr[:-1]]
+        local = B.indices - np.repeat(first, counts)
+        V = np.zeros((m, 4))
+        V[np.repeat(np.arange(m), counts), local] = B.data
+        # penalty: r'' = sum_r g_r hat_r with g = D c, row r of D on columns r .. r + 2
+        D = _second_derivative_operator(self.t, n).tocoo()
+        Dr = np.zeros((m, 3))
+        Dr[D.row, D.col - D.row] = D.data
+        h = np.diff(u)
+        a = np.zeros((m - 1, 4))
+        b = np.zeros((m - 1, 4))
+        a[:, :3] = Dr[:-1]
+        b[:, 1:] = Dr[1:]
+        # integral over interval i of (g_i phi_i + g_{i+1} phi_{i+1})^2 = h/6 [2, 1; 1, 2] form
+        E = (h / 6.0)[:, None, None] * (
+            2 * a[:, :, None] * a[:, None, :]
+            + a[:, :, None] * b[:, None, :]
+            + b[:, :, None] * a[:, None, :]
+            + 2 * b[:, :, None] * b[:, None, :]
+        )
+        qa, qb = np.triu_indices(4)
+        self.d_idx = ((3 - (qb - qa))[None, :] * n + first[:, None] + qb[None, :]).ravel()
+        self.d_val = (V[:, qa] * V[:, qb]).ravel()
+        self.p_idx = ((3 - (qb - qa))[None, :] * n + np.arange(m - 1)[:, None] + qb).ravel()
+        self.p_val = E[:, qa, qb].ravel()
+        self.npair = qa.size
+        self.kp_rows = {}
+
+    def band(self, wd: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """(4, n) upper band of the normal matrix for weights wd (m,) and lambda (m - 1,)."""
+        n = self.n
+        flat = np.bincount(self.d_idx, self.d_val * np.repeat(wd, self.npair), minlength=4 * n)
+        flat += np.bincount(self.p_idx, self.p_val * np.repeat(lam, self.npair), minlength=4 * n)
+        return flat.reshape(4, n)
+
+    def basis_rows(self, sites: list[int]) -> np.ndarray:
+        rows = [j for j in sites if j not in self.kp_rows]
+        if rows:
+            dm = BSpline.design_matrix(self.sites.u[rows], self.t, _DEGREE).toarray()
+            self.kp_rows.update(zip(rows, dm, strict=True))
+        return np.array([self.kp_rows[j] for j in sites])
 
     def solve(self, w, lam_mult, start_dir, goal_dir, pinned_sites):
         """Coefficients (n, 2) in world m. w (m,) data weights, lam_mult (m - 1,) lambda
         multipliers, start_dir / goal_dir unit tangents or None, pinned_sites the interior sites
         the curve must interpolate."""
-        n, u, t = self.n, self.sites.u, self.t
+        n, t = self.n, self.t
         wd = w * self.spacing
-        M = (self.B.T @ sparse.diags(wd) @ self.B).tocsr()
-        M = M + (self.D.T @ _hat_gram(u, self.lam0 * lam_mult) @ self.D).tocsr()
-        rhs = self.B.T @ (wd[:, None] * self.p)
+        ab = self.band(wd, self.lam0 * lam_mult)
+        rhs = self.Bt @ (wd[:, None] * self.p)
         c = np.zeros((n, 2))
-        fixed = [0, n - 1]
         c[n - 1] = self.p[-1]
         a, b = 1, n - 1
         if start_dir is not None:
             # r'(u0) = 3 (c1 - c0) / (t[4] - t[3]): a unit-speed tangent, as u is a chord length
             c[1] = c[0] + (t[4] - t[3]) / 3.0 * start_dir
-            fixed.append(1)
             a = 2
         if goal_dir is not None and b - 1 >= a:
             c[n - 2] = c[n - 1] - (t[n] - t[n - 1]) / 3.0 * goal_dir
-            fixed.append(n - 2)
             b = n - 2
         if b <= a:
             return c + self.origin
-        fixed = np.array(sorted(set(fixed)))
-        rhs_f = rhs[a:b] - M[a:b][:, fixed] @ c[fixed]
-        Mf = M[a:b, a:b]
-        nf = b - a
-        ab = np.zeros((4, nf))
-        for k in range(4):
-            if k < nf:
-                ab[3 - k, k:] = Mf.diagonal(k)
-        cb = cholesky_banded(ab, lower=False)
+        rhs_f = (rhs - _band_matvec(ab, c))[a:b]
+        abf = ab[:, a:b]
+        cb = cholesky_banded(abf, lower=False)
         x = cho_solve_banded((cb, False), rhs_f)
         pinned_sites = [j for j in pinned_sites if 0 < j < self.m - 1]
         if pinned_sites:
-            Bk = BSpline.design_matrix(u[pinned_sites], t, _DEGREE).toarray()
+            Bk = self.basis_rows(pinned_sites)
             C = Bk[:, a:b]
+            fixed = np.r_[0:a, b:n]
             target = self.p[pinned_sites] - Bk[:, fixed] @ c[fixed]
             Y = cho_solve_banded((cb, False), C.T)
             S = C @ Y
@@ -447,7 +506,7 @@ class _Fitter:
                 mu = np.linalg.lstsq(S, C @ x - target, rcond=None)[0]
             x = x - Y @ mu
             # one step of iterative refinement of the KKT system (weights span many decades)
-            r1 = rhs_f - Mf @ x - C.T @ mu
+            r1 = rhs_f - _band_matvec(abf, x) - C.T @ mu
             r2 = target - C @ x
             dx0 = cho_solve_banded((cb, False), r1)
             dmu = np.linalg.lstsq(S, C @ dx0 - r2, rcond=None)[0]
@@ -456,8 +515,24 @@ class _Fitter:
         return c + self.origin
 
 
+def _band_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """M @ x for the symmetric matrix M in upper band storage ab (4, n); x (n, r)."""
+    y = ab[3][:, None] * x
+    for k in range(1, 4):
+        d = ab[3 - k, k:][:, None]
+        y[:-k] += d * x[k:]
+        y[k:] += d * x[:-k]
+    return y
+
+
 # ---------------------------------------------------------------------------------------------
 # The check sampling
+
+
+def _bump(x: np.ndarray, lo: float, hi: float, taper: float) -> np.ndarray:
+    """1 on [lo, hi], falling to 0 as cos^2 over ``taper`` on either side."""
+    d = np.clip(np.maximum(lo - x, x - hi) / max(taper, 1e-12), 0.0, 1.0)
+    return np.cos(0.5 * np.pi * d) ** 2
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -474,12 +549,19 @@ class _Check:
 
 
 def _check_samples(t, c, breaks, step, clearance) -> _Check:
-    spline = BSpline(t, c, _DEGREE, extrapolate=False)
-    seg = _segment_lengths(spline, breaks)
-    per = np.maximum(4, np.ceil(seg / step).astype(int))
+    spline = _Cubic(t, c)
+    # u is a chord length of the route, so the curve's speed |r'(u)| is about 1 or less: a step
+    # in u is a step in s. Where it runs faster than 1.5 the sampling is refined.
+    per = np.maximum(2, np.ceil(np.diff(breaks) / step).astype(int))
     u = _subdivide(breaks, per)
+    d1 = spline(u, 1)
+    fast = np.maximum.reduceat(np.hypot(d1[:, 0], d1[:, 1])[:-1], np.cumsum(per) - per)
+    if np.any(fast > 1.5):
+        per = np.maximum(per, np.ceil(np.diff(breaks) * fast * 1.1 / step).astype(int))
+        u = _subdivide(breaks, per)
+        d1 = spline(u, 1)
     xy = spline(u)
-    kappa = curvature(spline(u, 1), spline(u, 2))
+    kappa = curvature(d1, spline(u, 2))
     kappa = np.where(np.isfinite(kappa), kappa, np.inf)
     clear = np.asarray(clearance(xy), dtype=float).ravel()
     if clear.shape != (u.size,):
@@ -547,6 +629,7 @@ def fit_path(
     w_mult = np.ones(m)
     kp_factor = np.ones(m)
     lam_mult = np.ones(m - 1)
+    u_mid = 0.5 * (u[1:] + u[:-1])
     mean_step = max(float(u[-1]) / max(m - 1, 1), 1e-9)
 
     def kp_window_factor():
@@ -584,6 +667,7 @@ def fit_path(
         strict = check.clear < radius
         soft = check.clear < radius + soft_margin
         curv = np.abs(check.kappa) > kappa_target
+        if _DEBUG: print(_round, len(_runs(curv)), float(np.abs(check.kappa).max()), [ (round(float(check.u[a]),2), round(float(np.abs(check.kappa[a:b+1]).max()),2)) for a,b in _runs(curv)][:6])
         if not curv.any() and (not soft.any() or (not strict.any() and soft_rounds >= _SOFT_ROUNDS)):
             break
         if soft.any() and not strict.any():
@@ -591,15 +675,17 @@ def fit_path(
         touched = np.zeros(m - 1, dtype=bool)
         for a, b in _runs(soft):
             ua, ub = check.u[a], check.u[b]
-            width = 2.0 * mean_step + 1.5 * h_eff(ua, ub)
+            width = 3.0 * mean_step + 2.0 * h_eff(ua, ub)
             s0, s1 = site_range(ua, ub, width)
             i0, i1 = interval_range(ua, ub, width)
             stuck = np.all(w_mult[s0:s1] >= _W_CAP) and np.all(lam_mult[i0:i1] <= _LAM_FLOOR)
             if stuck and strict[a : b + 1].any():
                 _raise_collision(check, a, b, radius, repairs)
-            w_mult[s0:s1] = np.minimum(w_mult[s0:s1] * 10.0, _W_CAP)
-            kp_factor[s0:s1] = 1.0
-            lam_mult[i0:i1] = np.maximum(lam_mult[i0:i1] / 3.0, _LAM_FLOOR)
+            bs = _bump(u, ua - width, ub + width, width)
+            bi = _bump(u_mid, ua - width, ub + width, width)
+            w_mult[:] = np.minimum(w_mult * 10.0**bs, _W_CAP)
+            kp_factor[bs > 0] = 1.0
+            lam_mult[:] = np.maximum(lam_mult / 3.0**bi, _LAM_FLOOR)
             touched[i0:i1] = True
             if strict[a : b + 1].any():
                 repairs += 1
@@ -607,7 +693,7 @@ def fit_path(
             ua, ub = check.u[a], check.u[b]
             peak = a + int(np.argmax(np.abs(check.kappa[a : b + 1])))
             kpeak = float(abs(check.kappa[peak]))
-            width = 2.0 * mean_step + 1.5 * h_eff(ua, ub)
+            width = 3.0 * mean_step + 2.0 * h_eff(ua, ub)
             i0, i1 = interval_range(ua, ub, width)
             if touched[i0:i1].any():
                 continue  # a collision repair is under way here; let it settle first
@@ -622,8 +708,8 @@ def fit_path(
                     if kp_strikes[i] >= _PATIENCE:
                         kp_pinned[i] = False
                         kp_removed_kappa[i] = kpeak
-                        j0, j1 = interval_range(uk, uk, reach + width)
-                        lam_mult[j0:j1] = 1.0
+                        # start the smoothing afresh there (a log-space blend back to 1)
+                        lam_mult[:] = lam_mult ** (1.0 - _bump(u_mid, uk - reach, uk + reach, reach))
             for end, ue in (("start", u[0]), ("goal", u[-1])):
                 if dirs[end] is None:
                     continue
@@ -642,8 +728,12 @@ def fit_path(
                         )
             if np.all(lam_mult[i0:i1] >= _LAM_CAP) and not blamed:
                 _raise_curvature(check, peak, kappa_max)
-            factor = float(np.clip(1.1 * (kpeak / kappa_target) ** 4, 1.5, 16.0))
-            lam_mult[i0:i1] = np.minimum(lam_mult[i0:i1] * factor, _LAM_CAP)
+            factor = float(np.clip(1.1 * (kpeak / kappa_target) ** 4, 2.0, 16.0))
+            # raise lambda with a smooth taper: a jump in lambda concentrates bending at the jump
+            # (the new stiff stretch must return to the data over several of its own h)
+            taper = 4.0 * h_eff(ua, ub) * factor**0.25
+            bi = _bump(u_mid, ua - width, ub + width, taper)
+            lam_mult[:] = np.minimum(lam_mult * factor**bi, _LAM_CAP)
     else:
         strict = check.clear < radius
         if strict.any():
