@@ -188,28 +188,39 @@ class SimResult:
 def reference_at(reference: Trajectory, t: np.ndarray):
     """The reference at times ``t`` (s, array): (x, y, theta, v, omega), each like ``t``.
 
-    Cubic Hermite on x, y, theta with the derivatives eq. (9) gives at the samples
-    (v cos theta, v sin theta, omega); linear on v and omega. Before the first sample the
-    first is used; after the last, the final pose is held with v = omega = 0.
+    x, y, theta: cubic Hermite interpolants through the samples with the slopes eq. (9)
+    gives there, (v cos theta, v sin theta, omega). v, omega: the interpolated curve's own
+    unicycle velocities, v = x' cos theta + y' sin theta and omega = theta' (eq. 9 read
+    backwards). They equal the samples' v and omega at the samples, and over each interval
+    they integrate to the samples' own displacement and turn, so the feedforward stays
+    consistent with the positions even where a sampled trajectory's speed changes between
+    samples (a planner's trajectory accelerates piecewise between its nodes, and linear
+    interpolation of v would disagree with its positions by millimetres per interval).
+    Before the first sample the first is used; after the last, the final pose is held with
+    v = omega = 0.
     """
     tr = reference.t
     t = np.asarray(t, dtype=float)
     k = np.clip(np.searchsorted(tr, t, side="right") - 1, 0, tr.size - 2)
     h = tr[k + 1] - tr[k]
-    s = np.clip((t - tr[k]) / h, 0.0, 1.0)
-    s2, s3 = s * s, s * s * s
-    h00, h10 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s
-    h01, h11 = -2 * s3 + 3 * s2, s3 - s2
+    u = np.clip((t - tr[k]) / h, 0.0, 1.0)
+    u2, u3 = u * u, u * u * u
+    # Hermite basis for values and for slopes per second (the slope terms carry h), and its
+    # time derivative
+    basis = (2 * u3 - 3 * u2 + 1, h * (u3 - 2 * u2 + u), -2 * u3 + 3 * u2, h * (u3 - u2))
+    dbasis = ((6 * u2 - 6 * u) / h, 3 * u2 - 4 * u + 1, (6 * u - 6 * u2) / h, 3 * u2 - 2 * u)
 
-    def hermite(p: np.ndarray, dp: np.ndarray) -> np.ndarray:
-        return h00 * p[k] + h10 * h * dp[k] + h01 * p[k + 1] + h11 * h * dp[k + 1]
+    def hermite(p: np.ndarray, dp: np.ndarray, b) -> np.ndarray:
+        return b[0] * p[k] + b[1] * dp[k] + b[2] * p[k + 1] + b[3] * dp[k + 1]
 
     v, th, w = reference.v, reference.theta, reference.omega
-    x = hermite(reference.x, v * np.cos(th))
-    y = hermite(reference.y, v * np.sin(th))
-    theta = hermite(th, w)
-    v_r = np.interp(t, tr, v)
-    w_r = np.interp(t, tr, w)
+    vx, vy = v * np.cos(th), v * np.sin(th)
+    x = hermite(reference.x, vx, basis)
+    y = hermite(reference.y, vy, basis)
+    theta = hermite(th, w, basis)
+    v_r = hermite(reference.x, vx, dbasis) * np.cos(theta) \
+        + hermite(reference.y, vy, dbasis) * np.sin(theta)
+    w_r = hermite(th, w, dbasis)
     after = t > tr[-1]
     v_r = np.where(after, 0.0, v_r)
     w_r = np.where(after, 0.0, w_r)

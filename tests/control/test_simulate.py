@@ -70,6 +70,36 @@ def test_replay_from_exact_start_tracks_itself():
     assert r.t[-1] == pytest.approx(ref.t[-1])
 
 
+# a planner-like trajectory: speed changes sharply between the samples (its knots are off the
+# 0.05 s sample grid), so v is piecewise linear with kinks inside the sample intervals
+KINKED = profile_trajectory(
+    [(0, 1, 0), (0.93, 3, 0), (1.81, 3, 0.7), (1.87, 0.2, 0.7), (3.02, 0.2, -0.7),
+     (3.46, 2.5, 0.0), (4.4, 2.5, 0.0), (4.47, 0.4, 0.5), (5.0, 0.4, 0.5)], 0.05)
+
+
+def test_feedforward_is_consistent_with_the_sampled_positions():
+    ref = KINKED
+    t = np.linspace(0, ref.duration, 200_001)
+    x, y, th, v, w = reference_at(ref, t)
+    dt = t[1] - t[0]
+    s_ff = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)))
+    th_ff = ref.theta[0] + np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * dt)))
+    s_at = np.interp(ref.t, t, s_ff)
+    # the feedforward travels the samples' own arc length and turn (linear interpolation of
+    # v would be off by up to 0.5 * dv * dt / 4 ~ 9 mm on the sharpest interval here)
+    np.testing.assert_allclose(s_at, ref.s, atol=1e-3)
+    np.testing.assert_allclose(np.interp(ref.t, t, th_ff), ref.theta, atol=1e-4)
+    lin = np.interp(t, ref.t, ref.v)
+    s_lin = np.concatenate(([0.0], np.cumsum(0.5 * (lin[1:] + lin[:-1]) * dt)))
+    assert np.abs(np.interp(ref.t, t, s_lin) - ref.s).max() > 5e-3  # the test has teeth
+
+
+def test_kinked_trajectory_replays_to_under_1cm():
+    r = simulate(KINKED, robot=SimRobot(0.1, 3.0, 1.0), dt=0.01)
+    assert r.metrics.max_error < 0.01
+    assert r.metrics.bound_violations == 0
+
+
 def test_reference_interpolation_on_a_circle():
     ref = constant(6.0, 1.0, 1.0, 0.1)
     t = np.linspace(0, 6, 601)
@@ -77,7 +107,7 @@ def test_reference_interpolation_on_a_circle():
     np.testing.assert_allclose(x, np.sin(t), atol=1e-6)
     np.testing.assert_allclose(y, 1 - np.cos(t), atol=1e-6)
     np.testing.assert_allclose(th, t, atol=1e-12)
-    np.testing.assert_allclose((v, w), 1.0)
+    np.testing.assert_allclose((v, w), 1.0, atol=1e-5)
     # the samples themselves are met exactly
     xs, ys, ths, _, _ = reference_at(ref, ref.t)
     np.testing.assert_allclose((xs, ys, ths), (ref.x, ref.y, ref.theta), atol=1e-14)
