@@ -596,7 +596,8 @@ def assign_time(
         if fb_broken:
             raise SolverFailed(
                 f"the timing NLP failed ({why}) and the forward-backward fallback breaks a "
-                f"constraint: {fb_broken[0]}", status=result.status)
+                f"constraint: {fb_broken[0]}", status=result.status,
+                field="robot.alpha_max" if "alpha_max" in fb_broken[0] else None)
         v, used = v_fb, "forward_backward"
         warnings.append(
             f"timing NLP did not solve ({why} after {result.iterations} iterations, "

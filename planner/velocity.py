@@ -62,8 +62,7 @@ def speed_limits(
         where = f"at s = {float(np.asarray(s)[i]):.4f} m" if s is not None else f"at point {i}"
         raise CurvatureInfeasible(
             f"|kappa| = {k[i]:.6g} 1/m {where} exceeds kappa_max = omega_max / v_min = "
-            f"{kappa_max:.6g} 1/m ({int(np.count_nonzero(over))} point(s) over the limit)",
-            field="robot.v_min",
+            f"{kappa_max:.6g} 1/m ({int(np.count_nonzero(over))} point(s) over the limit)"
         )
     with np.errstate(divide="ignore"):
         u = np.where(k * v_max <= omega_max, v_max, omega_max / np.maximum(k, 1e-300))

@@ -2,6 +2,7 @@
 against an independent forward-backward loop, limits on the solution, caching, fallback."""
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -388,6 +389,17 @@ def test_infeasible_alpha_limit_raises_solver_failed():
     with pytest.raises(SolverFailed, match="alpha_max") as err:
         run(path, a_max=1.0, alpha_max=1e-4)
     assert err.value.status != "Solve_Succeeded"
+    assert err.value.field == "robot.alpha_max"
+
+
+def test_concurrent_solves_from_threads_agree():
+    # One cached solver, used from several threads: the module lock serialises the calls.
+    paths = [arc_path(wavy, 20.0 + i, 150) for i in range(4)]
+    expected = [run(p, a_max=0.3)[0].v for p in paths]
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        got = list(pool.map(lambda p: run(p, a_max=0.3)[0].v, paths * 2))
+    for i, v in enumerate(got):
+        assert_allclose(v, expected[i % 4], rtol=1e-12)
 
 
 # --- input errors ----------------------------------------------------------------------------
