@@ -213,7 +213,9 @@ def speed_lower_bounds(
 # then changes a_i = (b_{i+1} - b_i) / (2 ds_i) by up to 1e-8 / (2 ds), ~1e-6 of a_max on
 # fine paths; unrelaxed, the solution meets the limits to rounding. The warm start from the
 # forward-backward profile, usually the optimum or close to it, is kept where it is (small
-# warm_start_* pushes, small mu_init) instead of being pushed 1e-2 into the interior.
+# warm_start_* pushes, small mu_init) instead of being pushed 1e-2 into the interior; with the
+# adaptive mu strategy IPOPT then needs 2-5 iterations (monotone: 6; cold start: 11-19), see
+# ``python -m bench plan``.
 IPOPT_OPTIONS: dict[str, object] = {
     "print_level": 0,
     "sb": "yes",
@@ -235,7 +237,7 @@ IPOPT_OPTIONS: dict[str, object] = {
 # Relative tolerance of the constraint check on an NLP or fallback solution.
 CONSTRAINT_RTOL = 1e-6
 # Most solvers kept per process (each holds its CasADi graph and IPOPT state).
-SOLVER_CACHE_SIZE = 16
+SOLVER_CACHE_SIZE = 32
 
 _SOLVERS: OrderedDict[tuple, ca.Function] = OrderedDict()
 _SOLVER_LOCK = threading.Lock()
