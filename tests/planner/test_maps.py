@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -47,9 +48,8 @@ def parse_pgm_p5(data: bytes) -> np.ndarray:
 
 def png_bytes(arr: np.ndarray, mode: str | None = None) -> bytes:
     buf = io.BytesIO()
-    Image.fromarray(arr, mode=mode).save(buf, format="PNG") if mode else Image.fromarray(arr).save(
-        buf, format="PNG"
-    )
+    img = Image.fromarray(arr, mode=mode) if mode else Image.fromarray(arr)
+    img.save(buf, format="PNG")
     return buf.getvalue()
 
 
@@ -70,8 +70,6 @@ def test_ros_map_matches_nav2_formula_on_raw_pixels(shared_data, name):
     assert grid.shape == (rows, cols)
     assert grid.resolution == pytest.approx(res, abs=1e-12)
     assert grid.origin == pytest.approx(origin, abs=1e-12)
-    import yaml
-
     doc = yaml.safe_load(path.read_text())
     data = (path.parent / doc["image"]).read_bytes()
     # The PGM comment lines the loader must skip (two of the three headers carry them).
@@ -637,3 +635,20 @@ def test_movingai_errors_named(tmp_path):
         OccupancyGrid.from_movingai(p)
     with raises(MapError, str(tmp_path / "missing.map")):
         OccupancyGrid.from_movingai(tmp_path / "missing.map")
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(1, 8).flatmap(
+        lambda w: st.lists(
+            st.text(alphabet=".@#OT?", min_size=w, max_size=w), min_size=1, max_size=8
+        )
+    )
+)
+def test_from_rows_matches_per_char_oracle(rows):
+    grid = OccupancyGrid.from_rows(rows, 0.1)
+    for i, row in enumerate(rows):
+        r = len(rows) - 1 - i  # text row i from the top
+        for c, ch in enumerate(row):
+            assert grid.occupied[r, c] == (ch in "@#OT")
+            assert grid.unknown[r, c] == (ch == "?")
