@@ -41,6 +41,7 @@ from pydantic_core import PydanticCustomError
 from app.errors import UNION_TAG_PREFIX, MapNotFound
 from planner.errors import InvalidInput, MapTooLarge
 from planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
+from planner.trajectory import MAX_SAMPLES as _PLANNER_MAX_SAMPLES
 from planner.trajectory import Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -49,8 +50,8 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 
 #: Default map cell limit (issue 2: 25 million cells); the HTTP settings may lower it.
 DEFAULT_MAX_CELLS = 25_000_000
-#: Most samples a planned trajectory may have (duration / options.sample_dt).
-MAX_SAMPLES = 200_000
+#: Most samples a planned trajectory may have (duration / options.sample_dt): the planner's.
+MAX_SAMPLES = _PLANNER_MAX_SAMPLES
 #: Most simulation steps (duration / dt) and seconds.
 MAX_SIM_STEPS = 1_000_000
 MAX_SIM_DURATION = 3600.0
@@ -72,7 +73,7 @@ Angle = Annotated[float, Field(ge=-_ANGLE, le=_ANGLE)]
 class _Request(BaseModel):
     """Request models: unknown keys are errors that name the key; NaN and inf are rejected."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class _Response(BaseModel):
@@ -314,7 +315,8 @@ class OptionsIn(_Request):
 
     timing: Literal["nlp", "closed_form"] = Field(
         "nlp", description="'nlp' (CasADi, default) or 'closed_form' (the paper's eq. 8)")
-    sample_dt: float = Field(0.05, gt=0, le=10, description="s, spacing of the returned samples")
+    sample_dt: float = Field(0.05, ge=1e-4, le=10,
+                             description="s, spacing of the returned samples (>= 0.1 ms)")
     start_speed: float | None = Field(
         None, ge=0, le=_RATE,
         description="m/s; null leaves it free in [v_min, v_max]; 0 starts from rest (needs a_max)")
@@ -509,8 +511,9 @@ class SimRobotIn(_Request):
     v_min: float = Field(..., ge=0, le=_RATE, description="m/s, >= 0")
     v_max: float = Field(..., gt=0, le=_RATE, description="m/s, >= v_min")
     omega_max: float = Field(..., gt=0, le=_RATE, description="rad/s")
-    wheel_radius: float | None = Field(None, gt=0, le=100, description="m")
-    track_width: float | None = Field(None, gt=0, le=100, description="m, wheel to wheel")
+    # >= 0.1 mm: a subnormal width would make the wheel conversion divide by zero
+    wheel_radius: float | None = Field(None, ge=1e-4, le=100, description="m")
+    track_width: float | None = Field(None, ge=1e-4, le=100, description="m, wheel to wheel")
     wheel_speed_max: float | None = Field(None, gt=0, le=1e5,
                                           description="rad/s per wheel; needs the two above")
 
@@ -849,7 +852,8 @@ def _output_indices(t: np.ndarray, output_dt: float | None) -> np.ndarray:
     """Indices of the steps to return: every step, or the first step at or after each
     multiple of ``output_dt``, always with the last."""
     n = t.size
-    if output_dt is None or n == 0:
+    # as many marks as steps or more: every step is returned (and no huge arange is built)
+    if output_dt is None or n < 2 or t[-1] - t[0] >= n * output_dt:
         return np.arange(n)
     marks = np.arange(t[0], t[-1], output_dt)
     idx = np.unique(np.searchsorted(t, marks - 1e-9 * output_dt))

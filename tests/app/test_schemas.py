@@ -275,6 +275,10 @@ PLAN_ERRORS = [
     (_plan(start__y=float("inf")), "start.y"),
     (_plan(start__x=1e300), "start.x"),
     (_plan(goal__theta="left"), "goal.theta"),
+    (_plan(start__x="0.1"), "start.x"),  # strict: a string is not a number
+    (_plan(start__y=True), "start.y"),  # nor is a boolean
+    (_plan(options__unknown_is_free="yes"), "options.unknown_is_free"),
+    (_plan(options__sample_dt=5e-324), "options.sample_dt"),
     (_plan(goal=_DELETE), "goal"),
     (_plan(gaol={"x": 0, "y": 0}), "gaol"),
     (_plan(robot__v_min=0), "robot.v_min"),
@@ -353,6 +357,8 @@ SIM_ERRORS = [
     (_sim(robot__omega_max=-1), "robot.omega_max"),
     (_sim(robot__wheel_speed_max=10.0), "robot.wheel_speed_max"),
     (_sim(controller__c2=0), "controller.c2"),
+    (_sim(robot__wheel_radius=5e-324, robot__track_width=0.4), "robot.wheel_radius"),
+    (_sim(output_dt=0), "output_dt"),
     (_sim(initial_pose__theta=None), "initial_pose.theta"),
     (_sim(disturbance__wheel_slip=1.0), "disturbance.wheel_slip"),
     (_sim(disturbance__seed=-1), "disturbance.seed"),
@@ -550,3 +556,9 @@ def test_output_indices_cover_the_run(n, dt, output_dt):
     # no returned gap is much wider than output_dt (or one step when output_dt < dt)
     gaps = np.diff(t[idx])
     assert np.all(gaps <= max(output_dt, dt) + dt + 1e-9)
+
+
+def test_output_indices_with_a_tiny_output_dt_return_every_step():
+    t = 0.01 * np.arange(1000)
+    np.testing.assert_array_equal(schemas._output_indices(t, 5e-324), np.arange(1000))
+    np.testing.assert_array_equal(schemas._output_indices(t, None), np.arange(1000))
