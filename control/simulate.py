@@ -30,12 +30,15 @@ does not change another's realisation:
   omega are each reduced by their own such fraction);
 - control_period: the command is recomputed every round(control_period / dt) steps and held
   in between (zero-order hold);
-- terrain_amplitude = A (Test 2's "rough terrain, maximum fluctuation up to 0.5 m"): the true
-  position is displaced by d(t) = A tanh(|u(t)|) u(t) / |u(t)|, where each component of u(t) is
-  a sum of 8 sinusoids with random frequencies in [0.05, 0.25] Hz (bumps a few metres apart at
-  walking speed) and random phases, shifted so u(0) = 0 and scaled to unit variance. d is
-  smooth, starts at 0 (zero initial error, as in Test 2) and |d| < A always; the true position
-  is the controlled one plus d. The heading is not displaced (heading_noise does that).
+- terrain_amplitude = A (Test 2's "rough terrain, maximum fluctuation up to 0.5 m"): the
+  terrain displaces the true position by D(sigma), a random field over sigma, the distance
+  the robot has driven (m): D = A tanh(|u|) u / |u|, where each component of u(sigma) is a
+  sum of 8 sinusoids with random wavelengths in [5, 20] m and random phases, shifted so
+  u(0) = 0 and scaled to unit variance. So |D| < A always (the "maximum fluctuation"), D
+  starts at 0 (zero initial error, as in Test 2), it is smooth, and it accrues with distance
+  rather than time: bumps push the robot as it drives over them (|dD/dsigma| stays below
+  about 0.35 at A = 0.5 m), and a robot creeping through a slow corner is not thrown about
+  faster than it moves. The heading is not displaced (heading_noise does that).
 
 Metrics (:class:`SimMetrics`, API.md): position error |p_r - p| per sample, its rms, max and
 final value, the settling time (first time after which the error stays below 0.05 m), the
@@ -73,12 +76,13 @@ __all__ = [
     "reference_at",
     "simulate",
     "terrain_displacement",
+    "terrain_modes",
 ]
 
 SETTLING_THRESHOLD = 0.05  # m (API.md: settling_time)
 MAX_STEPS = 2_000_000  # guards memory: 2e6 samples of 10 float arrays is 160 MB
 TERRAIN_SINUSOIDS = 8
-TERRAIN_BAND = (0.05, 0.25)  # Hz
+TERRAIN_WAVELENGTHS = (5.0, 20.0)  # m
 # Slack of the independent bound check, relative to the limit (saturation is exact to ~1 ulp).
 BOUND_RTOL = 1e-9
 
@@ -227,32 +231,58 @@ def reference_at(reference: Trajectory, t: np.ndarray):
     return x, y, theta, v_r, w_r
 
 
-def terrain_displacement(t: np.ndarray, amplitude: float, rng: np.random.Generator):
-    """Rough-terrain displacement d(t) (m), shape (n, 2), |d| < amplitude, d(t[0]) = 0.
-
-    See the module docstring: a tanh-squashed sum of random sinusoids per axis.
-    """
-    t = np.asarray(t, dtype=float)
-    if amplitude == 0.0:
-        return np.zeros((t.size, 2))
-    lo, hi = TERRAIN_BAND
-    freq = rng.uniform(lo, hi, size=(2, TERRAIN_SINUSOIDS))
+def terrain_modes(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Random wavenumbers (rad/m) and phases (rad) of the terrain field, each (2, K)."""
+    lo, hi = TERRAIN_WAVELENGTHS
+    wavelength = rng.uniform(lo, hi, size=(2, TERRAIN_SINUSOIDS))
     phase = rng.uniform(0.0, 2 * np.pi, size=(2, TERRAIN_SINUSOIDS))
-    arg = 2 * np.pi * freq[:, :, None] * (t - t[0])[None, None, :] + phase[:, :, None]
-    # sin(arg) - sin(phase) has variance 1 (1/2 + 1/2) per term; 1/sqrt(K) gives unit variance.
-    u = ((np.sin(arg) - np.sin(phase)[:, :, None]).sum(axis=1)
-         / math.sqrt(TERRAIN_SINUSOIDS)).T
-    r = np.hypot(u[:, 0], u[:, 1])
-    scale = np.where(r > 0, np.tanh(r) / np.where(r > 0, r, 1.0), 1.0)
-    return amplitude * u * scale[:, None]
+    return 2 * np.pi / wavelength, phase
+
+
+@njit(cache=True)
+def _terrain_at(sigma, wavenumber, phase, amplitude):
+    """D(sigma) of the module docstring for one distance sigma (m); returns (dx, dy)."""
+    k = wavenumber.shape[1]
+    norm = 1.0 / math.sqrt(k)
+    ux = 0.0
+    uy = 0.0
+    # sin(k s + p) - sin(p) has variance 1 (1/2 + 1/2) over random p; 1/sqrt(K) makes the
+    # sum unit-variance
+    for j in range(k):
+        ux += math.sin(wavenumber[0, j] * sigma + phase[0, j]) - math.sin(phase[0, j])
+        uy += math.sin(wavenumber[1, j] * sigma + phase[1, j]) - math.sin(phase[1, j])
+    ux *= norm
+    uy *= norm
+    r = math.hypot(ux, uy)
+    if r == 0.0:
+        return 0.0, 0.0
+    scale = amplitude * math.tanh(r) / r
+    return scale * ux, scale * uy
+
+
+def terrain_displacement(sigma: np.ndarray, amplitude: float, wavenumber: np.ndarray,
+                         phase: np.ndarray) -> np.ndarray:
+    """The terrain displacement D (m) at driven distances ``sigma`` (m, (n,)): (n, 2),
+    |D| < amplitude, D(0) = 0 (see the module docstring; modes from :func:`terrain_modes`)."""
+    out = np.empty((np.size(sigma), 2))
+    for i, s in enumerate(np.asarray(sigma, dtype=float)):
+        out[i] = _terrain_at(s, wavenumber, phase, amplitude)
+    return out
+
+
+def disturbance_streams(seed: int) -> list[np.random.Generator]:
+    """The independent random streams of a run: position noise, heading noise, wheel slip,
+    terrain, and one spare, in that order."""
+    return np.random.default_rng(seed).spawn(5)
 
 
 @njit(cache=True)
 def _closed_loop(dts, xr, yr, thr, vr, wr, lo, x0, y0, th0, c1, c2, c3, v_max, omega_max,
                  half_b, wheel_lin_max, hold, slip_a, slip_b, slip_wheels,
-                 kick_x, kick_y, kick_th):
+                 kick_x, kick_y, kick_th, terrain_amp, wavenumber, phase):
     """The step loop: n = dts.size steps, n + 1 samples. slip_a/slip_b are the retained
-    fractions of the right/left wheel (or of v/omega when slip_wheels is False)."""
+    fractions of the right/left wheel (or of v/omega when slip_wheels is False); kick_* are
+    the noise added after each step; the terrain displacement follows the driven distance."""
     n = dts.size
     x = np.empty(n + 1)
     y = np.empty(n + 1)
@@ -266,6 +296,9 @@ def _closed_loop(dts, xr, yr, thr, vr, wr, lo, x0, y0, th0, c1, c2, c3, v_max, o
     vc = 0.0
     wc = 0.0
     sat = False
+    sigma = 0.0
+    d_x = 0.0
+    d_y = 0.0
     for i in range(n + 1):
         if i % hold == 0:
             v, w = law_scalar(x[i], y[i], th[i], xr[i], yr[i], thr[i], vr[i], wr[i], c1, c2, c3)
@@ -284,6 +317,13 @@ def _closed_loop(dts, xr, yr, thr, vr, wr, lo, x0, y0, th0, c1, c2, c3, v_max, o
             ve = vc * slip_a[i]
             we = wc * slip_b[i]
         xn, yn, thn = arc_step(x[i], y[i], th[i], ve, we, dts[i])
+        if terrain_amp > 0.0:
+            sigma += abs(ve) * dts[i]
+            dx_new, dy_new = _terrain_at(sigma, wavenumber, phase, terrain_amp)
+            xn += dx_new - d_x
+            yn += dy_new - d_y
+            d_x = dx_new
+            d_y = dy_new
         x[i + 1] = xn + kick_x[i]
         y[i + 1] = yn + kick_y[i]
         th[i + 1] = thn + kick_th[i]
@@ -379,7 +419,7 @@ def simulate(
     lo = speed_floor(robot, vr)
 
     d = disturbance
-    streams = np.random.default_rng(d.seed).spawn(5)
+    streams = disturbance_streams(d.seed)
     ones = np.ones(n)
     kick_x = np.zeros(n)
     kick_y = np.zeros(n)
@@ -400,18 +440,14 @@ def simulate(
                 "wheel_slip without robot.track_width: v and omega are each reduced by their "
                 "own random fraction instead of per wheel"
             )
-    if d.terrain_amplitude > 0:
-        disp = terrain_displacement(times, d.terrain_amplitude, streams[3])
-        step_disp = np.diff(disp, axis=0)
-        kick_x += step_disp[:, 0]
-        kick_y += step_disp[:, 1]
+    wavenumber, phase = terrain_modes(streams[3])
 
     x, y, th, v, w, sat = _closed_loop(
         dts, xr, yr, thr, vr, wr, lo, pose0[0], pose0[1], pose0[2],
         float(gains.c1), float(gains.c2), float(gains.c3),
         float(robot.v_max), float(robot.omega_max), float(robot.half_track),
         float(robot.wheel_ground_speed_max), hold, slip_a, slip_b, slip_wheels,
-        kick_x, kick_y, kick_th,
+        kick_x, kick_y, kick_th, float(d.terrain_amplitude), wavenumber, phase,
     )
 
     error = np.hypot(xr - x, yr - y)

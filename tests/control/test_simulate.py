@@ -12,9 +12,11 @@ from control.simulate import (
     SimRobot,
     _settling_time,
     count_bound_violations,
+    disturbance_streams,
     reference_at,
     simulate,
     terrain_displacement,
+    terrain_modes,
 )
 from control.tracking import control_law, saturate, tracking_error
 from control.unicycle import rollout, step, wheel_speeds
@@ -97,6 +99,7 @@ def test_feedforward_is_consistent_with_the_sampled_positions():
 def test_kinked_trajectory_replays_to_under_1cm():
     r = simulate(KINKED, robot=SimRobot(0.1, 3.0, 1.0), dt=0.01)
     assert r.metrics.max_error < 0.01
+    assert r.metrics.max_error < 1e-3  # measured 2e-4 m
     assert r.metrics.bound_violations == 0
 
 
@@ -226,22 +229,27 @@ def test_wheel_slip_loses_up_to_its_fraction():
 
 
 def test_terrain_displacement_is_bounded_and_smooth():
-    t = np.arange(0, 200, 0.01)
+    sigma = np.arange(0, 500, 0.01)  # driven distance, m
     for seed in range(3):
-        d = terrain_displacement(t, 0.5, np.random.default_rng(seed))
+        d = terrain_displacement(sigma, 0.5, *terrain_modes(np.random.default_rng(seed)))
         norm = np.hypot(d[:, 0], d[:, 1])
         assert norm.max() < 0.5
         assert norm.max() > 0.35  # it does reach a good part of the amplitude
         np.testing.assert_allclose(d[0], 0.0, atol=1e-15)
-        # smooth: per-step change bounded by amplitude * 2 pi f_max * dt * (sqrt 8 terms)
-        assert np.abs(np.diff(d, axis=0)).max() < 0.5 * 2 * np.pi * 0.25 * 0.01 * math.sqrt(8)
+        # smooth in distance: |dD/dsigma| <= A * (2 pi / 5 m) * sqrt(8) (all terms in phase)
+        slope = np.abs(np.diff(d, axis=0)).max() / 0.01
+        assert slope < 0.5 * 2 * np.pi / 5.0 * math.sqrt(8)
 
 
-def test_terrain_moves_the_true_pose_by_the_displacement():
+def test_terrain_moves_the_true_pose_by_the_field_over_driven_distance():
     ref = S_CURVE
     r = simulate(ref, robot=ROBOT, disturbance=Disturbance(terrain_amplitude=0.3, seed=2))
     res = step_residuals(r)
     disp = np.cumsum(res[:, :2], axis=0)
+    # without slip the driven distance is the commanded speed times dt
+    sigma = np.cumsum(np.abs(r.v[:-1]) * np.diff(r.t))
+    modes = terrain_modes(disturbance_streams(2)[3])
+    np.testing.assert_allclose(disp, terrain_displacement(sigma, 0.3, *modes), atol=1e-9)
     assert np.hypot(disp[:, 0], disp[:, 1]).max() < 0.3
     np.testing.assert_allclose(res[:, 2], 0.0, atol=1e-12)  # heading is not displaced
     assert r.error[0] == 0.0
