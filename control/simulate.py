@@ -263,11 +263,15 @@ def _terrain_at(sigma, wavenumber, phase, amplitude):
 def terrain_displacement(sigma: np.ndarray, amplitude: float, wavenumber: np.ndarray,
                          phase: np.ndarray) -> np.ndarray:
     """The terrain displacement D (m) at driven distances ``sigma`` (m, (n,)): (n, 2),
-    |D| < amplitude, D(0) = 0 (see the module docstring; modes from :func:`terrain_modes`)."""
-    out = np.empty((np.size(sigma), 2))
-    for i, s in enumerate(np.asarray(sigma, dtype=float)):
-        out[i] = _terrain_at(s, wavenumber, phase, amplitude)
-    return out
+    |D| < amplitude, D(0) = 0 (see the module docstring; modes from :func:`terrain_modes`).
+
+    Vectorised twin of the simulator's compiled per-step evaluation."""
+    sigma = np.asarray(sigma, dtype=float)
+    arg = wavenumber[:, :, None] * sigma[None, None, :] + phase[:, :, None]
+    u = (np.sin(arg) - np.sin(phase)[:, :, None]).sum(axis=1).T / math.sqrt(phase.shape[1])
+    r = np.hypot(u[:, 0], u[:, 1])
+    safe = np.where(r > 0, r, 1.0)
+    return amplitude * u * np.where(r > 0, np.tanh(r) / safe, 0.0)[:, None]
 
 
 def disturbance_streams(seed: int) -> list[np.random.Generator]:
