@@ -1,0 +1,302 @@
+"""The service as it runs: a real uvicorn (``python -m app.cli serve``) on 127.0.0.1 with a random
+free port, started and stopped by the tests with bounded waits; and the worker pool's admission
+control, outer deadline and crash recovery on real processes."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from app import schemas
+from app.errors import Overloaded, RequestDeadline
+from app.settings import Settings
+from app.workers import WorkerCrashed, WorkerPool
+
+REPO = Path(__file__).resolve().parents[2]
+START_TIMEOUT = 120.0  # s, bounded wait for /readyz (cold numba / CasADi on a busy machine)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """``trackplan serve`` in a subprocess; stderr (the JSON logs) goes to a file."""
+
+    def __init__(self, tmp: Path, db: Path, **env: str) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log = tmp / f"server-{self.port}.log"
+        self.env = {**os.environ, "TRACKPLAN_DB": str(db), "TRACKPLAN_WORKERS": "1",
+                    "TRACKPLAN_LOG_LEVEL": "INFO", **env}
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> Server:
+        self._log = self.log.open("wb")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port",
+             str(self.port)],
+            cwd=REPO, env=self.env, stdout=self._log, stderr=subprocess.STDOUT,
+        )
+        deadline = time.monotonic() + START_TIMEOUT
+        while time.monotonic() < deadline:
+            assert self.proc.poll() is None, self.log.read_text()
+            try:
+                if httpx.get(f"{self.url}/readyz", timeout=2).status_code == 200:
+                    return self
+            except httpx.TransportError:
+                pass
+            time.sleep(0.2)
+        self.stop()
+        raise AssertionError(f"server not ready in {START_TIMEOUT} s:\n{self.log.read_text()}")
+
+    def stop(self, sig: int = signal.SIGTERM, timeout: float = 60.0) -> bool:
+        """Signal the server and wait (bounded); True if it shut down cleanly: the lifespan's
+        shutdown ran to its end. uvicorn re-raises the SIGTERM it caught once it is done, so
+        the exit status is 0 or -SIGTERM."""
+        assert self.proc is not None
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+        self._log.close()
+        clean = self.proc.returncode in (0, -signal.SIGTERM) and any(
+            e.get("message") == "stopped" for e in self.log_lines())
+        return clean
+
+    def log_lines(self) -> list[dict]:
+        out = []
+        for line in self.log.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+        return out
+
+
+@pytest.fixture()
+def server(tmp_path: Path):
+    started: list[Server] = []
+
+    def make(db: Path | None = None, **env: str) -> Server:
+        s = Server(tmp_path, db or tmp_path / "maps.db", **env).start()
+        started.append(s)
+        return s
+
+    yield make
+    for s in started:
+        if s.proc is not None and s.proc.poll() is None:
+            s.stop()
+
+
+def tiny_map() -> dict:
+    return {"resolution": 0.1, "rows": ["." * 20] * 3 + ["....####............"] * 5
+            + ["." * 20] * 4, "name": "tiny"}
+
+
+def plan_request(map_spec: dict) -> dict:
+    return {"map": map_spec, "start": {"x": 0.15, "y": 0.15}, "goal": {"x": 1.85, "y": 1.05},
+            "robot": {"radius": 0.0, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}}
+
+
+def test_restart_keeps_the_maps_and_plans_by_map_id(server, tmp_path: Path) -> None:
+    db = tmp_path / "keep.db"
+    first = server(db)
+    with httpx.Client(base_url=first.url, timeout=60) as c:
+        created = c.post("/v1/maps", json=tiny_map())
+        assert created.status_code == 201, created.text
+        map_id = created.json()["map_id"]
+        r = c.post("/v1/plans", json=plan_request({"map_id": map_id}),
+                   headers={"X-Request-ID": "plan-before-restart"})
+        assert r.status_code == 200, r.text
+        assert r.headers["x-request-id"] == "plan-before-restart"
+    assert first.stop()
+    # One JSON access line per request, with its id, route, status and duration.
+    access = [e for e in first.log_lines() if e.get("request_id") == "plan-before-restart"]
+    assert len(access) == 1
+    assert access[0]["route"] == "/v1/plans" and access[0]["status"] == 200
+    assert access[0]["duration_ms"] > 0
+
+    second = server(db)
+    with httpx.Client(base_url=second.url, timeout=60) as c:
+        info = c.get(f"/v1/maps/{map_id}")
+        assert info.status_code == 200 and info.json()["name"] == "tiny"
+        again = c.post("/v1/plans", json=plan_request({"map_id": map_id}))
+        assert again.status_code == 200
+        assert again.json()["trajectory"] == r.json()["trajectory"]
+
+
+def test_ros_upload_over_http(server, shared_data: Path) -> None:
+    s = server()
+    folder = shared_data / "rosmaps" / "nav2_depot"
+    with httpx.Client(base_url=s.url, timeout=60) as c:
+        r = c.post("/v1/maps", files={
+            "yaml": ("depot.yaml", (folder / "depot.yaml").read_bytes()),
+            "image": ("depot.pgm", (folder / "depot.pgm").read_bytes())})
+        assert r.status_code == 201, r.text
+        assert (r.json()["cols"], r.json()["rows"], r.json()["name"]) == (604, 307, "depot")
+
+
+def test_a_40_mb_body_gets_413_over_http(server) -> None:
+    s = server()
+    body = b" " * (40 * 1024 * 1024)
+    with httpx.Client(base_url=s.url, timeout=60) as c:
+        r = c.post("/v1/plans", content=body, headers={"content-type": "application/json"})
+        assert r.status_code == 413
+        assert r.headers["content-type"].startswith("application/problem+json")
+        assert r.json()["type"].endswith("/payload-too-large")
+        # The connection is still usable for the next request.
+        assert c.get("/livez").status_code == 200
+
+
+def test_eight_concurrent_clients_get_only_200_or_503(server) -> None:
+    s = server(TRACKPLAN_QUEUE_LIMIT="2", TRACKPLAN_RETRY_AFTER="2")
+    with httpx.Client(base_url=s.url, timeout=60) as c:
+        map_id = c.post("/v1/maps", json=schemas.PLAN_REQUEST_EXAMPLE["map"]).json()["map_id"]
+    request = {**schemas.PLAN_REQUEST_EXAMPLE, "map": {"map_id": map_id}}
+    barrier = threading.Barrier(8)
+    results: list[httpx.Response] = []
+    lock = threading.Lock()
+
+    def client() -> None:
+        with httpx.Client(base_url=s.url, timeout=60) as c:
+            barrier.wait(timeout=30)
+            for _ in range(3):
+                r = c.post("/v1/plans", json=request)
+                with lock:
+                    results.append(r)
+
+    threads = [threading.Thread(target=client) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert len(results) == 24
+    statuses = [r.status_code for r in results]
+    assert set(statuses) <= {200, 503}, statuses
+    assert 200 in statuses
+    rejected = [r for r in results if r.status_code == 503]
+    for r in rejected:
+        assert r.headers["retry-after"] == "2"
+        assert r.json()["type"].endswith("/overloaded")
+        assert "TRACKPLAN_QUEUE_LIMIT" in r.json()["detail"]
+    metrics = httpx.get(f"{s.url}/metrics", timeout=10).text
+    line = [x for x in metrics.splitlines()
+            if x.startswith('trackplan_rejected_total{reason="overloaded"}')]
+    assert float(line[0].split()[-1]) == len(rejected) if line else not rejected
+
+
+def test_sigterm_lets_the_in_flight_request_finish(server) -> None:
+    s = server()
+    request = {**schemas.PLAN_REQUEST_EXAMPLE}
+    outcome: dict[str, httpx.Response] = {}
+
+    def post() -> None:
+        outcome["r"] = httpx.post(f"{s.url}/v1/plans", json=request, timeout=60)
+
+    t = threading.Thread(target=post)
+    t.start()
+    # Wait (bounded) until the request is admitted, then ask the server to stop.
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and t.is_alive():
+        text = httpx.get(f"{s.url}/metrics", timeout=5).text
+        if "trackplan_jobs_in_flight 1.0" in text:
+            break
+        time.sleep(0.005)
+    assert s.stop(signal.SIGTERM)
+    t.join(timeout=60)
+    assert outcome["r"].status_code == 200, outcome["r"].text
+
+
+# -- the worker pool on real processes --------------------------------------------------------
+def _pool(**changes) -> WorkerPool:
+    base = {"db": ":memory:", "workers": 1, "warmup": False, "request_timeout": 30.0}
+    return WorkerPool(Settings(**{**base, **changes}))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    status = Path(f"/proc/{pid}/status")
+    return not (status.exists() and "zombie" in status.read_text())
+
+
+def test_admission_rejects_past_the_limit_at_once() -> None:
+    async def scenario() -> None:
+        pool = _pool(queue_limit=1, retry_after=3)
+        pool.start()
+        try:
+            await pool.warm()
+            slow = asyncio.create_task(pool.run(time.sleep, 1.0))
+            await asyncio.sleep(0.1)
+            assert pool.admitted == 1
+            with pytest.raises(Overloaded) as info:
+                await pool.run(abs, -1)
+            assert info.value.retry_after == 3
+            await slow
+            assert pool.admitted == 0
+            assert await pool.run(abs, -2) == 2
+        finally:
+            pool.shutdown()
+
+    asyncio.run(scenario())
+
+
+def test_deadline_replaces_the_stuck_worker() -> None:
+    async def scenario() -> None:
+        pool = _pool(request_timeout=1.0)
+        pool.start()
+        try:
+            old = await pool.warm()
+            generation = pool.generation
+            with pytest.raises(RequestDeadline):
+                await pool.run(time.sleep, 60)
+            assert pool.generation == generation + 1
+            assert not any(_alive(pid) for pid in old)
+            assert pool.admitted == 0
+            assert await pool.run(abs, -5) == 5  # the new pool serves
+            assert not set(pool.pids()) & set(old)
+        finally:
+            pool.shutdown()
+
+    asyncio.run(scenario())
+
+
+def test_a_killed_worker_is_replaced_and_its_job_retried_once() -> None:
+    async def scenario() -> None:
+        pool = _pool()
+        pool.start()
+        try:
+            (pid,) = await pool.warm()
+            job = asyncio.create_task(pool.run(time.sleep, 1.0))
+            await asyncio.sleep(0.3)
+            os.kill(pid, signal.SIGKILL)
+            assert await job is None  # time.sleep's result, from the replacement worker
+            assert pid not in pool.pids()
+            # A job that kills every worker it runs on is given up after one retry.
+            with pytest.raises(WorkerCrashed):
+                await pool.run(os._exit, 3)
+            assert pool.admitted == 0
+            assert await pool.run(abs, -7) == 7
+        finally:
+            pool.shutdown()
+
+    asyncio.run(scenario())
