@@ -245,6 +245,14 @@ InlineMapSpec = Annotated[
 ]
 
 
+class OriginOut(_Response):
+    """World pose of a stored map's lower-left corner (m, m, rad)."""
+
+    x: float = Field(..., description="m")
+    y: float = Field(..., description="m")
+    yaw: float = Field(..., description="rad, counter-clockwise from +x")
+
+
 class MapInfo(_Response):
     """A stored map's metadata (``POST /v1/maps``, ``GET /v1/maps/{map_id}``)."""
 
@@ -260,7 +268,7 @@ class MapInfo(_Response):
     rows: int = Field(..., description="cells along y")
     cols: int = Field(..., description="cells along x")
     resolution: float = Field(..., description="m per cell")
-    origin: Origin = Field(..., description="world pose of the lower-left corner")
+    origin: OriginOut = Field(..., description="world pose of the lower-left corner")
     created_at: datetime = Field(..., description="when the map was first stored (UTC)")
 
 
