@@ -25,9 +25,14 @@ from planner.trajectory import Trajectory, arc_positions, replay_errors, sample_
 # Timing is solved on one of a few standard node counts so each worker process reuses a
 # handful of compiled NLP solvers instead of building one per path length.
 STANDARD_NODE_COUNTS = (100, 200, 500, 1000, 2000, 3000, 5000)
-# Nodes are spaced about this many cells apart; the curvature between nodes is bounded
+# Nodes are spaced at most this many cells apart; the curvature between nodes is bounded
 # densely (SmoothPath.kappa_abs_max_between), so spacing trades only timing resolution.
 NODE_SPACING_CELLS = 2.0
+# Eq. (8) times each segment as a circular arc; on a spline segment whose curvature changes
+# by dkappa/ds the arc model's relative error is about (dkappa/ds * ds^2)^2 / 360. Keeping
+# dkappa/ds * ds^2 below this bound keeps it under 2e-7, so the NLP-vs-closed-form check
+# (max_relative_dt_deviation <= 1e-6) measures the timing, not the discretisation.
+ARC_MODEL_BOUND = 8.5e-3
 # The smoothed path reported to clients is sampled this many cells apart.
 SMOOTHED_SPACING_CELLS = 1.0
 # Tolerances of the self-consistency check (issue 3 section 4).
@@ -86,10 +91,17 @@ def inflated_costmap(problem: Problem) -> costmap_stage.Costmap:
     return result
 
 
-def node_count(length: float, resolution: float) -> int:
-    """Number of timing segments N for a path of ``length`` m on a ``resolution`` m grid:
-    the smallest standard count giving nodes at most NODE_SPACING_CELLS cells apart."""
-    wanted = length / (NODE_SPACING_CELLS * resolution)
+def node_count(length: float, resolution: float, max_abs_dkappa: float = 0.0) -> int:
+    """Number of timing segments N for a path of ``length`` m on a ``resolution`` m grid.
+
+    The smallest standard count that puts nodes at most NODE_SPACING_CELLS cells apart and
+    keeps the arc model of eq. (8) accurate where curvature changes fastest
+    (``max_abs_dkappa``, 1/m^2; see ARC_MODEL_BOUND).
+    """
+    spacing = NODE_SPACING_CELLS * resolution
+    if max_abs_dkappa > 0:
+        spacing = min(spacing, (ARC_MODEL_BOUND / max_abs_dkappa) ** 0.5)
+    wanted = length / spacing
     for n in STANDARD_NODE_COUNTS:
         if n >= wanted:
             return n
@@ -142,7 +154,8 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         path = fit.path
 
     with timer("velocity"):
-        n = node_count(path.length, grid.resolution)
+        probe = np.linspace(0.0, path.length, max(2, int(path.length / grid.resolution) * 4))
+        n = node_count(path.length, grid.resolution, float(np.max(np.abs(path.dkappa_ds(probe)))))
         s_nodes = np.linspace(0.0, path.length, n + 1)
         x, y, theta, kappa = path.evaluate(s_nodes)
         ds = np.diff(s_nodes)
