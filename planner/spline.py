@@ -61,12 +61,11 @@ _GL4_X, _GL4_W = np.polynomial.legendre.leggauss(4)
 _MERGE_EPS = 1e-6  # m: consecutive route sites closer than this are one site
 _KP_WINDOW_SITES = 3  # note 7: the adjusted span is 3 l on either side of a key point
 _KP_WINDOW_WEIGHT = 1e-3
-_PATIENCE = 3  # curvature rounds next to a key point / heading before it is given up
+_PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give it up
 _MAX_ROUNDS = 40
 _SOFT_ROUNDS = 3  # rounds spent on clearance margin (not violations)
-_LAM_CAP = 1e7  # lambda multiplier range: h from 0.24 h0 to 56 h0
-_LAM_FLOOR = 3e-3
-_W_CAP = 1e6
+_W_CAP = 1e6  # data-weight multiplier range: h_eff from 0.03 h0 (interpolation) to 100 h0
+_W_FLOOR = 1e-8
 _KAPPA_TARGET = 0.999  # aim just under kappa_max so that sampling cannot hide a violation
 _CHECK_PER_CELL = 8  # check samples per resolution of arc length
 _DEBUG = False
@@ -621,16 +620,16 @@ def fit_path(
         return None if h is None else np.array([math.cos(h), math.sin(h)])
 
     dirs = {"start": unit(start_heading), "goal": unit(goal_heading)}
-    dir_strikes = {"start": 0, "goal": 0}
     # key points merged into the start or the goal are passed by the end constraints
     kp_pinned = np.array([0 < j < m - 1 for j in sites.kp_site], dtype=bool)
-    kp_strikes = np.zeros(kps.shape[0], dtype=int)
     kp_removed_kappa = np.full(kps.shape[0], np.nan)
+    # Local smoothing is steered by the data weights alone (lambda stays h0^4): h_eff = h0 w^-1/4.
+    # A jump in lambda would be a jump in bending stiffness, and the bending moment crossing it
+    # puts a curvature spike on the soft side; a jump in w does not.
     w_mult = np.ones(m)
     kp_factor = np.ones(m)
-    lam_mult = np.ones(m - 1)
-    u_mid = 0.5 * (u[1:] + u[:-1])
     mean_step = max(float(u[-1]) / max(m - 1, 1), 1e-9)
+    kp_reach = _KP_WINDOW_SITES * 1.5 * mean_step + h0  # note 7's adjusted span, plus one h
 
     def kp_window_factor():
         f = np.ones(m)
@@ -644,96 +643,119 @@ def fit_path(
     def site_range(ua, ub, width):
         lo = int(np.searchsorted(u, ua - width, side="left"))
         hi = int(np.searchsorted(u, ub + width, side="right"))
-        return max(lo, 0), min(hi, m)
-
-    def interval_range(ua, ub, width):
-        lo = int(np.searchsorted(u, ua - width, side="right")) - 1
-        hi = int(np.searchsorted(u, ub + width, side="left"))
-        return max(lo, 0), min(max(hi, lo + 1), m - 1)
+        lo, hi = max(lo, 0), min(hi, m)
+        if hi <= lo:  # the span lies inside one interval: its two sites
+            lo = max(0, min(lo, m - 1) - 1)
+            hi = min(m, lo + 2)
+        return lo, hi
 
     def h_eff(ua, ub):
-        i0, i1 = interval_range(ua, ub, 0.0)
-        return h0 * float(np.max(lam_mult[i0:i1])) ** 0.25
+        s0, s1 = site_range(ua, ub, 0.0)
+        return h0 * float(np.min(w_mult[s0:s1])) ** -0.25
 
     repairs = 0
     soft_rounds = 0
+    last_peak: dict = {}
+    strikes: dict = {}
     c = None
     check = None
     for _round in range(_MAX_ROUNDS):
         w = w_mult * kp_factor * kp_window_factor()
         pinned = [int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)]
-        c = fitter.solve(w, lam_mult, dirs["start"], dirs["goal"], pinned)
+        c = fitter.solve(w, np.ones(m - 1), dirs["start"], dirs["goal"], pinned)
         check = _check_samples(fitter.t, c, u, step, clearance)
         strict = check.clear < radius
         soft = check.clear < radius + soft_margin
         curv = np.abs(check.kappa) > kappa_target
-        if _DEBUG: print(_round, len(_runs(curv)), float(np.abs(check.kappa).max()), [ (round(float(check.u[a]),2), round(float(np.abs(check.kappa[a:b+1]).max()),2)) for a,b in _runs(curv)][:6])
-        if not curv.any() and (not soft.any() or (not strict.any() and soft_rounds >= _SOFT_ROUNDS)):
+        if _DEBUG:
+            print(_round, float(np.abs(check.kappa).max()), [(round(float(check.u[a]), 2), round(float(np.abs(check.kappa[a : b + 1]).max()), 2)) for a, b in _runs(curv)][:6], [(round(float(check.u[a]), 2), round(float(check.clear[a:b+1].min() - radius), 4)) for a, b in _runs(soft)][:6])  # noqa
+        if not curv.any() and (
+            not soft.any() or (not strict.any() and soft_rounds >= _SOFT_ROUNDS)
+        ):
             break
         if soft.any() and not strict.any():
             soft_rounds += 1
-        touched = np.zeros(m - 1, dtype=bool)
+        # collision repair: follow the grid path more closely around the span (x10 per round)
+        touched = np.zeros(m, dtype=bool)
         for a, b in _runs(soft):
             ua, ub = check.u[a], check.u[b]
-            width = 3.0 * mean_step + 2.0 * h_eff(ua, ub)
+            width = 2.0 * mean_step + h_eff(ua, ub)
             s0, s1 = site_range(ua, ub, width)
-            i0, i1 = interval_range(ua, ub, width)
-            stuck = np.all(w_mult[s0:s1] >= _W_CAP) and np.all(lam_mult[i0:i1] <= _LAM_FLOOR)
-            if stuck and strict[a : b + 1].any():
+            hit = bool(strict[a : b + 1].any())
+            if hit and np.all(w_mult[s0:s1] >= _W_CAP):
                 _raise_collision(check, a, b, radius, repairs)
-            bs = _bump(u, ua - width, ub + width, width)
-            bi = _bump(u_mid, ua - width, ub + width, width)
-            w_mult[:] = np.minimum(w_mult * 10.0**bs, _W_CAP)
-            kp_factor[bs > 0] = 1.0
-            lam_mult[:] = np.maximum(lam_mult / 3.0**bi, _LAM_FLOOR)
-            touched[i0:i1] = True
-            if strict[a : b + 1].any():
-                repairs += 1
+            bump = _bump(u, ua - width, ub + width, width)
+            w_mult = np.minimum(w_mult * 10.0**bump, _W_CAP)
+            kp_factor[bump > 0] = 1.0
+            touched |= bump > 0
+            repairs += int(hit)
+        # curvature: smooth more around the span (a corner's kappa falls like w^(1/4))
+        round_peak: dict = {}
+        round_factor: dict = {}
         for a, b in _runs(curv):
             ua, ub = check.u[a], check.u[b]
             peak = a + int(np.argmax(np.abs(check.kappa[a : b + 1])))
             kpeak = float(abs(check.kappa[peak]))
-            width = 3.0 * mean_step + 2.0 * h_eff(ua, ub)
-            i0, i1 = interval_range(ua, ub, width)
-            if touched[i0:i1].any():
+            hh = h_eff(ua, ub)
+            factor = float(np.clip(1.1 * (kpeak / kappa_target) ** 4, 2.0, 16.0))
+            width = 2.0 * mean_step + 2.0 * hh
+            s0, s1 = site_range(ua, ub, width)
+            if touched[s0:s1].any():
                 continue  # a collision repair is under way here; let it settle first
-            # a key point's adjusted span, or a clamped end, next to the violation?
-            blamed = False
+            # a key point's adjusted span, or else a clamped end, at the violation?
+            blamed = None
+            best = math.inf
             for i in np.flatnonzero(kp_pinned):
                 uk = u[sites.kp_site[i]]
-                reach = max(_KP_WINDOW_SITES * mean_step * 1.5, 2.0 * h_eff(uk, uk))
-                if ua - reach <= uk <= ub + reach:
-                    blamed = True
-                    kp_strikes[i] += 1
-                    if kp_strikes[i] >= _PATIENCE:
-                        kp_pinned[i] = False
-                        kp_removed_kappa[i] = kpeak
-                        # start the smoothing afresh there (a log-space blend back to 1)
-                        lam_mult[:] = lam_mult ** (1.0 - _bump(u_mid, uk - reach, uk + reach, reach))
-            for end, ue in (("start", u[0]), ("goal", u[-1])):
-                if dirs[end] is None:
-                    continue
-                reach = max(_KP_WINDOW_SITES * mean_step * 1.5, 2.0 * h_eff(ue, ue))
-                if ua - reach <= ue <= ub + reach:
-                    blamed = True
-                    dir_strikes[end] += 1
-                    if dir_strikes[end] >= _PATIENCE:
-                        dirs[end] = None
-                        heading = start_heading if end == "start" else goal_heading
-                        warnings.append(
-                            f"{end} heading {heading:.4f} rad cannot be met under kappa_max "
-                            f"{kappa_max:.4g} 1/m (|kappa| {kpeak:.4g} 1/m near "
-                            f"({check.xy[peak, 0]:.3f}, {check.xy[peak, 1]:.3f})); "
-                            f"the {end} heading is left free"
-                        )
-            if np.all(lam_mult[i0:i1] >= _LAM_CAP) and not blamed:
+                gap = max(ua - uk, uk - ub, 0.0)
+                if gap <= kp_reach and gap < best:
+                    blamed, best = ("kp", int(i)), gap
+            if blamed is None:
+                for end, ue in (("start", u[0]), ("goal", u[-1])):
+                    gap = max(ua - ue, ue - ub, 0.0)
+                    if dirs[end] is not None and gap <= kp_reach:
+                        blamed = ("end", end)
+            if blamed is not None:
+                old = round_peak.get(blamed)
+                round_peak[blamed] = (max(kpeak, old[0]), old[1]) if old else (kpeak, peak)
+                round_factor[blamed] = factor
+                if blamed[0] == "kp":  # smooth symmetrically about the key point
+                    uk = u[sites.kp_site[blamed[1]]]
+                    ua, ub = min(ua, uk), max(ub, uk)
+            elif np.all(w_mult[s0:s1] <= _W_FLOOR):
                 _raise_curvature(check, peak, kappa_max)
-            factor = float(np.clip(1.1 * (kpeak / kappa_target) ** 4, 2.0, 16.0))
-            # raise lambda with a smooth taper: a jump in lambda concentrates bending at the jump
-            # (the new stiff stretch must return to the data over several of its own h)
-            taper = 4.0 * h_eff(ua, ub) * factor**0.25
-            bi = _bump(u_mid, ua - width, ub + width, taper)
-            lam_mult[:] = np.minimum(lam_mult * factor**bi, _LAM_CAP)
+            # taper over a few of the new h, so that the smoother stretch eases into the data
+            bump = _bump(u, ua - width, ub + width, 2.0 * hh * factor**0.25)
+            w_mult = np.maximum(w_mult / factor**bump, _W_FLOOR)
+        # Give a key point (or a clamped heading) up when the curvature at it does not yield to
+        # more smoothing (PAPER.md step 4): in three rounds its peak hardly fell.
+        for who, (kpeak, peak) in round_peak.items():
+            prev = last_peak.get(who)
+            last_peak[who] = (kpeak, round_factor[who])
+            # a corner's peak falls like factor^(-1/4); a quarter of that fall counts as yielding
+            if prev is None or kpeak < prev[0] * prev[1] ** (-1.0 / 16.0):
+                continue
+            strikes[who] = strikes.get(who, 0) + 1
+            if strikes[who] < _PATIENCE:
+                continue
+            where = f"({check.xy[peak, 0]:.3f}, {check.xy[peak, 1]:.3f})"
+            if who[0] == "kp":
+                i = who[1]
+                kp_pinned[i] = False
+                kp_removed_kappa[i] = kpeak
+                uk = u[sites.kp_site[i]]
+                r = kp_reach + h_eff(uk, uk)
+                # start the smoothing there afresh (a log-space blend back to 1)
+                w_mult = w_mult ** (1.0 - _bump(u, uk - r, uk + r, r))
+            else:
+                end = who[1]
+                dirs[end] = None
+                heading = start_heading if end == "start" else goal_heading
+                warnings.append(
+                    f"{end} heading {heading:.4f} rad cannot be met under kappa_max "
+                    f"{kappa_max:.4g} 1/m (|kappa| {kpeak:.4g} 1/m near {where}); "
+                    f"the {end} heading is left free"
+                )
     else:
         strict = check.clear < radius
         if strict.any():

@@ -1,0 +1,456 @@
+"""The spline stage (PAPER.md steps 2-4) against geometric oracles.
+
+Grid paths are built here the way A* builds them on an empty 8-connected grid (diagonal steps,
+then straight ones), and obstacles are exact boxes and discs, so every clearance is exact.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from planner.errors import CurvatureInfeasible, InvalidInput, PathCollision
+from planner.spline import SmoothPath, SplineFit, fit_path
+
+FREE = 1e9  # clearance of an empty map
+
+
+def empty_map(p: np.ndarray) -> np.ndarray:
+    return np.full(len(p), FREE)
+
+
+def boxes_and_discs(boxes=(), discs=()):
+    """Exact distance (m) to the nearest of some boxes (x0, y0, x1, y1) and discs (x, y, r)."""
+
+    def clearance(p: np.ndarray) -> np.ndarray:
+        p = np.asarray(p, dtype=float)
+        d = np.full(len(p), FREE)
+        for x0, y0, x1, y1 in boxes:
+            dx = np.maximum.reduce([x0 - p[:, 0], np.zeros(len(p)), p[:, 0] - x1])
+            dy = np.maximum.reduce([y0 - p[:, 1], np.zeros(len(p)), p[:, 1] - y1])
+            d = np.minimum(d, np.hypot(dx, dy))
+        for cx, cy, r in discs:
+            d = np.minimum(d, np.maximum(np.hypot(p[:, 0] - cx, p[:, 1] - cy) - r, 0.0))
+        return d
+
+    return clearance
+
+
+def octile_route(cells):
+    """8-connected cell path through the given integer cells (diagonal first, like A*), plus the
+    index of each given cell in it."""
+    out = [tuple(cells[0])]
+    index = [0]
+    for q in cells[1:]:
+        c = np.array(out[-1])
+        q = np.array(q)
+        while np.any(c != q):
+            c = c + np.sign(q - c)
+            out.append(tuple(int(v) for v in c))
+        index.append(len(out) - 1)
+    return np.array(out), np.array(index)
+
+
+def route(points, res, key_points=()):
+    """World route through start, key points and goal (world m): the grid path (k, 2) of cell
+    centres and the waypoint index (start, key points, goal)."""
+    pts = [points[0], *key_points, points[1]]
+    cells = [tuple(int(math.floor(v / res)) for v in p) for p in pts]
+    grid, index = octile_route(cells)
+    return (grid + 0.5) * res, index
+
+
+def fit(start, goal, key_points=(), *, res=0.05, kappa_max=5.0, clearance=empty_map,
+        radius=0.0, grid=None, index=None, **kw) -> SplineFit:
+    if grid is None:
+        grid, index = route([start, goal], res, key_points)
+    return fit_path(grid, index, np.array(key_points, dtype=float).reshape(-1, 2), start, goal,
+                    resolution=res, kappa_max=kappa_max, clearance=clearance, radius=radius, **kw)
+
+
+def dense_check(path: SmoothPath, ds: float):
+    s = np.linspace(0.0, path.length, max(3, int(math.ceil(path.length / ds)) + 1))
+    return s, *path.evaluate(s)
+
+
+def assert_path_valid(result: SplineFit, kappa_max: float, key_points=()):
+    path = result.path
+    s, x, y, theta, kappa = dense_check(path, 0.002)
+    assert np.all(np.isfinite(kappa))
+    assert np.max(np.abs(kappa)) <= kappa_max * (1 + 1e-9)
+    for kp, k in zip(result.key_points, key_points, strict=True):
+        assert (kp.x, kp.y) == (pytest.approx(k[0]), pytest.approx(k[1]))
+        px, py, _, _ = path.evaluate(np.array([kp.s]))
+        if kp.status == "passed":
+            assert math.hypot(px[0] - k[0], py[0] - k[1]) <= 1e-3
+            assert kp.deviation <= 1e-3
+        else:
+            assert kp.status == "removed"
+
+
+# ----------------------------------------------------------------------------------------------
+# oracles
+
+
+def test_circle_curvature_is_one_over_radius():
+    R = 2.0
+    phi = np.linspace(0.0, 1.5 * np.pi, 600)  # a dense circle, 3/4 of it
+    grid = np.column_stack((R * np.cos(phi), R * np.sin(phi)))
+    res = 0.05
+    result = fit_path(grid, np.array([0, len(grid) - 1]), np.zeros((0, 2)), grid[0], grid[-1],
+                      resolution=res, kappa_max=5.0, clearance=empty_map, radius=0.0)
+    path = result.path
+    assert path.length == pytest.approx(1.5 * np.pi * R, rel=2e-3)
+    s = np.linspace(1.0, path.length - 1.0, 400)  # 10 h away from the free ends
+    x, y, theta, kappa = path.evaluate(s)
+    np.testing.assert_allclose(kappa, 1.0 / R, rtol=5e-3)  # counter-clockwise: positive
+    np.testing.assert_allclose(np.hypot(x, y), R, atol=2e-3)
+
+
+def test_clockwise_circle_has_negative_curvature():
+    R = 1.5
+    phi = np.linspace(0.0, -np.pi, 300)
+    grid = np.column_stack((R * np.cos(phi), R * np.sin(phi)))
+    result = fit_path(grid, np.array([0, len(grid) - 1]), np.zeros((0, 2)), grid[0], grid[-1],
+                      resolution=0.05, kappa_max=5.0, clearance=empty_map, radius=0.0)
+    s = np.linspace(1.0, result.path.length - 1.0, 100)
+    np.testing.assert_allclose(result.path.evaluate(s)[3], -1.0 / R, rtol=5e-3)
+
+
+@pytest.mark.parametrize("direction", [(1.0, 0.0), (0.0, -1.0), (1.0, 1.0), (-1.0, 1.0)])
+def test_straight_corridor_has_zero_curvature_and_exact_length(direction):
+    res = 0.05
+    d = np.array(direction) / np.hypot(*direction)
+    start = np.array([0.525, 0.525])  # on a cell centre; the run stays on centres
+    n = 60
+    cells = np.floor(start / res).astype(int) + np.outer(np.arange(n), np.sign(direction))
+    grid = (cells + 0.5) * res
+    goal = grid[-1] + 0.3 * res * d  # exact goal inside its cell, on the line
+    result = fit_path(grid, np.array([0, n - 1]), np.zeros((0, 2)), start, goal,
+                      resolution=res, kappa_max=1.0, clearance=empty_map, radius=0.0)
+    assert result.path.length == pytest.approx(np.linalg.norm(goal - start), abs=1e-9)
+    s, x, y, theta, kappa = dense_check(result.path, 0.01)
+    assert np.max(np.abs(kappa)) < 1e-9
+    np.testing.assert_allclose(theta, math.atan2(d[1], d[0]), atol=1e-9)
+    # the points lie on the line, in order
+    np.testing.assert_allclose((x - start[0]) * d[1] - (y - start[1]) * d[0], 0.0, atol=1e-9)
+    assert result.warnings == () and result.repairs == 0
+
+
+def test_start_goal_exact_and_key_points_passed():
+    start, goal = (0.13, 0.27), (4.91, 3.08)
+    kps = [(1.52, 2.03), (3.01, 0.44), (4.2, 2.2)]
+    result = fit(start, goal, kps, kappa_max=4.0)
+    path = result.path
+    x, y, _, _ = path.evaluate(np.array([0.0, path.length]))
+    assert abs(x[0] - start[0]) <= 1e-9 and abs(y[0] - start[1]) <= 1e-9
+    assert abs(x[1] - goal[0]) <= 1e-9 and abs(y[1] - goal[1]) <= 1e-9
+    assert [k.status for k in result.key_points] == ["passed"] * 3
+    assert [k.index for k in result.key_points] == [0, 1, 2]
+    assert_path_valid(result, 4.0, kps)
+    # key points in route order along the path, and independently: the dense curve's nearest
+    # sample to each key point is within the sampling step of it
+    assert np.all(np.diff([k.s for k in result.key_points]) > 0)
+    xy = path.dense(0.001)
+    for k in kps:
+        assert np.min(np.hypot(*(xy - k).T)) <= 1e-3
+
+
+def test_headings_are_honoured_when_feasible():
+    start, goal = (0.2, 0.2), (3.0, 2.0)
+    h0, h1 = 0.3, 1.2
+    result = fit(start, goal, kappa_max=3.0, start_heading=h0, goal_heading=h1)
+    path = result.path
+    _, _, theta, _ = path.evaluate(np.array([0.0, path.length]))
+    assert _angle_diff(theta[0], h0) <= 1e-6
+    assert _angle_diff(theta[1], h1) <= 1e-6
+    assert result.warnings == ()
+    assert_path_valid(result, 3.0)
+
+
+def test_infeasible_start_heading_is_dropped_with_a_warning():
+    # the route leaves along +x, the robot faces -x: no curvature-bounded path turns back here
+    start, goal = (0.2, 0.2), (3.0, 0.2)
+    result = fit(start, goal, kappa_max=1.0, start_heading=math.pi)
+    assert any("start heading" in w for w in result.warnings)
+    assert_path_valid(result, 1.0)
+    x, y, _, _ = result.path.evaluate(np.array([0.0]))
+    assert (x[0], y[0]) == (pytest.approx(0.2, abs=1e-9), pytest.approx(0.2, abs=1e-9))
+
+
+def _angle_diff(a, b):
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+# ----------------------------------------------------------------------------------------------
+# collision safety
+
+
+def test_corner_cut_into_an_obstacle_is_repaired():
+    res, radius = 0.05, 0.2
+    clearance = boxes_and_discs(boxes=[(1.0, 1.0, 2.0, 2.0)])
+    # the route runs below the box, turns left around its corner and up its right side, one
+    # cell's margin beyond the inflation (as A* with a cost band would)
+    y_run, x_run = 0.775, 2.225
+    pts = [(x, y_run) for x in np.arange(0.025, x_run, res)]
+    pts += [(x_run, y) for y in np.arange(y_run, 3.0, res)]
+    grid = np.array(pts)
+    assert np.all(clearance(grid) >= radius)  # A*'s precondition
+    index = np.array([0, len(grid) - 1])
+    kw = dict(resolution=res, kappa_max=5.0, radius=radius, smoothing=0.5)
+    # heavy smoothing alone would cut the corner into the box ...
+    loose = fit_path(grid, index, np.zeros((0, 2)), grid[0], grid[-1], clearance=empty_map, **kw)
+    assert np.min(clearance(loose.path.dense(0.25 * res))) < radius
+    # ... the collision check repairs it locally
+    result = fit_path(grid, index, np.zeros((0, 2)), grid[0], grid[-1], clearance=clearance, **kw)
+    assert result.repairs >= 1
+    assert np.min(clearance(result.path.dense(0.25 * res))) >= radius
+    assert np.min(clearance(result.path.dense(0.01 * res))) >= radius - 1e-4
+    assert_path_valid(result, 5.0)
+    # the repair is local: far from the corner the path is as smooth as before
+    far = np.array([[0.5, y_run], [x_run, 2.7]])
+    for q in far:
+        assert result.path.closest(q)[0] == pytest.approx(loose.path.closest(q)[0], abs=1e-3)
+
+
+def test_unrepairable_collision_names_the_place():
+    res, radius = 0.05, 0.2
+    # an obstacle the grid path itself runs into (its precondition is broken on purpose):
+    # no amount of local repair can keep the curve clear
+    clearance = boxes_and_discs(discs=[(1.5, 0.5, 0.1)])
+    with pytest.raises(PathCollision) as err:
+        fit((0.2, 0.525), (3.0, 0.525), res=res, clearance=clearance, radius=radius)
+    e = err.value
+    assert math.hypot(e.x - 1.5, e.y - 0.5) <= 0.35
+    assert f"({e.x:.3f}, {e.y:.3f})" in str(e)
+    assert "radius" in str(e)
+
+
+# ----------------------------------------------------------------------------------------------
+# curvature check
+
+
+def test_key_point_that_forces_too_much_curvature_is_removed():
+    # With heading 0 at both ends, any curve through K needs |kappa| >= ~0.256 1/m (four arcs
+    # of one radius rising 0.6 m over 3 m and back); kappa_max = 0.2 makes K impossible while
+    # a straight line is not.
+    start, goal, K = (0.0, 0.0), (6.0, 0.0), (3.0, 0.6)
+    result = fit(start, goal, [K], res=0.05, kappa_max=0.2, start_heading=0.0, goal_heading=0.0)
+    kp = result.key_points[0]
+    assert kp.status == "removed"
+    assert any("key_points[0]" in w and "removed" in w for w in result.warnings)
+    xy = result.path.dense(0.0005)
+    oracle = np.min(np.hypot(*(xy - K).T))
+    assert kp.deviation == pytest.approx(oracle, abs=1e-3)
+    assert kp.deviation > 0.05
+    x, y, _, _ = result.path.evaluate(np.array([kp.s]))
+    assert math.hypot(x[0] - K[0], y[0] - K[1]) == pytest.approx(kp.deviation, abs=1e-6)
+    assert_path_valid(result, 0.2, [K])
+    # the headings were feasible without K and are kept
+    _, _, theta, _ = result.path.evaluate(np.array([0.0, result.path.length]))
+    assert np.max(np.abs(theta)) <= 1e-6
+    assert not any("heading" in w for w in result.warnings)
+
+
+def test_sharp_corners_are_smoothed_locally_until_kappa_fits():
+    # a zig-zag of 90-degree corners: the default smoothing is far too tight for kappa_max = 1
+    res = 0.05
+    corners = [(0.1, 0.1), (3.0, 0.1), (3.0, 3.0), (6.0, 3.0)]
+    grid, index = route([corners[0], corners[-1]], res, corners[1:-1])
+    index = np.array([0, len(grid) - 1])
+    loose = fit_path(grid, index, np.zeros((0, 2)), corners[0], corners[-1], resolution=res,
+                     kappa_max=100.0, clearance=empty_map, radius=0.0)
+    assert loose.max_abs_kappa > 3.0
+    result = fit_path(grid, index, np.zeros((0, 2)), corners[0], corners[-1], resolution=res,
+                      kappa_max=1.0, clearance=empty_map, radius=0.0)
+    assert_path_valid(result, 1.0)
+    assert result.max_abs_kappa <= 1.0
+    # locally: the straight middle of each leg is untouched
+    assert result.path.closest((1.5, 0.1))[0] <= 1e-3
+
+
+def test_impossible_curvature_raises_naming_the_place():
+    # a U-turn between two lanes one cell apart: no smoothing can turn with radius 1 m there
+    res = 0.05
+    pts = [(x, 0.025) for x in np.arange(0.025, 2.0, res)]
+    pts += [(x, 0.075) for x in np.arange(pts[-1][0], 0.0, -res)]
+    grid = np.array(pts)
+    with pytest.raises(CurvatureInfeasible) as err:
+        fit_path(grid, np.array([0, len(grid) - 1]), np.zeros((0, 2)), grid[0], grid[-1],
+                 resolution=res, kappa_max=1.0, clearance=empty_map, radius=0.0)
+    msg = str(err.value)
+    assert "kappa_max" in msg and "1/m at (" in msg
+
+
+# ----------------------------------------------------------------------------------------------
+# the arc-length parametrisation
+
+
+def _loop_fit():
+    # around a square twice... a self-crossing loop: the route comes back across itself
+    res = 0.05
+    kps = [(3.0, 0.2), (3.0, 3.0), (1.0, 3.0), (1.0, -1.0)]
+    return fit((0.2, 0.2), (4.0, -1.0), kps, res=res, kappa_max=3.0), kps
+
+
+def test_loop_is_handled_and_theta_is_continuous():
+    result, kps = _loop_fit()
+    assert_path_valid(result, 3.0, kps)
+    assert all(k.status == "passed" for k in result.key_points)
+    s, x, y, theta, kappa = dense_check(result.path, 0.005)
+    assert np.max(np.abs(np.diff(theta))) < 0.05  # no 2 pi jumps
+    assert theta[-1] - theta[0] > 1.5 * np.pi  # it winds more than a half turn: unwrapped
+    # theta matches atan2 of the derivative, by central differences of the positions
+    h = 1e-5
+    si = s[1:-1]
+    xp, yp, _, _ = result.path.evaluate(si + h)
+    xm, ym, _, _ = result.path.evaluate(si - h)
+    fd = np.arctan2(yp - ym, xp - xm)
+    assert np.max(np.abs((theta[1:-1] - fd + np.pi) % (2 * np.pi) - np.pi)) < 1e-6
+    # unit speed in s: the parametrisation is by arc length
+    np.testing.assert_allclose(np.hypot(xp - xm, yp - ym) / (2 * h), 1.0, atol=1e-6)
+
+
+def test_integral_of_kappa_reproduces_theta():
+    result, _ = _loop_fit()
+    path = result.path
+    # integrate kappa(s) by Gauss-Legendre on each knot interval (kappa is smooth inside)
+    s_knots = path.s_at_u(np.unique(path.knots))
+    gx, gw = np.polynomial.legendre.leggauss(10)
+    a, b = s_knots[:-1], s_knots[1:]
+    nodes = (0.5 * (a + b))[:, None] + (0.5 * (b - a))[:, None] * gx
+    kappa = path.evaluate(nodes.ravel())[3].reshape(nodes.shape)
+    integral = np.cumsum(0.5 * (b - a) * (kappa @ gw))
+    theta = path.evaluate(s_knots)[2]
+    np.testing.assert_allclose(integral, theta[1:] - theta[0], atol=1e-6)
+
+
+def test_dkappa_ds_matches_finite_differences():
+    result, _ = _loop_fit()
+    path = result.path
+    s_knots = path.s_at_u(np.unique(path.knots))
+    s = 0.5 * (s_knots[:-1] + s_knots[1:])  # mid-interval: kappa is smooth there
+    h = 1e-5
+    fd = (path.evaluate(s + h)[3] - path.evaluate(s - h)[3]) / (2 * h)
+    np.testing.assert_allclose(path.dkappa_ds(s), fd, atol=1e-3 * max(1.0, np.max(np.abs(fd))))
+
+
+def test_kappa_abs_max_between_covers_the_intervals():
+    result, _ = _loop_fit()
+    path = result.path
+    nodes = np.linspace(0.0, path.length, 40)
+    kmax = path.kappa_abs_max_between(nodes)
+    assert kmax.shape == nodes.shape
+    s, _, _, _, kappa = dense_check(path, 0.0005)
+    for i in range(nodes.size):
+        lo, hi = nodes[max(i - 1, 0)], nodes[min(i + 1, nodes.size - 1)]
+        inside = (s >= lo) & (s <= hi)
+        true = np.max(np.abs(kappa[inside]))
+        assert kmax[i] <= true + 1e-9
+        assert kmax[i] >= true * (1 - 1e-3)
+    assert np.all(kmax >= np.abs(path.evaluate(nodes)[3]) - 1e-12)
+
+
+def test_dense_includes_both_ends_and_respects_the_step():
+    result, _ = _loop_fit()
+    xy = result.path.dense(0.1)
+    assert np.allclose(xy[0], (0.2, 0.2), atol=1e-9) and np.allclose(xy[-1], (4.0, -1.0))
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    assert np.max(steps) <= 0.1 + 1e-9
+
+
+# ----------------------------------------------------------------------------------------------
+# degenerate inputs
+
+
+def test_one_cell_path_is_a_straight_segment():
+    res = 0.1
+    grid = np.array([[0.05, 0.05]])
+    start, goal = (0.01, 0.02), (0.09, 0.07)
+    result = fit_path(grid, np.array([0, 0]), np.zeros((0, 2)), start, goal, resolution=res,
+                      kappa_max=2.0, clearance=empty_map, radius=0.0)
+    assert result.path.length == pytest.approx(math.dist(start, goal), abs=1e-12)
+    assert result.max_abs_kappa < 1e-9
+
+
+def test_two_cell_path_with_headings_is_a_hermite_curve():
+    res = 0.1
+    grid = np.array([[0.05, 0.05], [0.15, 0.05]])
+    result = fit_path(grid, np.array([0, 1]), np.zeros((0, 2)), (0.02, 0.05), (0.18, 0.05),
+                      resolution=res, kappa_max=2.0, clearance=empty_map, radius=0.0,
+                      start_heading=0.0, goal_heading=0.0)
+    assert result.path.length == pytest.approx(0.16, abs=1e-12)
+    assert result.max_abs_kappa < 1e-9
+
+
+def test_key_point_equal_to_start_and_duplicate_cells():
+    res = 0.05
+    start, goal = (0.3, 0.3), (2.0, 1.0)
+    grid, index = route([start, goal], res, [start, (1.0, 0.3)])
+    # A* legs joined without dropping the shared cells: consecutive duplicates
+    grid = np.insert(grid, [index[2]] * 2, grid[index[2]], axis=0)
+    index = np.array([0, 0, index[2] + 2, len(grid) + 1])
+    grid = np.vstack([grid, grid[-1:], grid[-1:]])
+    result = fit_path(grid, index, np.array([start, (1.0, 0.3)]), start, goal, resolution=res,
+                      kappa_max=4.0, clearance=empty_map, radius=0.0)
+    assert [k.status for k in result.key_points] == ["passed", "passed"]
+    assert result.key_points[0].s == pytest.approx(0.0, abs=1e-9)
+    assert_path_valid(result, 4.0, [start, (1.0, 0.3)])
+
+
+def test_u_turn_with_room_is_smooth():
+    # out along y = 0.1, back along y = 2.1: a U-turn 2 m wide, kappa_max 1.5
+    start, goal = (0.1, 0.1), (0.1, 2.1)
+    kps = [(4.0, 0.1), (4.0, 2.1)]
+    result = fit(start, goal, kps, kappa_max=1.5)
+    assert_path_valid(result, 1.5, kps)
+    theta = result.path.evaluate(np.array([0.0, result.path.length]))[2]
+    assert theta[1] - theta[0] == pytest.approx(np.pi, abs=0.3)
+
+
+def test_malformed_route_is_rejected():
+    grid = np.array([[0.05, 0.05], [0.15, 0.05], [0.25, 0.05]])
+    with pytest.raises(InvalidInput, match="waypoint_index"):
+        fit_path(grid, np.array([0, 1]), np.zeros((1, 2)), grid[0], grid[-1], resolution=0.1,
+                 kappa_max=1.0, clearance=empty_map, radius=0.0)
+    with pytest.raises(InvalidInput, match="waypoint_index"):
+        fit_path(grid, np.array([0, 1]), np.zeros((0, 2)), grid[0], grid[-1], resolution=0.1,
+                 kappa_max=1.0, clearance=empty_map, radius=0.0)
+    with pytest.raises(InvalidInput, match="coincide"):
+        fit_path(grid[:1], np.array([0, 0]), np.zeros((0, 2)), grid[0], grid[0], resolution=0.1,
+                 kappa_max=1.0, clearance=empty_map, radius=0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# property: random routes through random key points on an empty map
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    pts=st.lists(
+        st.tuples(st.floats(0.0, 12.0), st.floats(0.0, 12.0)), min_size=2, max_size=5
+    ),
+    kappa_max=st.floats(1.0, 8.0),
+    res=st.sampled_from([0.05, 0.1, 0.2]),
+)
+def test_random_routes_respect_kappa_and_pass_key_points(pts, kappa_max, res):
+    pts = [np.array(p) for p in pts]
+    legs = [np.linalg.norm(b - a) for a, b in zip(pts, pts[1:], strict=False)]
+    assume(min(legs) > 1.0)
+    for a, b, c in zip(pts, pts[1:], pts[2:], strict=False):
+        u, v = b - a, c - b
+        turn = math.acos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1))
+        assume(turn < math.radians(120))
+    start, goal, kps = pts[0], pts[-1], pts[1:-1]
+    result = fit(start, goal, kps, res=res, kappa_max=kappa_max)
+    assert_path_valid(result, kappa_max, kps)
+    x, y, _, _ = result.path.evaluate(np.array([0.0, result.path.length]))
+    np.testing.assert_allclose([x[0], y[0]], start, atol=1e-9)
+    np.testing.assert_allclose([x[1], y[1]], goal, atol=1e-9)
+    for k in result.key_points:
+        if k.status == "removed":
+            assert any(f"key_points[{k.index}]" in w for w in result.warnings)
