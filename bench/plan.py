@@ -1,4 +1,12 @@
-"""``python -m bench plan``: the timing NLP beside the closed form (issue 3, section 7).
+"""``python -m bench plan``: whole plans stage by stage, and the timing NLP beside the closed
+form (issue 3, section 7).
+
+Stage part (:func:`stage_table`): the paper's N-shaped example and a plan across each ROS map
+in ``../shared/data/rosmaps`` (radius 0.3 m, three key points, a_max = 0.5 m/s^2, start and
+stop at rest). Route points are the non-lethal cells of the largest free region nearest to
+fixed fractions of the map's extent, so the choice is deterministic and needs no hand-picked
+coordinates. Inflation is cached across runs, as the service caches it per stored map; the
+first (cold) run, which also builds the NLP solver and compiles nothing else, is excluded.
 
 NLP part (:func:`nlp_table`): paths of N = 200, 1000 and 3000 segments, 0.1 m apart (nodes two
 cells apart on a 0.05 m grid, as the pipeline spaces them), made of circular arcs whose
@@ -18,10 +26,22 @@ import argparse
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
-from planner import timing
+from planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan, timing
+from planner.examples import paper_n_shape
+from planner.maps import OccupancyGrid
+from planner.pipeline import inflated_costmap
+
+ROSMAPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "rosmaps"
+ROS_ROBOT = RobotLimits(radius=0.3, v_min=0.1, v_max=1.0, omega_max=1.0, a_max=0.5)
+ROS_OPTIONS = PlanOptions(start_speed=0.0, end_speed=0.0)
+# start, three key points, goal as fractions of the map's (width, height)
+ROUTE_FRACTIONS = ((0.1, 0.15), (0.35, 0.8), (0.6, 0.25), (0.8, 0.75), (0.9, 0.2))
+STAGES = ("inflation", "search", "smoothing", "velocity", "timing", "trajectory", "total")
 
 SIZES = (200, 1000, 3000)
 SPACING = 0.1  # m between timing nodes
@@ -109,13 +129,70 @@ def nlp_table(runs: int = 15, sizes: tuple[int, ...] = SIZES, seed: int = 0) -> 
     return "\n".join(lines)
 
 
+def route_points(grid: OccupancyGrid, robot: RobotLimits) -> list[tuple[float, float]]:
+    """World points of the largest non-lethal region nearest to ROUTE_FRACTIONS, m."""
+    probe = Problem(grid=grid, start=Pose(0, 0), goal=Pose(1, 1), robot=robot)
+    free = ~inflated_costmap(probe).lethal
+    labels, count = ndimage.label(free, structure=np.ones((3, 3)))
+    if count == 0:
+        raise ValueError("the map has no free cell")
+    largest = 1 + int(np.argmax(ndimage.sum(free, labels, index=range(1, count + 1))))
+    cells = np.argwhere(labels == largest)
+    points = []
+    for fx, fy in ROUTE_FRACTIONS:
+        target = np.array([fy * (grid.rows - 1), fx * (grid.cols - 1)])
+        best = cells[np.argmin(np.sum((cells - target) ** 2, axis=1))]
+        points.append(tuple(grid.cell_to_world(best[None, :])[0]))
+    return points
+
+
+def stage_cases() -> list[tuple[str, Problem]]:
+    """The N-shaped example and one problem per ROS map that is present."""
+    cases = [("paper N-shape (160x160)", paper_n_shape())]
+    for yaml_path in sorted(ROSMAPS.glob("*/*.yaml")):
+        grid = OccupancyGrid.from_ros_yaml(yaml_path)
+        pts = route_points(grid, ROS_ROBOT)
+        cases.append((f"{yaml_path.parent.name} ({grid.cols}x{grid.rows})", Problem(
+            grid=grid, start=Pose(*pts[0]), goal=Pose(*pts[-1]),
+            key_points=tuple(Point(*p) for p in pts[1:-1]), robot=ROS_ROBOT,
+            options=ROS_OPTIONS)))
+    return cases
+
+
+def stage_table(runs: int = 7) -> str:
+    """The markdown table of median stage times (ms) of whole plans."""
+    lines = [
+        f"Whole plans, median of {runs} runs after a cold one (ms); inflation cached.",
+        "",
+        "| case | length (m) | duration (s) | nodes | " + " | ".join(STAGES) + " | cold total |",
+        "|---|---:|---:|---:|" + "---:|" * len(STAGES) + "---:|",
+    ]
+    for name, problem in stage_cases():
+        t0 = time.perf_counter()
+        result = plan(problem)
+        cold = time.perf_counter() - t0
+        times = {stage: [] for stage in STAGES}
+        for _ in range(runs):
+            result = plan(problem)
+            for stage in STAGES:
+                times[stage].append(result.report.stage_times.get(stage, 0.0))
+        cells = " | ".join(f"{statistics.median(times[s]) * 1e3:.1f}" for s in STAGES)
+        lines.append(f"| {name} | {result.report.length:.2f} | {result.report.duration:.2f} | "
+                     f"{result.report.timing.points} | {cells} | {cold * 1e3:.0f} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench plan", description=__doc__)
     parser.add_argument("--runs", type=int, default=15, help="timed runs per case")
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES),
                         help="numbers of timing segments N")
+    parser.add_argument("--part", choices=("all", "stages", "nlp"), default="all")
     args = parser.parse_args(argv)
-    print(nlp_table(runs=args.runs, sizes=tuple(args.sizes)))
+    if args.part in ("all", "stages"):
+        print(stage_table(runs=max(3, args.runs // 2)), end="\n\n", flush=True)
+    if args.part in ("all", "nlp"):
+        print(nlp_table(runs=args.runs, sizes=tuple(args.sizes)))
     return 0
 
 

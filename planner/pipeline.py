@@ -18,7 +18,7 @@ import numpy as np
 
 from planner import costmap as costmap_stage
 from planner import search, spline, timing
-from planner.errors import InvalidInput
+from planner.errors import InvalidInput, NoPath, PointBlocked
 from planner.problem import KeyPointResult, Plan, PlanReport, Problem
 from planner.trajectory import Trajectory, arc_positions, replay_errors, sample_times
 
@@ -33,6 +33,9 @@ NODE_SPACING_CELLS = 2.0
 # dkappa/ds * ds^2 below this bound keeps it under 2e-7, so the NLP-vs-closed-form check
 # (max_relative_dt_deviation <= 1e-6) measures the timing, not the discretisation.
 ARC_MODEL_BOUND = 8.5e-3
+# The search keeps this many cells beyond the robot radius where the map allows, so the
+# smoothing spline can cut the grid path's corners without coming closer than the radius.
+SEARCH_MARGIN_CELLS = 2.0
 # The smoothed path reported to clients is sampled this many cells apart.
 SMOOTHED_SPACING_CELLS = 1.0
 # Tolerances of the self-consistency check (issue 3 section 4).
@@ -108,6 +111,23 @@ def node_count(length: float, resolution: float, max_abs_dkappa: float = 0.0) ->
     return STANDARD_NODE_COUNTS[-1]
 
 
+def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
+                       key_xy: list[tuple[float, float]]) -> search.Route:
+    """The A* route, kept SEARCH_MARGIN_CELLS beyond the radius where the map allows.
+
+    Falls back to the radius alone when the margin closes a passage or covers a route point;
+    the errors of that second search are the ones reported.
+    """
+    margin = SEARCH_MARGIN_CELLS * problem.grid.resolution
+    ends = ((problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y))
+    kwargs = {"cost": cmap.cost, "max_expansions": problem.options.max_expansions}
+    wide = cmap.lethal | (cmap.distance < problem.robot.radius + margin)
+    try:
+        return search.route(problem.grid, wide, ends[0], ends[1], key_xy, **kwargs)
+    except (PointBlocked, NoPath):
+        return search.route(problem.grid, cmap.lethal, ends[0], ends[1], key_xy, **kwargs)
+
+
 def _check_distinct_ends(problem: Problem) -> None:
     dist = np.hypot(problem.goal.x - problem.start.x, problem.goal.y - problem.start.y)
     if not problem.key_points and dist < 1e-3:
@@ -135,11 +155,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
 
     with timer("search"):
         key_xy = [(p.x, p.y) for p in problem.key_points]
-        found = search.route(
-            grid, cmap.lethal, (problem.start.x, problem.start.y),
-            (problem.goal.x, problem.goal.y), key_xy,
-            cost=cmap.cost, max_expansions=opts.max_expansions,
-        )
+        found = _route_with_margin(problem, cmap, key_xy)
 
     with timer("smoothing"):
         fit = spline.fit_path(
