@@ -18,10 +18,10 @@ the event loop.
 from __future__ import annotations
 
 from pathlib import PurePath
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import yaml
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter, Path, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import TypeAdapter
 from starlette.datastructures import UploadFile
@@ -38,6 +38,8 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 router = APIRouter(tags=["maps"])
 
 _INLINE = TypeAdapter(schemas.InlineMapSpec)
+# The same bounds as PlanRequest's map.map_id; any such string is a valid id to look up.
+MapId = Annotated[str, Path(min_length=1, max_length=200, description="id from POST /v1/maps")]
 _ROS_KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
 
 
@@ -206,7 +208,7 @@ async def list_maps(request: Request) -> schemas.MapList:
 
 @router.get("/v1/maps/{map_id}", response_model=schemas.MapInfo,
             summary="A stored map's metadata")
-async def get_map(request: Request, map_id: str) -> schemas.MapInfo:
+async def get_map(request: Request, map_id: MapId) -> schemas.MapInfo:
     state: ServiceState = request.app.state.service
     try:
         record = await run_in_threadpool(state.require_store().info, map_id)
@@ -217,7 +219,7 @@ async def get_map(request: Request, map_id: str) -> schemas.MapInfo:
 
 @router.delete("/v1/maps/{map_id}", status_code=204, response_class=Response,
                summary="Delete a stored map")
-async def delete_map(request: Request, map_id: str) -> Response:
+async def delete_map(request: Request, map_id: MapId) -> Response:
     state: ServiceState = request.app.state.service
     if not await run_in_threadpool(state.require_store().delete, map_id):
         raise _path_not_found(map_id)
