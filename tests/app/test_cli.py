@@ -221,3 +221,35 @@ def test_simulate_both_references_is_a_problem(tmp_path, capsys):
     assert code == 1 and out == ""
     assert doc["status"] == 422 and doc["field"] == "reference"
     assert "trajectory or reference" in doc["detail"]
+
+
+def test_plan_matches_the_library_on_the_paper_n_shape(tmp_path, capsys, no_store):
+    # the same problem through JSON and the CLI, and built directly: the same trajectory (to
+    # the NLP's tolerance: a reused solver may be warm-started differently)
+    import planner
+    from planner.examples import paper_n_shape
+
+    problem = paper_n_shape()
+    grid = problem.grid
+    body = {
+        "map": {"resolution": grid.resolution,
+                "rows": ["." * grid.occupied.shape[1]] * grid.occupied.shape[0]},
+        "start": {"x": problem.start.x, "y": problem.start.y},
+        "goal": {"x": problem.goal.x, "y": problem.goal.y},
+        "key_points": [{"x": p.x, "y": p.y} for p in problem.key_points],
+        "robot": {"v_min": problem.robot.v_min, "v_max": problem.robot.v_max,
+                  "omega_max": problem.robot.omega_max},
+    }
+    code, out, err = run(["plan", write(tmp_path, body)], capsys)
+    assert code == 0, err
+    resp = schemas.PlanResponse.model_validate_json(out)
+    direct = planner.plan(problem)
+    for name in ("t", "x", "y", "v", "omega"):
+        np.testing.assert_allclose([getattr(s, name) for s in resp.trajectory.samples],
+                                   getattr(direct.trajectory, name), rtol=1e-4, atol=1e-4)
+    assert [k.status for k in resp.key_points] == [k.status for k in direct.key_points]
+    # at least the straight-line distance, driven no faster than v_max
+    straight = math.hypot(problem.goal.x - problem.start.x, problem.goal.y - problem.start.y)
+    assert resp.report.length >= straight
+    assert resp.report.duration >= resp.report.length / problem.robot.v_max * (1 - 1e-9)
+    assert resp.trajectory.samples[-1].s == pytest.approx(resp.report.length, rel=1e-3)
