@@ -17,11 +17,12 @@ cost symmetric (a path costs the same in both directions).
 
 The hot loop is compiled with numba and works on flat cell indices. Its working memory is a
 fixed set of arrays of one entry per cell, allocated up front by the Python wrapper
-(:data:`BYTES_PER_CELL` bytes per cell, 26): g-scores (float64), an indexed binary heap with
-decrease-key (the heap's f-keys float64 and cell indices int32, each cell's heap position
-int32), the direction each cell was entered from (uint8) and its state (uint8: unseen, open,
-closed). Only the state array is zeroed; the others are read only where the state says they
-were written, so untouched pages of ``np.empty`` never cost physical memory.
+(:data:`BYTES_PER_CELL` bytes per cell, 30): g-scores (float64), an indexed binary heap with
+decrease-key (per entry its f float64, its g as float32 for tie-breaking, its cell int32; per
+cell its heap position int32), the direction each cell was entered from (uint8) and its state
+(uint8: unseen, open, closed). Only the state array is zeroed; the others are read only where
+the state says they were written, so untouched pages of ``np.empty`` never cost physical
+memory.
 """
 
 from __future__ import annotations
@@ -45,9 +46,10 @@ from planner.errors import (
 
 SQRT2 = math.sqrt(2.0)
 
-# Working arrays per cell: g float64, heap key float64, heap cell int32, heap position int32,
-# entry direction uint8, state uint8.
-BYTES_PER_CELL = 8 + 8 + 4 + 4 + 1 + 1
+# Working arrays per cell: g float64; the heap's f float64, g float32 (for tie-breaking without
+# a second memory access) and cell int32; each cell's heap position int32; entry direction
+# uint8; state uint8.
+BYTES_PER_CELL = 8 + 8 + 4 + 4 + 4 + 1 + 1
 
 # Two f-scores closer than this (relative) count as equal, and the larger g then wins (ties
 # broken toward the goal). Without costs every f is a + b*sqrt(2) with integers a, b below
@@ -101,61 +103,59 @@ class Route:
 # --------------------------------------------------------------------------- kernel
 
 
+# Indices below are unsigned (np.uint64) where it matters: numba then skips the code that
+# handles negative (wrap-around) indices on every array access, about 20 % of the loop.
+_ONE = np.uint64(1)
+
+
 @njit(cache=True, inline="always")
 def _before(fa, ga, fb, gb):
     """Heap order: smaller f first; on equal f (to rounding) the larger g, i.e. nearer the
-    goal."""
+    goal. Branch-free, as the heap descent's direction is unpredictable."""
     d = fa - fb
     tol = _TIE_RTOL * (1.0 + abs(fa))
-    if d < -tol:
-        return True
-    if d > tol:
-        return False
-    return ga > gb
+    return (d < -tol) | ((abs(d) <= tol) & (ga > gb))
 
 
 @njit(cache=True)
-def _sift_up(i, heap_f, heap_i, pos, g):
-    cell = heap_i[i]
-    f = heap_f[i]
-    gc = g[cell]
+def _sift_up(i, f, gk, cell, heap_f, heap_g, heap_i, pos):
+    """Place the entry (f, gk, cell) at heap slot i or above it."""
+    i = np.uint64(i)
     while i > 0:
-        p = (i - 1) >> 1
-        pc = heap_i[p]
-        if not _before(f, gc, heap_f[p], g[pc]):
+        p = (i - _ONE) >> _ONE
+        if not _before(f, gk, heap_f[p], heap_g[p]):
             break
         heap_f[i] = heap_f[p]
-        heap_i[i] = pc
-        pos[pc] = i
+        heap_g[i] = heap_g[p]
+        moved = heap_i[p]
+        heap_i[i] = moved
+        pos[np.uint64(moved)] = i
         i = p
     heap_f[i] = f
+    heap_g[i] = gk
     heap_i[i] = cell
-    pos[cell] = i
+    pos[np.uint64(cell)] = i
 
 
 @njit(cache=True)
-def _sift_down(i, size, heap_f, heap_i, pos, g):
-    cell = heap_i[i]
-    f = heap_f[i]
-    gc = g[cell]
-    while True:
-        child = 2 * i + 1
-        if child >= size:
-            break
-        right = child + 1
-        if right < size and _before(heap_f[right], g[heap_i[right]],
-                                    heap_f[child], g[heap_i[child]]):
-            child = right
-        cc = heap_i[child]
-        if not _before(heap_f[child], g[cc], f, gc):
-            break
+def _sift_down(size, f, gk, cell, heap_f, heap_g, heap_i, pos):
+    """Refill the root after a pop with the entry (f, gk, cell), Floyd's way: walk the hole
+    down to a leaf along the better child (one comparison per level; slot ``size`` holds
+    +inf so a lone left child needs no test), then sift the entry up from there."""
+    size = np.uint64(size)
+    i = np.uint64(0)
+    child = _ONE
+    while child < size:
+        right = child + _ONE
+        child += np.uint64(_before(heap_f[right], heap_g[right], heap_f[child], heap_g[child]))
         heap_f[i] = heap_f[child]
-        heap_i[i] = cc
-        pos[cc] = i
+        heap_g[i] = heap_g[child]
+        moved = heap_i[child]
+        heap_i[i] = moved
+        pos[np.uint64(moved)] = i
         i = child
-    heap_f[i] = f
-    heap_i[i] = cell
-    pos[cell] = i
+        child = i + i + _ONE
+    _sift_up(i, f, gk, cell, heap_f, heap_g, heap_i, pos)
 
 
 @njit(cache=True)
@@ -169,80 +169,86 @@ def _octile(r, c, gr, gc):
 
 @njit(cache=True)
 def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
-            g, heap_f, heap_i, pos, came, state):
-    """A* over flat indices of the row-major grid ``occ`` (bool, flat). Returns
-    (status, expansions, heap_size_peak)."""
+            g, heap_f, heap_g, heap_i, pos, came, state):
+    """A* over flat indices of the row-major grid ``occ`` (bool, flat); returns
+    (status, expansions). The heap arrays have one slot more than there are cells (the
+    +inf sentinel); ``state`` must come in zeroed (all unseen)."""
     n = occ.size
     height = n // width
     gr = goal // width
     gcol = goal - gr * width
-    # Direction codes: 4 straight moves, then 4 diagonal ones (``came`` stores them).
+    # Direction codes (stored in ``came``): 4 straight moves, then 4 diagonal ones. The flat
+    # offsets are unsigned: adding a "negative" one wraps around to the right index.
     dr = (1, -1, 0, 0, 1, 1, -1, -1)
     dc = (0, 0, 1, -1, 1, -1, 1, -1)
+    off = (np.uint64(width), np.uint64(-width), np.uint64(1), np.uint64(-1),
+           np.uint64(width + 1), np.uint64(width - 1), np.uint64(1 - width),
+           np.uint64(-1 - width))
     step = (1.0, 1.0, 1.0, 1.0, 1.4142135623730951, 1.4142135623730951,
             1.4142135623730951, 1.4142135623730951)
+    target = np.uint64(goal)
 
-    g[start] = 0.0
-    state[start] = 1
+    g[np.uint64(start)] = 0.0
+    state[np.uint64(start)] = _OPEN
     heap_f[0] = _octile(start // width, start % width, gr, gcol)
+    heap_g[0] = 0.0
     heap_i[0] = start
-    pos[start] = 0
+    heap_f[1] = np.inf
+    pos[np.uint64(start)] = 0
     size = 1
     expansions = 0
     free = np.zeros(8, dtype=np.bool_)
     while size > 0:
-        cur = heap_i[0]
+        cur = np.uint64(heap_i[0])
         size -= 1
         if size > 0:
-            heap_f[0] = heap_f[size]
-            heap_i[0] = heap_i[size]
-            pos[heap_i[0]] = 0
-            _sift_down(0, size, heap_f, heap_i, pos, g)
-        state[cur] = 2
-        if cur == goal:
-            return 0, expansions
+            last_f = heap_f[size]
+            heap_f[size] = np.inf
+            _sift_down(size, last_f, heap_g[size], heap_i[size], heap_f, heap_g, heap_i, pos)
+        state[cur] = _CLOSED
+        if cur == target:
+            return _FOUND, expansions
         if expansions >= max_exp:
-            return 2, expansions
+            return _DEADLINE, expansions
         expansions += 1
 
-        r = cur // width
-        c = cur - r * width
+        r = np.int64(cur) // width
+        c = np.int64(cur) - r * width
         gcur = g[cur]
-        # Straight neighbours first: a diagonal needs both of its orthogonal ones free.
-        free[0] = r + 1 < height and not occ[cur + width]
-        free[1] = r > 0 and not occ[cur - width]
-        free[2] = c + 1 < width and not occ[cur + 1]
-        free[3] = c > 0 and not occ[cur - 1]
-        free[4] = free[0] and free[2] and not occ[cur + width + 1]
-        free[5] = free[0] and free[3] and not occ[cur + width - 1]
-        free[6] = free[1] and free[2] and not occ[cur - width + 1]
-        free[7] = free[1] and free[3] and not occ[cur - width - 1]
+        # A diagonal needs both of the orthogonal neighbours it passes free (no corner cut).
+        free[0] = r + 1 < height and not occ[cur + off[0]]
+        free[1] = r > 0 and not occ[cur + off[1]]
+        free[2] = c + 1 < width and not occ[cur + off[2]]
+        free[3] = c > 0 and not occ[cur + off[3]]
+        free[4] = free[0] and free[2] and not occ[cur + off[4]]
+        free[5] = free[0] and free[3] and not occ[cur + off[5]]
+        free[6] = free[1] and free[2] and not occ[cur + off[6]]
+        free[7] = free[1] and free[3] and not occ[cur + off[7]]
         for d in range(8):
             if not free[d]:
                 continue
-            nb = cur + dr[d] * width + dc[d]
+            nb = cur + off[d]
             s = state[nb]
-            if s == 2:
+            if s == _CLOSED:
                 continue
             w = step[d]
             if use_cost:
                 w *= 1.0 + 0.5 * (cost[cur] + cost[nb])
             gn = gcur + w
-            if s == 0:
+            if s == _UNSEEN:
                 g[nb] = gn
                 came[nb] = d
-                state[nb] = 1
-                heap_f[size] = gn + _octile(r + dr[d], c + dc[d], gr, gcol)
-                heap_i[size] = nb
+                state[nb] = _OPEN
                 size += 1
-                _sift_up(size - 1, heap_f, heap_i, pos, g)
+                heap_f[size] = np.inf
+                _sift_up(size - 1, gn + _octile(r + dr[d], c + dc[d], gr, gcol), gn,
+                         np.int64(nb), heap_f, heap_g, heap_i, pos)
             elif gn < g[nb]:
-                i = pos[nb]
-                heap_f[i] = gn + _octile(r + dr[d], c + dc[d], gr, gcol)
                 g[nb] = gn
                 came[nb] = d
-                _sift_up(i, heap_f, heap_i, pos, g)
-    return 1, expansions
+                _sift_up(pos[nb], gn + _octile(r + dr[d], c + dc[d], gr, gcol), gn,
+                         np.int64(nb), heap_f, heap_g, heap_i, pos)
+    return _NO_PATH, expansions
 
 
 @njit(cache=True)
@@ -361,15 +367,16 @@ def astar(
 
     n = occ.size
     g = np.empty(n, dtype=np.float64)
-    heap_f = np.empty(n, dtype=np.float64)
-    heap_i = np.empty(n, dtype=np.int32)
+    heap_f = np.empty(n + 1, dtype=np.float64)
+    heap_g = np.empty(n + 1, dtype=np.float32)
+    heap_i = np.empty(n + 1, dtype=np.int32)
     pos = np.empty(n, dtype=np.int32)
     came = np.empty(n, dtype=np.uint8)
     state = np.zeros(n, dtype=np.uint8)
     si = s[0] * width + s[1]
     ti = t[0] * width + t[1]
     status, expansions = _kernel(occ.ravel(), flat_cost, use_cost, width, si, ti, budget,
-                                 g, heap_f, heap_i, pos, came, state)
+                                 g, heap_f, heap_g, heap_i, pos, came, state)
     if status == _DEADLINE:
         raise DeadlineExceeded(
             f"A* from {s} to {t} (row, col) stopped after max_expansions = {budget} expansions",
