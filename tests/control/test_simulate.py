@@ -236,9 +236,10 @@ def test_terrain_displacement_is_bounded_and_smooth():
         assert norm.max() < 0.5
         assert norm.max() > 0.35  # it does reach a good part of the amplitude
         np.testing.assert_allclose(d[0], 0.0, atol=1e-15)
-        # smooth in distance: |dD/dsigma| <= A * (2 pi / 5 m) * sqrt(8) (all terms in phase)
+        # smooth in distance: |dD/dsigma| <= A * (2 pi / 10 m) * sqrt(8) per axis (all terms
+        # in phase at the shortest wavelength; tanh squashing only shrinks it)
         slope = np.abs(np.diff(d, axis=0)).max() / 0.01
-        assert slope < 0.5 * 2 * np.pi / 5.0 * math.sqrt(8)
+        assert slope < 0.5 * 2 * np.pi / 10.0 * math.sqrt(8)
 
 
 def test_terrain_moves_the_true_pose_by_the_field_over_driven_distance():

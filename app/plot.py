@@ -1,0 +1,167 @@
+"""PNG pictures of a plan and of a simulation (``trackplan plan|simulate --plot FILE.png``).
+
+matplotlib is an optional extra (``pip install 'trackplan[plot]'``): it is imported inside the
+functions, and :class:`PlottingUnavailable` says how to install it when it is missing. The
+figures are drawn on matplotlib's Agg canvas directly (no pyplot), so nothing here touches
+global backend state or needs a display.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from control.simulate import SimResult
+    from planner.problem import Plan, Problem
+    from planner.trajectory import Trajectory
+
+MISSING_MATPLOTLIB = "plotting needs matplotlib: pip install 'trackplan[plot]'"
+
+
+class PlottingUnavailable(RuntimeError):
+    """matplotlib is not installed."""
+
+
+def _figure(width: float, height: float) -> Any:
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:
+        raise PlottingUnavailable(MISSING_MATPLOTLIB) from exc
+    fig = Figure(figsize=(width, height), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    path = Path(path)
+    fig.savefig(path, format="png")
+    return path
+
+
+def _draw_map(ax: Any, grid: Any) -> None:
+    """The occupancy grid in world coordinates: occupied black, unknown grey, free white."""
+    from matplotlib.transforms import Affine2D
+
+    occupied = np.asarray(grid.occupied, dtype=bool)
+    unknown = getattr(grid, "unknown", None)
+    image = np.where(occupied, 0.0, 1.0)
+    if unknown is not None:
+        image = np.where(np.asarray(unknown, dtype=bool) & ~occupied, 0.6, image)
+    rows, cols = occupied.shape
+    res = float(grid.resolution)
+    x0, y0, yaw = (float(v) for v in grid.origin)
+    # row 0 is the lowest y (ARCHITECTURE.md), hence origin="lower"; the image is drawn in the
+    # grid frame and rotated by the origin's yaw about the lower-left corner
+    im = ax.imshow(image, origin="lower", cmap="gray", vmin=0.0, vmax=1.0,
+                   extent=(x0, x0 + cols * res, y0, y0 + rows * res), interpolation="nearest")
+    if yaw != 0.0:
+        im.set_transform(Affine2D().rotate_around(x0, y0, yaw) + ax.transData)
+        corners = np.array([[0, 0], [cols, 0], [cols, rows], [0, rows]]) * res
+        c, s = math.cos(yaw), math.sin(yaw)
+        wx = x0 + c * corners[:, 0] - s * corners[:, 1]
+        wy = y0 + s * corners[:, 0] + c * corners[:, 1]
+        ax.set_xlim(wx.min(), wx.max())
+        ax.set_ylim(wy.min(), wy.max())
+
+
+def _time_series(ax: Any, t: np.ndarray, series: list[tuple[np.ndarray, str, dict]],
+                 ylabel: str, limits: tuple[float, ...] = ()) -> None:
+    for values, label, style in series:
+        ax.plot(t, values, label=label, **style)
+    for value in limits:
+        ax.axhline(value, color="0.5", linestyle=":", linewidth=1)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    if len(series) > 1:
+        ax.legend(loc="best", fontsize="small")
+
+
+def plot_plan(problem: Problem, plan: Plan, path: str | Path) -> Path:
+    """Write a PNG of ``plan``: the map with the grid path, the smoothed path, the key points
+    (passed: green, removed: red) and the trajectory; and v, omega, kappa over t with the
+    robot's limits dotted. Returns the path written; raises PlottingUnavailable without
+    matplotlib."""
+    fig = _figure(13, 7)
+    grid_spec = fig.add_gridspec(3, 2, width_ratios=(1.3, 1))
+    ax = fig.add_subplot(grid_spec[:, 0])
+    _draw_map(ax, problem.grid)
+    traj = plan.trajectory
+    gp = np.asarray(plan.grid_path, dtype=float).reshape(-1, 2)
+    sm = np.asarray(plan.smoothed, dtype=float).reshape(-1, 2)
+    ax.plot(gp[:, 0], gp[:, 1], color="tab:orange", linewidth=1, alpha=0.8,
+            label="grid path (A*)")
+    ax.plot(sm[:, 0], sm[:, 1], color="tab:blue", linewidth=1.5, label="smoothed path")
+    sc = ax.scatter(traj.x, traj.y, c=traj.v, s=6, cmap="viridis", zorder=3,
+                    label="trajectory samples")
+    fig.colorbar(sc, ax=ax, shrink=0.6, label="v (m/s)")
+    for k in plan.key_points:
+        passed = k.status == "passed"
+        ax.plot(k.x, k.y, marker="o" if passed else "x", color="green" if passed else "red",
+                markersize=9, markerfacecolor="none" if passed else None, zorder=4,
+                linestyle="none")
+        ax.annotate(f"{k.status} ({k.deviation:.3f} m)", (k.x, k.y), fontsize=7,
+                    textcoords="offset points", xytext=(6, 6))
+    ax.plot(problem.start.x, problem.start.y, "s", color="black", label="start")
+    ax.plot(problem.goal.x, problem.goal.y, "*", color="black", markersize=11, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="best", fontsize="small")
+    r = plan.report
+    ax.set_title(f"length {r.length:.2f} m, duration {r.duration:.2f} s, "
+                 f"max |kappa| {r.max_abs_kappa:.2f} / {r.kappa_max:.2f} 1/m")
+
+    robot = problem.robot
+    axes = [fig.add_subplot(grid_spec[i, 1]) for i in range(3)]
+    _time_series(axes[0], traj.t, [(traj.v, "v", {})], "v (m/s)", (robot.v_min, robot.v_max))
+    _time_series(axes[1], traj.t, [(traj.omega, "omega", {})], "omega (rad/s)",
+                 (-robot.omega_max, robot.omega_max))
+    _time_series(axes[2], traj.t, [(traj.kappa, "kappa", {})], "kappa (1/m)",
+                 (-robot.kappa_max, robot.kappa_max))
+    axes[2].set_xlabel("t (s)")
+    return _save(fig, path)
+
+
+def plot_simulation(reference: Trajectory, result: SimResult, path: str | Path) -> Path:
+    """Write a PNG of a simulation: the reference and the robot's paths; the commanded v and
+    omega against the reference's; the position error over time (log scale, with the 0.05 m
+    settling threshold). Returns the path written; raises PlottingUnavailable without
+    matplotlib."""
+    fig = _figure(13, 7)
+    grid_spec = fig.add_gridspec(3, 2, width_ratios=(1.1, 1))
+    ax = fig.add_subplot(grid_spec[:, 0])
+    ax.plot(reference.x, reference.y, color="tab:blue", linewidth=2, alpha=0.6,
+            label="reference")
+    ax.plot(result.x, result.y, color="tab:red", linewidth=1, label="robot")
+    ax.plot(result.x[0], result.y[0], "o", color="tab:red", label="robot start")
+    ax.plot(reference.x[0], reference.y[0], "s", color="tab:blue", label="reference start")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    m = result.metrics
+    settle = "never" if m.settling_time is None else f"{m.settling_time:.2f} s"
+    ax.set_title(f"rms {m.rms_error:.3g} m, max {m.max_error:.3g} m, final "
+                 f"{m.final_error:.3g} m, settled {settle}", fontsize="medium")
+
+    t = result.t
+    axes = [fig.add_subplot(grid_spec[i, 1]) for i in range(3)]
+    ref_style = {"color": "tab:blue", "alpha": 0.7}
+    cmd_style = {"color": "tab:red", "linewidth": 1}
+    _time_series(axes[0], t, [(result.v_ref, "reference", ref_style),
+                              (result.v, "commanded", cmd_style)], "v (m/s)")
+    _time_series(axes[1], t, [(result.omega_ref, "reference", ref_style),
+                              (result.omega, "commanded", cmd_style)], "omega (rad/s)")
+    error = np.maximum(np.asarray(result.error, dtype=float), 1e-12)
+    axes[2].semilogy(t, error, color="tab:red", linewidth=1)
+    axes[2].axhline(0.05, color="0.5", linestyle=":", linewidth=1)
+    axes[2].set_ylabel("position error (m)")
+    axes[2].set_xlabel("t (s)")
+    axes[2].grid(True, alpha=0.3)
+    return _save(fig, path)

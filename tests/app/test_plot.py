@@ -1,0 +1,94 @@
+"""The PNG pictures: they are written, and a missing matplotlib is explained."""
+
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from app.plot import MISSING_MATPLOTLIB, PlottingUnavailable, plot_plan, plot_simulation
+from control.references import paper_test1
+from control.simulate import SimRobot, simulate
+from planner.maps import OccupancyGrid
+from planner.problem import (
+    KeyPointResult,
+    Plan,
+    PlanReport,
+    Point,
+    Pose,
+    Problem,
+    RobotLimits,
+    TimingReport,
+)
+from planner.trajectory import Trajectory
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def small_plan(yaw=0.0):
+    occupied = np.zeros((40, 60), dtype=bool)
+    occupied[10:30, 25:30] = True
+    grid = OccupancyGrid(occupied=occupied, resolution=0.05, origin=(1.0, -0.5, yaw))
+    t = np.linspace(0.0, 3.0, 61)
+    x = 1.2 + 0.8 * t
+    y = -0.3 + 0.5 * np.sin(t)
+    theta = np.arctan2(0.5 * np.cos(t), 0.8 * np.ones_like(t))
+    v = np.hypot(0.8, 0.5 * np.cos(t))
+    omega = np.gradient(theta, t)
+    traj = Trajectory(t=t, x=x, y=y, theta=theta, v=v, omega=omega, kappa=omega / v,
+                      s=np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y))))))
+    problem = Problem(grid=grid, start=Pose(1.2, -0.3), goal=Pose(x[-1], y[-1]),
+                      key_points=(Point(2.0, 0.1), Point(3.0, 0.0)),
+                      robot=RobotLimits(v_min=0.1, v_max=1.0, omega_max=0.785))
+    timing = TimingReport("nlp", "Solve_Succeeded", 10, 100, 0.01, 3.1, 3.0, 0.02)
+    report = PlanReport(length=float(traj.s[-1]), duration=3.0, max_abs_kappa=1.0,
+                        kappa_max=7.85, timing=timing, stage_times={"total": 0.1},
+                        warnings=())
+    plan = Plan(trajectory=traj, grid_path=np.column_stack([x, y + 0.02]),
+                smoothed=np.column_stack([x, y]),
+                key_points=(KeyPointResult(2.0, 0.1, "passed", 0.0),
+                            KeyPointResult(3.0, 0.0, "removed", 0.12)),
+                report=report)
+    return problem, plan
+
+
+def assert_png(path, min_size=(600, 400)):
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC
+    with Image.open(path) as im:
+        assert im.size[0] >= min_size[0] and im.size[1] >= min_size[1]
+        # not a blank canvas: the picture has many colours
+        assert len(im.convert("RGB").getcolors(maxcolors=1 << 20)) > 50
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.4])
+def test_plot_plan_writes_a_png(tmp_path, yaw):
+    problem, plan = small_plan(yaw)
+    out = plot_plan(problem, plan, tmp_path / "plan.png")
+    assert out == tmp_path / "plan.png"
+    assert_png(out)
+
+
+def test_plot_simulation_writes_a_png(tmp_path):
+    ref = paper_test1(duration=10.0, dt=0.05)
+    result = simulate(ref, robot=SimRobot(0.5, 1.5, 5.0), initial_pose=(-1.0, -0.5, 2.0))
+    out = plot_simulation(ref, result, tmp_path / "sim.png")
+    assert_png(out)
+
+
+@pytest.mark.parametrize("draw", ["plan", "simulation"])
+def test_missing_matplotlib_is_explained(tmp_path, monkeypatch, draw):
+    for name in list(sys.modules):
+        if name == "matplotlib" or name.startswith("matplotlib."):
+            monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # makes `import matplotlib` fail
+    with pytest.raises(PlottingUnavailable) as info:
+        if draw == "plan":
+            plot_plan(*small_plan(), tmp_path / "x.png")
+        else:
+            ref = paper_test1(duration=2.0, dt=0.1)
+            plot_simulation(ref, simulate(ref, robot=SimRobot(0.5, 1.5, 5.0)), tmp_path / "x.png")
+    assert str(info.value) == "plotting needs matplotlib: pip install 'trackplan[plot]'"
+    assert str(info.value) == MISSING_MATPLOTLIB
+    assert isinstance(info.value, RuntimeError)
+    assert not (tmp_path / "x.png").exists()
