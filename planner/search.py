@@ -111,9 +111,10 @@ _ONE = np.uint64(1)
 @njit(cache=True, inline="always")
 def _before(fa, ga, fb, gb):
     """Heap order: smaller f first; on equal f (to rounding) the larger g, i.e. nearer the
-    goal. Branch-free, as the heap descent's direction is unpredictable."""
+    goal. Branch-free, as the heap descent's direction is unpredictable. ``fb`` is always a
+    real entry's f, so the tolerance stays finite when ``fa`` is the +inf sentinel."""
     d = fa - fb
-    tol = _TIE_RTOL * (1.0 + abs(fa))
+    tol = _TIE_RTOL * (1.0 + abs(fb))
     return (d < -tol) | ((abs(d) <= tol) & (ga > gb))
 
 
