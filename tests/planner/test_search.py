@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -260,7 +261,35 @@ def test_max_expansions_boundary() -> None:
 
 
 def test_memory_per_cell_within_budget() -> None:
+    # Measured, not declared: numpy reports its allocations to tracemalloc.
+    occ = np.zeros((400, 500), dtype=bool)
+    occ[50:350, 250] = True
+    astar(occ, (200, 0), (200, 499))  # compile / load outside the measurement
+    tracemalloc.start()
+    try:
+        astar(occ, (200, 0), (200, 499))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
     assert BYTES_PER_CELL <= 32
+    assert peak / occ.size <= 32
+    assert peak / occ.size >= BYTES_PER_CELL  # the accounting covers what is allocated
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_larger_random_maps_match_dijkstra(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(40, 90, 2)
+    occ = rng.random((h, w)) < rng.choice([0.2, 0.3, 0.4])
+    cost = rng.random((h, w)) * 2.0 if seed % 2 else None
+    occ[0, 0] = False
+    dist = dijkstra_oracle(occ, (0, 0), cost)
+    reachable = np.argwhere(np.isfinite(dist))
+    for goal in reachable[rng.choice(len(reachable), size=min(15, len(reachable)))]:
+        goal = tuple(int(v) for v in goal)
+        res = astar(occ, (0, 0), goal, cost=cost)
+        assert res.cost == pytest.approx(dist[goal], rel=1e-9, abs=1e-12)
+        assert_legal(occ, res, (0, 0), goal)
 
 
 # --------------------------------------------------------------------------- errors
