@@ -70,6 +70,11 @@ Coord = Annotated[float, Field(ge=-_COORD, le=_COORD)]
 Angle = Annotated[float, Field(ge=-_ANGLE, le=_ANGLE)]
 
 
+def _example(value: dict) -> ConfigDict:
+    """A model config whose JSON schema shows ``value`` as the example (in /docs)."""
+    return ConfigDict(json_schema_extra={"examples": [value]})
+
+
 class _Request(BaseModel):
     """Request models: unknown keys are errors that name the key; NaN and inf are rejected."""
 
@@ -80,11 +85,35 @@ class _Response(BaseModel):
     """Response models: plain, built from library results."""
 
 
+
+# Examples of the response models, from API.md (shown in /docs).
+_SAMPLE_EXAMPLE = {"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega": 0.0,
+                   "kappa": 0.0, "s": 0.0}
+_TIMING_EXAMPLE = {"method": "nlp", "status": "Solve_Succeeded", "iterations": 12, "points": 1000,
+                   "solve_time": 0.01, "closed_form_duration": 0.0, "nlp_duration": 0.0,
+                   "max_relative_dt_deviation": 0.0}
+_REPORT_EXAMPLE = {"length": 0.0, "duration": 0.0, "max_abs_kappa": 0.0, "kappa_max": 7.85,
+                   "timing": _TIMING_EXAMPLE,
+                   "stage_times": {"search": 0.0, "smoothing": 0.0, "timing": 0.0, "total": 0.0},
+                   "warnings": []}
+_PLAN_RESPONSE_EXAMPLE = {
+    "trajectory": {"samples": [_SAMPLE_EXAMPLE]},
+    "path": {"grid": [[0.1, 0.1]], "smoothed": [[0.1, 0.1]]},
+    "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0}],
+    "report": _REPORT_EXAMPLE,
+}
+_SIM_SAMPLE_EXAMPLE = {"t": 0.0, "x": -2.0, "y": -1.0, "theta": 3.56, "v": 0.5, "omega": -5.0,
+                       "x_ref": 0.0, "y_ref": 0.0, "theta_ref": 0.0, "error": 2.236}
+_SIM_METRICS_EXAMPLE = {"rms_error": 0.0, "max_error": 0.0, "final_error": 0.0,
+                        "settling_time": 10.2, "saturation_fraction": 0.01, "bound_violations": 0}
+
 # --------------------------------------------------------------------------- maps
 
 
 class Origin(_Request):
     """World pose of the lower-left corner of the map's lower-left cell (ROS convention)."""
+
+    model_config = _example({"x": 0.0, "y": 0.0, "yaw": 0.0})
 
     x: Coord = Field(0.0, description="m")
     y: Coord = Field(0.0, description="m")
@@ -208,7 +237,7 @@ class PngMap(_Request):
 class MapRef(_Request):
     """A map stored earlier with ``POST /v1/maps``."""
 
-    model_config = ConfigDict(json_schema_extra={"examples": [{"map_id": "3f2a9c0d41b7e8aa"}]})
+    model_config = _example({"map_id": "3f2a9c0d41b7e8aa"})
 
     map_id: str = Field(..., min_length=1, max_length=200, description="id from POST /v1/maps")
 
@@ -245,8 +274,16 @@ InlineMapSpec = Annotated[
 ]
 
 
+MAP_INFO_EXAMPLE: dict = {
+    "map_id": "3f2a9c0d41b7e8aa", "name": "depot", "rows": 3, "cols": 10, "resolution": 0.05,
+    "origin": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "created_at": "2026-01-01T12:00:00Z",
+}
+
+
 class OriginOut(_Response):
     """World pose of a stored map's lower-left corner (m, m, rad)."""
+
+    model_config = _example({"x": -10.0, "y": -10.0, "yaw": 0.0})
 
     x: float = Field(..., description="m")
     y: float = Field(..., description="m")
@@ -256,11 +293,7 @@ class OriginOut(_Response):
 class MapInfo(_Response):
     """A stored map's metadata (``POST /v1/maps``, ``GET /v1/maps/{map_id}``)."""
 
-    model_config = ConfigDict(json_schema_extra={"examples": [{
-        "map_id": "3f2a9c0d41b7e8aa", "name": "depot", "rows": 3, "cols": 10,
-        "resolution": 0.05, "origin": {"x": 0.0, "y": 0.0, "yaw": 0.0},
-        "created_at": "2026-01-01T12:00:00Z",
-    }]})
+    model_config = _example(MAP_INFO_EXAMPLE)
 
     map_id: str = Field(..., description="content address: the same grid, resolution and "
                         "origin give the same id")
@@ -275,14 +308,22 @@ class MapInfo(_Response):
 class MapList(_Response):
     """Every stored map (``GET /v1/maps``)."""
 
+    model_config = _example({"maps": [MAP_INFO_EXAMPLE]})
+
     maps: list[MapInfo] = Field(default_factory=list, description="newest first")
 
 
 # --------------------------------------------------------------------------- plan request
 
 
+_ROBOT_EXAMPLE = {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785,
+                  "a_max": None, "alpha_max": None}
+
+
 class PoseIn(_Request):
     """A world position with an optional heading."""
+
+    model_config = _example({"x": 0.5, "y": 0.5, "theta": None})
 
     x: Coord = Field(..., description="m")
     y: Coord = Field(..., description="m")
@@ -292,12 +333,16 @@ class PoseIn(_Request):
 class PointIn(_Request):
     """A world position the route must pass through."""
 
+    model_config = _example({"x": 2.0, "y": 1.3})
+
     x: Coord = Field(..., description="m")
     y: Coord = Field(..., description="m")
 
 
 class RobotIn(_Request):
     """The robot's radius and kinematic limits."""
+
+    model_config = _example(_ROBOT_EXAMPLE)
 
     radius: float = Field(0.0, ge=0, le=1e3, description="m; obstacles are inflated by it")
     v_min: float = Field(..., gt=0, le=_RATE, description="m/s, the least forward speed (> 0)")
@@ -320,6 +365,8 @@ class RobotIn(_Request):
 
 class OptionsIn(_Request):
     """How to plan; every field is optional (see planner.problem.PlanOptions)."""
+
+    model_config = _example({"timing": "nlp", "sample_dt": 0.05})
 
     timing: Literal["nlp", "closed_form"] = Field(
         "nlp", description="'nlp' (CasADi, default) or 'closed_form' (the paper's eq. 8)")
@@ -356,8 +403,7 @@ PLAN_REQUEST_EXAMPLE: dict = {
     "start": {"x": 0.5, "y": 0.5, "theta": None},
     "goal": {"x": 3.5, "y": 0.5, "theta": None},
     "key_points": [{"x": 2.0, "y": 1.3}],
-    "robot": {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785,
-              "a_max": None, "alpha_max": None},
+    "robot": dict(_ROBOT_EXAMPLE),
     "options": {"timing": "nlp", "sample_dt": 0.05},
 }
 
@@ -365,7 +411,7 @@ PLAN_REQUEST_EXAMPLE: dict = {
 class PlanRequest(_Request):
     """Plan a timed trajectory from ``start`` through ``key_points`` (in order) to ``goal``."""
 
-    model_config = ConfigDict(json_schema_extra={"examples": [PLAN_REQUEST_EXAMPLE]})
+    model_config = _example(PLAN_REQUEST_EXAMPLE)
 
     map: MapSpec = Field(..., description="inline rows, inline png_base64, or a stored map_id")
     start: PoseIn = Field(..., description="where the robot starts")
@@ -400,6 +446,8 @@ class PlanRequest(_Request):
 class Sample(_Response):
     """One trajectory sample."""
 
+    model_config = _example(_SAMPLE_EXAMPLE)
+
     t: float = Field(..., description="s from the start")
     x: float = Field(..., description="m")
     y: float = Field(..., description="m")
@@ -413,11 +461,17 @@ class Sample(_Response):
 class TrajectoryOut(_Response):
     """The timed trajectory, samples ordered by strictly increasing ``t``."""
 
+    model_config = _example({"samples": [_SAMPLE_EXAMPLE]})
+
     samples: list[Sample]
 
 
 class PathOut(_Response):
     """The geometric paths as [x, y] pairs in m."""
+
+    model_config = _example(
+        {"grid": [[0.1, 0.1], [0.15, 0.1]], "smoothed": [[0.1, 0.1], [0.15, 0.1]]}
+    )
 
     grid: list[tuple[float, float]] = Field(..., description="A* cell centres")
     smoothed: list[tuple[float, float]] = Field(..., description="the final spline, densely")
@@ -425,6 +479,8 @@ class PathOut(_Response):
 
 class KeyPointOut(_Response):
     """What became of a key point."""
+
+    model_config = _example({"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0})
 
     x: float = Field(..., description="m")
     y: float = Field(..., description="m")
@@ -435,6 +491,8 @@ class KeyPointOut(_Response):
 
 class TimingOut(_Response):
     """How time was assigned."""
+
+    model_config = _example(_TIMING_EXAMPLE)
 
     method: str = Field(..., description="'nlp' or 'closed_form'")
     status: str = Field(..., description="the solver's status, e.g. Solve_Succeeded")
@@ -450,6 +508,8 @@ class TimingOut(_Response):
 class ReportOut(_Response):
     """Summary numbers of a plan."""
 
+    model_config = _example(_REPORT_EXAMPLE)
+
     length: float = Field(..., description="m")
     duration: float = Field(..., description="s")
     max_abs_kappa: float = Field(..., description="1/m, largest |curvature| on the trajectory")
@@ -462,6 +522,8 @@ class ReportOut(_Response):
 class PlanResponse(_Response):
     """A planned trajectory, its paths, what became of the key points, and a report."""
 
+    model_config = _example(_PLAN_RESPONSE_EXAMPLE)
+
     trajectory: TrajectoryOut
     path: PathOut
     key_points: list[KeyPointOut]
@@ -473,6 +535,8 @@ class PlanResponse(_Response):
 
 class SampleIn(_Request):
     """A reference sample, as returned by /v1/plans; ``kappa`` and ``s`` may be omitted."""
+
+    model_config = _example({"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega": 0.0})
 
     t: float = Field(..., ge=-1e7, le=1e7, description="s, strictly increasing")
     x: Coord = Field(..., description="m")
@@ -488,6 +552,10 @@ class SampleIn(_Request):
 
 class TrajectoryIn(_Request):
     """A reference trajectory to track (as in a PlanResponse)."""
+
+    model_config = _example(
+        {"samples": [_SAMPLE_EXAMPLE, {**_SAMPLE_EXAMPLE, "t": 0.1, "x": 0.2, "s": 0.1}]}
+    )
 
     samples: list[SampleIn] = Field(..., min_length=2, max_length=MAX_TRAJECTORY_SAMPLES,
                                     description="at least 2, t strictly increasing")
@@ -508,6 +576,8 @@ class TrajectoryIn(_Request):
 class InitialPoseIn(_Request):
     """The robot's pose when the simulation starts."""
 
+    model_config = _example({"x": -2.0, "y": -1.0, "theta": 3.56})
+
     x: Coord = Field(..., description="m")
     y: Coord = Field(..., description="m")
     theta: Angle = Field(..., description="rad")
@@ -515,6 +585,8 @@ class InitialPoseIn(_Request):
 
 class SimRobotIn(_Request):
     """The simulated robot's limits; the wheel fields add a differential-drive model."""
+
+    model_config = _example({"v_min": 0.5, "v_max": 1.5, "omega_max": 5.0})
 
     v_min: float = Field(..., ge=0, le=_RATE, description="m/s, >= 0")
     v_max: float = Field(..., gt=0, le=_RATE, description="m/s, >= v_min")
@@ -549,6 +621,8 @@ class SimRobotIn(_Request):
 class ControllerIn(_Request):
     """Gains of the bounded tracking law (PAPER.md eq. 11)."""
 
+    model_config = _example({"c1": 0.5, "c2": 10.0, "c3": 5.0})
+
     c1: float = Field(0.5, gt=0, le=1e4, description="m/s, bounds the speed correction")
     c2: float = Field(10.0, gt=0, le=1e4, description="1/m, lateral error gain")
     c3: float = Field(5.0, gt=0, le=1e4, description="rad/s, bounds the turn-rate correction")
@@ -556,6 +630,8 @@ class ControllerIn(_Request):
 
 class DisturbanceIn(_Request):
     """Seeded, reproducible disturbances (all off by default)."""
+
+    model_config = _example({"position_noise": 0.01, "heading_noise": 0.0, "seed": 0})
 
     position_noise: float = Field(0.0, ge=0, le=100, description="m, std of position noise")
     heading_noise: float = Field(0.0, ge=0, le=100, description="rad, std of heading noise")
@@ -581,7 +657,7 @@ SIMULATION_REQUEST_EXAMPLE: dict = {
 class SimulationRequest(_Request):
     """Replay ``trajectory`` (or a built-in ``reference``) with the tracking controller."""
 
-    model_config = ConfigDict(json_schema_extra={"examples": [SIMULATION_REQUEST_EXAMPLE]})
+    model_config = _example(SIMULATION_REQUEST_EXAMPLE)
 
     trajectory: TrajectoryIn | None = Field(None, description="a trajectory to track")
     reference: Literal["paper_test1", "paper_test2"] | None = Field(
@@ -617,6 +693,8 @@ class SimulationRequest(_Request):
 class SimSample(_Response):
     """One simulation step: the robot's state and command, the reference, the error."""
 
+    model_config = _example(_SIM_SAMPLE_EXAMPLE)
+
     t: float = Field(..., description="s")
     x: float = Field(..., description="m")
     y: float = Field(..., description="m")
@@ -632,6 +710,8 @@ class SimSample(_Response):
 class SimMetricsOut(_Response):
     """How well the robot tracked."""
 
+    model_config = _example(_SIM_METRICS_EXAMPLE)
+
     rms_error: float = Field(..., description="m")
     max_error: float = Field(..., description="m")
     final_error: float = Field(..., description="m")
@@ -645,6 +725,10 @@ class SimMetricsOut(_Response):
 class SimulationResponse(_Response):
     """The simulated run."""
 
+    model_config = _example(
+        {"samples": [_SIM_SAMPLE_EXAMPLE], "metrics": _SIM_METRICS_EXAMPLE, "warnings": []}
+    )
+
     samples: list[SimSample]
     metrics: SimMetricsOut
     warnings: list[str] = Field(default_factory=list)
@@ -655,6 +739,10 @@ class SimulationResponse(_Response):
 
 class ValidationErrorItem(_Response):
     """One schema violation."""
+
+    model_config = _example(
+        {"loc": "key_points[2].x", "msg": "Input should be a valid number", "type": "float_type"}
+    )
 
     loc: str = Field(..., description="path of the offending input, e.g. key_points[2].x")
     msg: str

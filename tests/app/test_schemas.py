@@ -140,9 +140,8 @@ def test_every_model_is_documented_and_request_examples_validate():
         examples = model.model_json_schema().get("examples", [])
         for example in examples:
             model.model_validate(example)
-    for model in (schemas.PlanRequest, schemas.SimulationRequest, schemas.RowsMap,
-                  schemas.PngMap, schemas.MapRef):
-        assert model.model_json_schema().get("examples"), model.__name__
+    without = [m.__name__ for m in _models() if not m.model_json_schema().get("examples")]
+    assert without == []
 
 
 def test_request_fields_have_descriptions():
