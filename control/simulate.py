@@ -59,6 +59,7 @@ from control.tracking import (
     Gains,
     SimRobot,
     gains_within_limits,
+    is_real,
     law_scalar,
     saturate_scalar,
     speed_floor,
@@ -108,36 +109,26 @@ class Disturbance:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        checks = [
-            ("position_noise", self.position_noise >= 0 if _real(self.position_noise) else False,
-             ">= 0"),
-            ("heading_noise", self.heading_noise >= 0 if _real(self.heading_noise) else False,
-             ">= 0"),
-            ("wheel_slip", 0 <= self.wheel_slip < 1 if _real(self.wheel_slip) else False,
-             "in [0, 1)"),
-            ("terrain_amplitude",
-             self.terrain_amplitude >= 0 if _real(self.terrain_amplitude) else False, ">= 0"),
-        ]
-        if self.control_period is not None:
-            checks.append(("control_period",
-                           self.control_period > 0 if _real(self.control_period) else False,
-                           "> 0 or null"))
-        for name, ok, rule in checks:
-            if not ok:
-                raise InvalidInput(
-                    f"disturbance.{name} must be finite and {rule}, got {getattr(self, name)!r}",
-                    field=f"disturbance.{name}",
-                )
+        rules = {
+            "position_noise": (lambda x: x >= 0, ">= 0"),
+            "heading_noise": (lambda x: x >= 0, ">= 0"),
+            "wheel_slip": (lambda x: 0 <= x < 1, "in [0, 1)"),
+            "terrain_amplitude": (lambda x: x >= 0, ">= 0"),
+            "control_period": (lambda x: x > 0, "> 0 or null"),
+        }
+        for name, (ok, rule) in rules.items():
+            value = getattr(self, name)
+            if name == "control_period" and value is None:
+                continue
+            if not (is_real(value) and ok(value)):
+                raise InvalidInput(f"disturbance.{name} must be finite and {rule}, got {value!r}",
+                                   field=f"disturbance.{name}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) \
                 or self.seed < 0:
             raise InvalidInput(
                 f"disturbance.seed must be an integer >= 0, got {self.seed!r}",
                 field="disturbance.seed",
             )
-
-
-def _real(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -336,7 +327,7 @@ def _closed_loop(dts, xr, yr, thr, vr, wr, lo, x0, y0, th0, c1, c2, c3, v_max, o
 
 
 def _positive(name: str, value) -> float:
-    if not _real(value) or value <= 0:
+    if not is_real(value) or value <= 0:
         raise InvalidInput(f"{name} must be finite and > 0, got {value!r}", field=name)
     return float(value)
 
@@ -382,7 +373,7 @@ def simulate(
         if len(initial_pose) != 3:
             raise InvalidInput("initial_pose must be (x, y, theta)", field="initial_pose")
         for name, value in zip(("x", "y", "theta"), initial_pose, strict=True):
-            if not (_real(value) or isinstance(value, np.floating)) or not math.isfinite(value):
+            if not is_real(value):
                 raise InvalidInput(
                     f"initial_pose.{name} must be a finite number, got {value!r}",
                     field=f"initial_pose.{name}",

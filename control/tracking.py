@@ -14,6 +14,7 @@ two agree.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -26,8 +27,14 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from planner.trajectory import Trajectory
 
 
+def is_real(value) -> bool:
+    """A finite real number (numpy scalars included, bool excluded)."""
+    return (isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+            and math.isfinite(value))
+
+
 def _check(name: str, value: float, ok: bool, rule: str) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and ok):
+    if not (is_real(value) and ok):
         raise InvalidInput(f"{name} must be finite and {rule}, got {value!r}", field=name)
 
 
@@ -43,8 +50,7 @@ class Gains:
     def __post_init__(self) -> None:
         for name in ("c1", "c2", "c3"):
             value = getattr(self, name)
-            _check(f"controller.{name}", value, isinstance(value, int | float) and value > 0,
-                   "> 0")
+            _check(f"controller.{name}", value, is_real(value) and value > 0, "> 0")
 
 
 @dataclass(frozen=True)

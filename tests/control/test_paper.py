@@ -110,3 +110,24 @@ def test_test2_margin_in_the_limits_keeps_the_error_near_the_terrain(n_shape):
     )
     assert worst < 1.5 * TERRAIN
     assert worst < tight
+
+
+def test_planner_trajectory_from_and_to_rest_tracks_itself():
+    # start and stop ramps (v_r < v_min): the speed's lower bound follows v_r (API.md)
+    import dataclasses
+
+    import planner
+    from planner.examples import paper_n_shape
+    from planner.problem import PlanOptions, RobotLimits
+
+    problem = dataclasses.replace(
+        paper_n_shape(),
+        robot=RobotLimits(v_min=0.1, v_max=3.0, omega_max=math.pi / 4, a_max=1.5),
+        options=PlanOptions(start_speed=0.0, end_speed=0.0),
+    )
+    ref = planner.plan(problem).trajectory
+    assert ref.v[0] == 0.0 and ref.v[-1] == 0.0
+    r = simulate(ref, robot=SimRobot(v_min=0.1, v_max=3.0, omega_max=math.pi / 4), dt=0.01)
+    assert r.metrics.max_error < 0.01
+    assert r.metrics.bound_violations == 0
+    assert r.v.min() >= 0.0 and r.v[0] < 0.1 and r.v[-2] < 0.1

@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from control.simulate import (
     SETTLING_THRESHOLD,
@@ -300,3 +302,56 @@ def test_disturbance_validation_names_the_field(kwargs, field):
     with pytest.raises(InvalidInput, match=field) as info:
         Disturbance(**kwargs)
     assert info.value.field == field
+
+
+# --- properties -------------------------------------------------------------------------------
+
+@st.composite
+def smooth_profiles(draw):
+    """Random piecewise-linear (v, omega) profiles, knots >= 0.3 s apart, v in [0.2, 2]."""
+    n = draw(st.integers(2, 6))
+    gaps = draw(st.lists(st.floats(0.3, 2.5), min_size=n, max_size=n))
+    vs = draw(st.lists(st.floats(0.2, 2.0), min_size=n + 1, max_size=n + 1))
+    ws = draw(st.lists(st.floats(-1.5, 1.5), min_size=n + 1, max_size=n + 1))
+    t = np.concatenate(([0.0], np.cumsum(gaps)))
+    return list(zip(t, vs, ws, strict=True))
+
+
+@settings(max_examples=15, deadline=None)
+@given(smooth_profiles(), st.sampled_from([0.02, 0.05, 0.1]))
+def test_any_smooth_trajectory_replays_onto_itself(knots, sample_dt):
+    ref = profile_trajectory(knots, sample_dt)
+    # the robot's limits are the reference's own extremes: no margin for feedback
+    robot = SimRobot(v_min=float(ref.v.min()), v_max=float(ref.v.max()),
+                     omega_max=max(float(np.abs(ref.omega).max()), 1e-3))
+    r = simulate(ref, robot=robot, dt=0.01)
+    assert r.metrics.max_error < 0.01
+    assert r.metrics.bound_violations == 0
+
+
+@settings(max_examples=25, deadline=None)
+@given(smooth_profiles(),
+       st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-8, 8)),
+       st.tuples(st.floats(0.05, 3), st.floats(0.05, 20), st.floats(0.05, 10)),
+       st.tuples(st.floats(0, 0.01), st.floats(0, 0.02), st.floats(0, 0.5), st.floats(0, 0.5),
+                 st.sampled_from([None, 0.01, 0.05, 0.1]), st.integers(0, 2**32)),
+       st.sampled_from([None, 40.0]))
+def test_commands_never_leave_the_limits(knots, offset, gains, dist, wheel_max):
+    ref = profile_trajectory(knots, 0.05)
+    robot = SimRobot(v_min=0.3, v_max=1.6, omega_max=1.2, wheel_radius=0.05, track_width=0.3,
+                     wheel_speed_max=wheel_max)
+    pose = (ref.x[0] + offset[0], ref.y[0] + offset[1], ref.theta[0] + offset[2])
+    d = Disturbance(position_noise=dist[0], heading_noise=dist[1], wheel_slip=dist[2],
+                    terrain_amplitude=dist[3], control_period=dist[4], seed=dist[5])
+    r = simulate(ref, robot=robot, gains=Gains(*gains), initial_pose=pose, disturbance=d,
+                 duration=ref.duration + 1.0)
+    assert r.metrics.bound_violations == 0
+    floor = np.minimum(0.3, r.v_ref)  # v_r = 0 after the reference's end
+    hold = 1 if dist[4] is None else int(round(dist[4] / 0.01))
+    floor = floor[(np.arange(r.v.size) // hold) * hold]
+    assert np.all(r.v >= floor - 1e-12) and r.v.max() <= 1.6 + 1e-12
+    assert np.abs(r.omega).max() <= 1.2 + 1e-12
+    if wheel_max is not None:
+        wl, wr = wheel_speeds(r.v, r.omega, 0.05, 0.3)
+        assert np.maximum(np.abs(wl), np.abs(wr)).max() <= wheel_max * (1 + 1e-9)
+    assert np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.error))
