@@ -221,11 +221,26 @@ class SmoothPath:
         if np.any(gaps < 0):
             raise ValueError("s_nodes must be sorted")
         per = np.maximum(1, np.ceil(gaps / self.spacing).astype(int))
-        s = _subdivide(s_nodes, per)
+        # |kappa| has kinks at the knots (kappa' jumps there): sample them too
+        knots = self._s_breaks[(self._s_breaks > s_nodes[0]) & (self._s_breaks < s_nodes[-1])]
+        s = np.unique(np.concatenate((_subdivide(s_nodes, per), knots)))
         k = np.abs(self.evaluate(s)[3])
-        starts = np.concatenate(([0], np.cumsum(per)[:-1]))
-        seg = np.maximum.reduceat(k, starts)
-        seg = np.maximum(seg, k[np.cumsum(per)])  # each interval's right end
+        # refine every interior local maximum by the vertex of the parabola through it and its
+        # neighbours: sampling alone under-reads a sharp peak by O(spacing^2)
+        j = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
+        if j.size:
+            den = k[j - 1] - 2.0 * k[j] + k[j + 1]
+            off = np.where(den < 0, 0.5 * (k[j - 1] - k[j + 1]) / np.where(den < 0, den, -1.0), 0)
+            off = np.clip(off, -1.0, 1.0)
+            sv = s[j] + off * np.where(off < 0, s[j] - s[j - 1], s[j + 1] - s[j])
+            kv = np.abs(self.evaluate(sv)[3])
+            # the vertex stays inside the interval of the sample it refines
+            inside = (off == 0) | (np.searchsorted(s_nodes, sv, "right") == np.searchsorted(
+                s_nodes, s[j], "right"))
+            k[j] = np.where(inside, np.maximum(k[j], kv), k[j])
+        first = np.searchsorted(s, s_nodes)  # every node is a sample
+        seg = np.maximum.reduceat(k, first[:-1])
+        seg = np.maximum(seg, k[first[1:]])  # each interval's right end
         out = np.empty(s_nodes.size)
         out[0] = seg[0]
         out[-1] = seg[-1]
@@ -697,47 +712,61 @@ def fit_path(
             peak = a + int(np.argmax(np.abs(check.kappa[a : b + 1])))
             kpeak = float(abs(check.kappa[peak]))
             hh = h_eff(ua, ub)
-            factor = float(np.clip(1.1 * (kpeak / kappa_target) ** 4, 2.0, 16.0))
+            factor = float(np.clip(1.1 * (kpeak / kappa_target) ** 4, 2.0, 8.0))
             width = 2.0 * mean_step + 2.0 * hh
             s0, s1 = site_range(ua, ub, width)
             if touched[s0:s1].any():
                 continue  # a collision repair is under way here; let it settle first
-            # a key point's adjusted span, or else a clamped end, at the violation?
-            blamed = None
-            best = math.inf
-            for i in np.flatnonzero(kp_pinned):
-                uk = u[sites.kp_site[i]]
-                gap = max(ua - uk, uk - ub, 0.0)
-                if gap <= kp_reach and gap < best:
-                    blamed, best = ("kp", int(i)), gap
-            if blamed is None:
-                for end, ue in (("start", u[0]), ("goal", u[-1])):
-                    gap = max(ua - ue, ue - ub, 0.0)
-                    if dirs[end] is not None and gap <= kp_reach:
-                        blamed = ("end", end)
-            if blamed is not None:
-                old = round_peak.get(blamed)
-                round_peak[blamed] = (max(kpeak, old[0]), old[1]) if old else (kpeak, peak)
-                round_factor[blamed] = factor
-                if blamed[0] == "kp":  # smooth symmetrically about the key point
-                    uk = u[sites.kp_site[blamed[1]]]
-                    ua, ub = min(ua, uk), max(ub, uk)
-            elif np.all(w_mult[s0:s1] <= _W_FLOOR):
+            # Who could be forcing this? Key points and clamped ends in the violation's
+            # neighbourhood: the span plus note 7's adjusted span, widened over the stretch that
+            # is already smoothed hard (there the curve is the least-bending one between its
+            # constraints, and any of them may be what holds it).
+            za, zb = ua - kp_reach, ub + kp_reach
+            soft_sites = w_mult * kp_factor <= 1e-2
+            j0, j1 = site_range(ua, ub, 0.0)
+            if soft_sites[j0:j1].any():
+                lo = j0 - int(np.argmin(soft_sites[j0::-1])) if not soft_sites[: j0 + 1].all() else 0
+                hi = j1 + int(np.argmin(soft_sites[j1:])) if not soft_sites[j1:].all() else m - 1
+                za, zb = min(za, u[max(lo, 0)] - kp_reach), max(zb, u[min(hi, m - 1)] + kp_reach)
+            blamed = [("kp", int(i)) for i in np.flatnonzero(kp_pinned)
+                      if za <= u[sites.kp_site[i]] <= zb]
+            blamed += [("end", e) for e, ue in (("start", u[0]), ("goal", u[-1]))
+                       if dirs[e] is not None and za <= ue <= zb]
+            for who in blamed:
+                ue = u[sites.kp_site[who[1]]] if who[0] == "kp" else (u[0] if who[1] == "start" else u[-1])
+                gap = max(ua - ue, ue - ub, 0.0)
+                old = round_peak.get(who)
+                if old is None or kpeak > old[0]:
+                    round_peak[who] = (kpeak, peak, gap)
+                round_factor[who] = factor
+            if not blamed and np.all(w_mult[s0:s1] <= _W_FLOOR):
                 _raise_curvature(check, peak, kappa_max)
+            near = [w for w in blamed if w[0] == "kp" and round_peak[w][2] <= kp_reach]
+            if near:  # smooth symmetrically about the key point at the violation
+                uk = u[sites.kp_site[near[0][1]]]
+                ua, ub = min(ua, uk), max(ub, uk)
             # taper over a few of the new h, so that the smoother stretch eases into the data
             bump = _bump(u, ua - width, ub + width, 2.0 * hh * factor**0.25)
             w_mult = np.maximum(w_mult / factor**bump, _W_FLOOR)
         # Give a key point (or a clamped heading) up when the curvature at it does not yield to
         # more smoothing (PAPER.md step 4): in three rounds its peak hardly fell.
-        for who, (kpeak, peak) in round_peak.items():
+        for who, (kpeak, _, _) in round_peak.items():
             prev = last_peak.get(who)
             last_peak[who] = (kpeak, round_factor[who])
             # a corner's peak falls like factor^(-1/4); a quarter of that fall counts as yielding
             if prev is None or kpeak < prev[0] * prev[1] ** (-1.0 / 16.0):
                 continue
             strikes[who] = strikes.get(who, 0) + 1
-            if strikes[who] < _PATIENCE:
-                continue
+        stalled = [w for w in round_peak if strikes.get(w, 0) >= _PATIENCE]
+        if stalled:
+            # give up one thing per round, a key point before a heading (the heading is where
+            # the robot stands; a key point is the paper's control point to give up), the worst
+            # first; the rest get a fresh chance, as the curve changes for all of them
+            unyielding = [w for w in round_peak if strikes.get(w, 0) >= 1]
+            who = max(unyielding, key=lambda w: (w[0] == "kp", round_peak[w][0], -round_peak[w][2]))
+            kpeak, peak, _ = round_peak[who]
+            strikes.clear()
+            last_peak.clear()
             where = f"({check.xy[peak, 0]:.3f}, {check.xy[peak, 1]:.3f})"
             if who[0] == "kp":
                 i = who[1]

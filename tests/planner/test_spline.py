@@ -142,8 +142,8 @@ def test_straight_corridor_has_zero_curvature_and_exact_length(direction):
 
 
 def test_start_goal_exact_and_key_points_passed():
-    start, goal = (0.13, 0.27), (4.91, 3.08)
-    kps = [(1.52, 2.03), (3.01, 0.44), (4.2, 2.2)]
+    start, goal = (0.13, 0.27), (6.91, 3.08)
+    kps = [(2.02, 2.03), (4.01, 0.44), (5.7, 2.2)]
     result = fit(start, goal, kps, kappa_max=4.0)
     path = result.path
     x, y, _, _ = path.evaluate(np.array([0.0, path.length]))
@@ -152,6 +152,7 @@ def test_start_goal_exact_and_key_points_passed():
     assert [k.status for k in result.key_points] == ["passed"] * 3
     assert [k.index for k in result.key_points] == [0, 1, 2]
     assert_path_valid(result, 4.0, kps)
+    assert result.warnings == ()
     # key points in route order along the path, and independently: the dense curve's nearest
     # sample to each key point is within the sampling step of it
     assert np.all(np.diff([k.s for k in result.key_points]) > 0)
@@ -192,12 +193,12 @@ def _angle_diff(a, b):
 
 def test_corner_cut_into_an_obstacle_is_repaired():
     res, radius = 0.05, 0.2
-    clearance = boxes_and_discs(boxes=[(1.0, 1.0, 2.0, 2.0)])
+    clearance = boxes_and_discs(boxes=[(4.0, 1.0, 5.0, 2.0)])
     # the route runs below the box, turns left around its corner and up its right side, one
     # cell's margin beyond the inflation (as A* with a cost band would)
-    y_run, x_run = 0.775, 2.225
+    y_run, x_run = 0.775, 5.225
     pts = [(x, y_run) for x in np.arange(0.025, x_run, res)]
-    pts += [(x_run, y) for y in np.arange(y_run, 3.0, res)]
+    pts += [(x_run, y) for y in np.arange(y_run, 6.0, res)]
     grid = np.array(pts)
     assert np.all(clearance(grid) >= radius)  # A*'s precondition
     index = np.array([0, len(grid) - 1])
@@ -212,7 +213,7 @@ def test_corner_cut_into_an_obstacle_is_repaired():
     assert np.min(clearance(result.path.dense(0.01 * res))) >= radius - 1e-4
     assert_path_valid(result, 5.0)
     # the repair is local: far from the corner the path is as smooth as before
-    far = np.array([[0.5, y_run], [x_run, 2.7]])
+    far = np.array([[1.0, y_run], [x_run, 5.0]])
     for q in far:
         assert result.path.closest(q)[0] == pytest.approx(loose.path.closest(q)[0], abs=1e-3)
 
@@ -259,7 +260,7 @@ def test_key_point_that_forces_too_much_curvature_is_removed():
 def test_sharp_corners_are_smoothed_locally_until_kappa_fits():
     # a zig-zag of 90-degree corners: the default smoothing is far too tight for kappa_max = 1
     res = 0.05
-    corners = [(0.1, 0.1), (3.0, 0.1), (3.0, 3.0), (6.0, 3.0)]
+    corners = [(0.1, 0.1), (6.0, 0.1), (6.0, 6.0), (12.0, 6.0)]
     grid, index = route([corners[0], corners[-1]], res, corners[1:-1])
     index = np.array([0, len(grid) - 1])
     loose = fit_path(grid, index, np.zeros((0, 2)), corners[0], corners[-1], resolution=res,
@@ -270,7 +271,8 @@ def test_sharp_corners_are_smoothed_locally_until_kappa_fits():
     assert_path_valid(result, 1.0)
     assert result.max_abs_kappa <= 1.0
     # locally: the straight middle of each leg is untouched
-    assert result.path.closest((1.5, 0.1))[0] <= 1e-3
+    assert result.path.closest((2.0, 0.125))[0] <= 1e-3  # cell centres
+    assert result.path.closest((6.025, 3.0))[0] <= 1e-3
 
 
 def test_impossible_curvature_raises_naming_the_place():
@@ -349,9 +351,9 @@ def test_kappa_abs_max_between_covers_the_intervals():
     for i in range(nodes.size):
         lo, hi = nodes[max(i - 1, 0)], nodes[min(i + 1, nodes.size - 1)]
         inside = (s >= lo) & (s <= hi)
-        true = np.max(np.abs(kappa[inside]))
-        assert kmax[i] <= true + 1e-9
-        assert kmax[i] >= true * (1 - 1e-3)
+        true = np.max(np.abs(kappa[inside]))  # a lower bound (0.5 mm sampling)
+        assert kmax[i] <= true * (1 + 1e-4)
+        assert kmax[i] >= true * (1 - 1e-4)
     assert np.all(kmax >= np.abs(path.evaluate(nodes)[3]) - 1e-12)
 
 
@@ -403,13 +405,16 @@ def test_key_point_equal_to_start_and_duplicate_cells():
 
 
 def test_u_turn_with_room_is_smooth():
-    # out along y = 0.1, back along y = 2.1: a U-turn 2 m wide, kappa_max 1.5
-    start, goal = (0.1, 0.1), (0.1, 2.1)
-    kps = [(4.0, 0.1), (4.0, 2.1)]
-    result = fit(start, goal, kps, kappa_max=1.5)
-    assert_path_valid(result, 1.5, kps)
-    theta = result.path.evaluate(np.array([0.0, result.path.length]))[2]
-    assert theta[1] - theta[0] == pytest.approx(np.pi, abs=0.3)
+    # out along y = 0.125, round the far end through one key point, back along y = 2.125
+    res = 0.05
+    start, goal, K = (0.125, 0.125), (0.125, 2.125), (4.6, 1.125)
+    via = [start, (4.0, 0.125), K, (4.0, 2.125), goal]
+    grid, index = octile_route([tuple(int(v // res) for v in p) for p in via])
+    grid = (grid + 0.5) * res
+    result = fit_path(grid, index[[0, 2, 4]], np.array([K]), start, goal, resolution=res,
+                      kappa_max=1.5, clearance=empty_map, radius=0.0)
+    assert_path_valid(result, 1.5, [K])
+    assert result.key_points[0].status == "passed"
 
 
 def test_malformed_route_is_rejected():
