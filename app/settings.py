@@ -43,7 +43,11 @@ class SettingsError(ValueError):
 
 
 def _default_workers() -> int:
-    return max(1, os.cpu_count() or 1)
+    # The cores this process may run on (a container's cpuset), not the host's count.
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 @dataclass(frozen=True)

@@ -336,11 +336,10 @@ def test_plan_on_the_stored_depot(client: TestClient, shared_data: Path) -> None
     for p in (request["start"], request["goal"]):
         assert free[int(p["y"] / 0.05), int(p["x"] / 0.05)], "pick free test points"
     r = client.post("/v1/plans", json=request)
-    assert r.status_code in (200, 422), r.text
-    if r.status_code == 200:
-        check_plan(r.json(), request)
-    else:  # an infeasible pick would still have to be a named planning problem
-        assert problem_type(r) != "invalid-request"
+    assert r.status_code == 200, r.text
+    check_plan(r.json(), request)
+    # The straight line is a lower bound of the path length.
+    assert r.json()["report"]["length"] >= ((25 - 2) ** 2 + (12 - 2) ** 2) ** 0.5
 
 
 def test_unknown_map_id_is_404_naming_it(client: TestClient) -> None:

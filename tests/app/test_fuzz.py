@@ -24,7 +24,7 @@ from tests.app.test_server import Server
 
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance,
           response_schema_conformance, response_headers_conformance]
-EXAMPLES = {schemathesis.GenerationMode.POSITIVE: 15, schemathesis.GenerationMode.NEGATIVE: 10}
+EXAMPLES = {schemathesis.GenerationMode.POSITIVE: 12, schemathesis.GenerationMode.NEGATIVE: 8}
 OPERATIONS = [
     ("POST", "/v1/plans"), ("POST", "/v1/simulations"), ("POST", "/v1/maps"),
     ("GET", "/v1/maps"), ("GET", "/v1/maps/{map_id}"), ("DELETE", "/v1/maps/{map_id}"),

@@ -142,8 +142,17 @@ def test_restart_keeps_the_maps_and_plans_by_map_id(server, tmp_path: Path) -> N
         assert again.json()["trajectory"] == r.json()["trajectory"]
 
 
-def test_ros_upload_over_http(server, shared_data: Path) -> None:
-    s = server()
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory):
+    """One server for the tests that do not stop it (queue limit 2 for the concurrency test)."""
+    tmp = tmp_path_factory.mktemp("shared")
+    s = Server(tmp, tmp / "maps.db", TRACKPLAN_QUEUE_LIMIT="2", TRACKPLAN_RETRY_AFTER="2").start()
+    yield s
+    s.stop()
+
+
+def test_ros_upload_over_http(shared: Server, shared_data: Path) -> None:
+    s = shared
     folder = shared_data / "rosmaps" / "nav2_depot"
     with httpx.Client(base_url=s.url, timeout=60) as c:
         r = c.post("/v1/maps", files={
@@ -153,8 +162,8 @@ def test_ros_upload_over_http(server, shared_data: Path) -> None:
         assert (r.json()["cols"], r.json()["rows"], r.json()["name"]) == (604, 307, "depot")
 
 
-def test_a_40_mb_body_gets_413_over_http(server) -> None:
-    s = server()
+def test_a_40_mb_body_gets_413_over_http(shared: Server) -> None:
+    s = shared
     body = b" " * (40 * 1024 * 1024)
     with httpx.Client(base_url=s.url, timeout=60) as c:
         r = c.post("/v1/plans", content=body, headers={"content-type": "application/json"})
@@ -165,8 +174,8 @@ def test_a_40_mb_body_gets_413_over_http(server) -> None:
         assert c.get("/livez").status_code == 200
 
 
-def test_eight_concurrent_clients_get_only_200_or_503(server) -> None:
-    s = server(TRACKPLAN_QUEUE_LIMIT="2", TRACKPLAN_RETRY_AFTER="2")
+def test_eight_concurrent_clients_get_only_200_or_503(shared: Server) -> None:
+    s = shared
     with httpx.Client(base_url=s.url, timeout=60) as c:
         map_id = c.post("/v1/maps", json=schemas.PLAN_REQUEST_EXAMPLE["map"]).json()["map_id"]
     request = {**schemas.PLAN_REQUEST_EXAMPLE, "map": {"map_id": map_id}}
@@ -203,8 +212,13 @@ def test_eight_concurrent_clients_get_only_200_or_503(server) -> None:
 
 
 def test_sigterm_lets_the_in_flight_request_finish(server) -> None:
-    s = server()
-    request = {**schemas.PLAN_REQUEST_EXAMPLE}
+    # Without the warm-up the first plan builds its solvers: it is in flight long enough to
+    # be seen by the poll below, on a big map that makes the plan itself slower too.
+    s = server(TRACKPLAN_WARMUP="0")
+    rows = ["." * 300] * 300
+    request = {"map": {"resolution": 0.05, "rows": rows}, "start": {"x": 0.5, "y": 0.5},
+               "goal": {"x": 14.5, "y": 14.5}, "key_points": [{"x": 1.0, "y": 14.0}],
+               "robot": {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}}
     outcome: dict[str, httpx.Response] = {}
 
     def post() -> None:
@@ -213,15 +227,16 @@ def test_sigterm_lets_the_in_flight_request_finish(server) -> None:
     t = threading.Thread(target=post)
     t.start()
     # Wait (bounded) until the request is admitted, then ask the server to stop.
+    seen = False
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and t.is_alive():
-        text = httpx.get(f"{s.url}/metrics", timeout=5).text
-        if "trackplan_jobs_in_flight 1.0" in text:
-            break
+    while time.monotonic() < deadline and t.is_alive() and not seen:
+        seen = "trackplan_jobs_in_flight 1.0" in httpx.get(f"{s.url}/metrics", timeout=5).text
         time.sleep(0.005)
+    assert seen, "the plan was never seen in flight"
     assert s.stop(signal.SIGTERM)
     t.join(timeout=60)
     assert outcome["r"].status_code == 200, outcome["r"].text
+    assert outcome["r"].json()["trajectory"]["samples"][-1]["x"] == pytest.approx(14.5, abs=1e-6)
 
 
 # -- the worker pool on real processes --------------------------------------------------------
