@@ -4,7 +4,8 @@
 
 1. the reference is interpolated at the simulation times (:func:`reference_at`): cubic Hermite
    on x, y, theta using their derivatives v cos theta, v sin theta and omega (so the samples are
-   met exactly and the interpolant is fourth-order accurate between them), linear on v, omega;
+   met exactly and the interpolant is fourth-order accurate between them), and v, omega are
+   the interpolated curve's own unicycle velocities (consistent with its positions);
 2. at each control instant t_i the error (10) of the pose at t_i and law (11) give the
    command, saturated to the robot's limits (``control.tracking``) and held until the next
    control instant t_j; the law's feedforward (v_r, omega_r) is the reference's at the middle
@@ -353,8 +354,6 @@ def simulate(
     """
     dt = _positive("dt", dt)
     duration = reference.duration if duration is None else _positive("duration", duration)
-    if duration <= 0:
-        raise InvalidInput("the reference has zero duration", field="duration")
     n = int(math.ceil(duration / dt - 1e-9))
     if n > MAX_STEPS:
         raise InvalidInput(
@@ -370,7 +369,7 @@ def simulate(
     if initial_pose is None:
         pose0 = (float(reference.x[0]), float(reference.y[0]), float(reference.theta[0]))
     else:
-        if len(initial_pose) != 3:
+        if not isinstance(initial_pose, tuple | list | np.ndarray) or len(initial_pose) != 3:
             raise InvalidInput("initial_pose must be (x, y, theta)", field="initial_pose")
         for name, value in zip(("x", "y", "theta"), initial_pose, strict=True):
             if not is_real(value):

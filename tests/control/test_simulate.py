@@ -155,6 +155,13 @@ def test_beyond_the_reference_end_the_reference_holds():
     assert r.t[-1] == pytest.approx(5.0)
 
 
+def test_numpy_scalars_are_accepted():
+    ref = constant(1.0, 1.0, 0.0, 0.05)
+    r = simulate(ref, robot=ROBOT, gains=Gains(np.float32(0.5), np.float64(10.0), 5),
+                 dt=np.float32(0.02), initial_pose=np.array([0.0, 0.1, 0.0]))
+    assert r.t[-1] == pytest.approx(1.0)
+
+
 def test_duration_not_a_multiple_of_dt():
     ref = constant(1.0, 1.0, 0.0, 0.05)
     r = simulate(ref, robot=ROBOT, dt=0.03)
@@ -279,6 +286,8 @@ def test_control_period_holds_the_command():
     (dict(initial_pose=(0.0, 0.0, float("inf"))), "initial_pose.theta"),
     (dict(initial_pose=(0.0, "a", 0.0)), "initial_pose.y"),
     (dict(initial_pose=(0.0, 0.0)), "initial_pose"),
+    (dict(initial_pose=5.0), "initial_pose"),
+    (dict(initial_pose=(0.0, 0.0, True)), "initial_pose.theta"),
     (dict(dt=0.01, disturbance=Disturbance(control_period=0.005)),
      "disturbance.control_period"),
 ])
