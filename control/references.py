@@ -28,6 +28,7 @@ TEST1_B = 3.383
 TEST1_W = 0.24  # rad/s
 TEST1_SPEED = 1.0  # m/s
 TEST1_PERIOD = 2 * math.pi / TEST1_W  # s, 26.18
+TEST1_RUN = 60.0  # s, the length of the paper's Test 1 simulation
 BUILTIN = ("paper_test1", "paper_test2")
 
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(5)
@@ -90,14 +91,14 @@ def paper_test2() -> Trajectory:
 def builtin(name: str, *, duration: float | None = None) -> Trajectory:
     """A built-in reference by name: "paper_test1" or "paper_test2".
 
-    duration (s): for "paper_test1", the reference is made to last at least this long (the
-    figure-eight repeats, so Test 1's 60 s run tracks three laps rather than a held end
-    pose); "paper_test2" is a planned trajectory and ignores it.
+    "paper_test1" lasts ``duration`` s, default 60 s, the paper's Test 1 run (the figure-eight
+    is an analytic function of time, so the reference repeats its laps rather than ending
+    after one period and holding); at least one period. "paper_test2" is the planned
+    trajectory and ignores ``duration``.
     """
     if name == "paper_test1":
-        if duration is None:
-            return paper_test1()
-        return paper_test1(duration=max(float(duration), TEST1_PERIOD))
+        wanted = TEST1_RUN if duration is None else float(duration)
+        return paper_test1(duration=max(wanted, TEST1_PERIOD))
     if name == "paper_test2":
         return paper_test2()
     raise InvalidInput(

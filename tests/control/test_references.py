@@ -74,7 +74,8 @@ def test_test1_duration_not_a_multiple_of_dt():
 
 
 def test_builtin_names():
-    assert builtin("paper_test1").duration == pytest.approx(TEST1_PERIOD)
+    assert builtin("paper_test1").duration == pytest.approx(60.0)  # the Test 1 run
+    assert builtin("paper_test1", duration=100.0).duration == pytest.approx(100.0)
     assert builtin("paper_test1", duration=60.0).duration == pytest.approx(60.0)
     assert builtin("paper_test1", duration=5.0).duration == pytest.approx(TEST1_PERIOD)
     with pytest.raises(InvalidInput, match="reference must be one of") as info:
