@@ -80,12 +80,11 @@ def test_plan_prints_a_plan_response(tmp_path, capsys, no_store):
     res = body["map"]["resolution"]
     assert math.hypot(samples[0].x - body["start"]["x"], samples[0].y - body["start"]["y"]) < res
     assert math.hypot(samples[-1].x - body["goal"]["x"], samples[-1].y - body["goal"]["y"]) < res
-    # the limits within 0.1 %: the planner's own property tests check them tightly; this one
-    # checks the CLI passes the robot through (a unit slip would break them by far more)
+    # the robot's limits reach the planner: v in [v_min, v_max], |omega| <= omega_max (to 1e-6)
     robot = body["robot"]
     for s in samples:
-        assert robot["v_min"] * (1 - 1e-3) <= s.v <= robot["v_max"] * (1 + 1e-3)
-        assert abs(s.omega) <= robot["omega_max"] * (1 + 1e-3)
+        assert robot["v_min"] * (1 - 1e-6) <= s.v <= robot["v_max"] * (1 + 1e-6)
+        assert abs(s.omega) <= robot["omega_max"] * (1 + 1e-6)
     assert [k.status for k in resp.key_points] in (["passed"], ["removed"])
     assert resp.report.duration == pytest.approx(t[-1], rel=1e-6)
     assert err == ""
