@@ -1,7 +1,8 @@
 """The JSON contract of API.md as pydantic models, and the converters to and from the library.
 
 Requests (``PlanRequest``, ``SimulationRequest``, the map forms) forbid unknown keys, so a typo
-is reported by name, and reject NaN and infinity. Responses are built from the library's
+is reported by name, reject NaN and infinity, and are strict about JSON types (``"0.1"`` or
+``true`` is not a number). Responses are built from the library's
 results by :func:`plan_response` and :func:`simulation_response`. Bounds that API.md does not
 state (coordinates within 1e6 m, at most 1000 key points, ...) keep every accepted request
 computable; they are far outside any real robot's range.
@@ -76,14 +77,14 @@ def _example(value: dict) -> ConfigDict:
 
 
 class _Request(BaseModel):
-    """Request models: unknown keys are errors that name the key; NaN and inf are rejected."""
+    """Request models: unknown keys are errors that name the key; NaN and inf are rejected;
+    JSON types are strict (an integer is a number, a string or a boolean is not)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class _Response(BaseModel):
     """Response models: plain, built from library results."""
-
 
 
 # Examples of the response models, from API.md (shown in /docs).
