@@ -234,9 +234,11 @@ class SmoothPath:
             off = np.clip(off, -1.0, 1.0)
             sv = s[j] + off * np.where(off < 0, s[j] - s[j - 1], s[j + 1] - s[j])
             kv = np.abs(self.evaluate(sv)[3])
-            # the vertex stays inside the interval of the sample it refines
-            inside = (off == 0) | (np.searchsorted(s_nodes, sv, "right") == np.searchsorted(
-                s_nodes, s[j], "right"))
+            # only samples strictly inside a node interval, with the vertex in that interval
+            cell = np.searchsorted(s_nodes, s[j], "left")
+            inside = (cell == np.searchsorted(s_nodes, s[j], "right")) & (
+                cell == np.searchsorted(s_nodes, sv, "left")
+            ) & (cell == np.searchsorted(s_nodes, sv, "right"))
             k[j] = np.where(inside, np.maximum(k[j], kv), k[j])
         first = np.searchsorted(s, s_nodes)  # every node is a sample
         seg = np.maximum.reduceat(k, first[:-1])

@@ -347,13 +347,11 @@ def test_kappa_abs_max_between_covers_the_intervals():
     nodes = np.linspace(0.0, path.length, 40)
     kmax = path.kappa_abs_max_between(nodes)
     assert kmax.shape == nodes.shape
-    s, _, _, _, kappa = dense_check(path, 0.0005)
     for i in range(nodes.size):
         lo, hi = nodes[max(i - 1, 0)], nodes[min(i + 1, nodes.size - 1)]
-        inside = (s >= lo) & (s <= hi)
-        true = np.max(np.abs(kappa[inside]))  # a lower bound (0.5 mm sampling)
-        assert kmax[i] <= true * (1 + 1e-4)
-        assert kmax[i] >= true * (1 - 1e-4)
+        true = np.max(np.abs(path.evaluate(np.linspace(lo, hi, 20001))[3]))  # ~40 um sampling
+        assert kmax[i] == pytest.approx(true, rel=1e-4)
+        assert kmax[i] >= true * (1 - 1e-9)  # never below what sampling finds
     assert np.all(kmax >= np.abs(path.evaluate(nodes)[3]) - 1e-12)
 
 
