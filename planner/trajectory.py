@@ -94,10 +94,14 @@ def sample_times(duration: float, sample_dt: float) -> np.ndarray:
     if not (np.isfinite(sample_dt) and sample_dt > 0):
         raise InvalidInput(f"options.sample_dt must be > 0, got {sample_dt!r}",
                            field="options.sample_dt")
-    count = int(np.floor(duration / sample_dt)) + 2
+    ratio = duration / sample_dt  # float: may be huge (or inf) for a subnormal sample_dt
+    if not ratio < MAX_SAMPLES:
+        count = ratio
+    else:
+        count = int(np.floor(ratio)) + 2
     if count > MAX_SAMPLES:
         raise InvalidInput(
-            f"options.sample_dt = {sample_dt} s gives {count} samples over {duration:.3f} s; "
+            f"options.sample_dt = {sample_dt} s gives {count:.0f} samples over {duration:.3f} s; "
             f"at most {MAX_SAMPLES} are returned, use a larger sample_dt",
             field="options.sample_dt",
         )
