@@ -7,7 +7,8 @@ of its largest free region, plain and with the inflation cost band. Times are me
 ``--runs`` runs after one warm-up (so numba's compile or cache load is not timed), wall clock
 and this thread's CPU time (the machine is shared); the baseline runs in the same process,
 fewer times (pure Python has no warm-up to skip). bytes/cell is the peak of the numpy memory
-the search allocates (tracemalloc) over the number of cells. Both searches must agree on the length.
+the search allocates (tracemalloc) over the number of cells. Both searches must agree on the
+cost (the length without a cost band).
 """
 
 from __future__ import annotations
@@ -133,28 +134,30 @@ def main(argv: list[str]) -> int:
         print(f"<!-- {SHARED / 'rosmaps'} absent: ROS maps skipped -->")
 
     print("| map | cells | start -> goal (row, col) | length (cells) | median ms | cpu ms "
-          "| expansions | bytes/cell | baseline ms | speed-up |")
-    print("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|")
+          "| expansions | bytes/cell | baseline ms | baseline expansions | speed-up |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     status = 0
     for case in cases:
         res = astar(case.occupied, case.start, case.goal, cost=case.cost)  # warm-up
         ms, cpu = median_ms(lambda c=case: astar(c.occupied, c.start, c.goal, cost=c.cost),
                             args.runs)
         per_cell = peak_bytes_per_cell(case)
-        base_ms, speedup = "-", "-"
+        base_ms, base_exp, speedup = "-", "-", "-"
         if not args.no_baseline:
             # Pure Python has no warm-up to skip, so every baseline run is timed.
             runs = args.baseline_runs if case.occupied.size < 1_500_000 else 1
-            lengths = []
-            b, _ = median_ms(lambda c=case, out=lengths: out.append(
-                astar_heapq(c.occupied, c.start, c.goal, c.cost)[0]), max(1, runs))
-            if abs(lengths[0] - res.length) > 1e-6 * max(1.0, res.length):
-                print(f"<!-- {case.name}: baseline length {lengths[0]} != {res.length} -->")
+            out = []
+            b, _ = median_ms(lambda c=case, out=out: out.append(
+                astar_heapq(c.occupied, c.start, c.goal, c.cost)), max(1, runs))
+            _, cost, expansions = out[0]
+            if abs(cost - res.cost) > 1e-6 * max(1.0, res.cost):
+                print(f"<!-- {case.name}: baseline cost {cost} != {res.cost} -->")
                 status = 1
+            base_exp = f"{expansions:,}"
             base_ms, speedup = f"{b:.0f}", f"{b / ms:.0f}x"
         print(f"| {case.name} | {case.occupied.size:,} | {case.start} -> {case.goal} "
               f"| {res.length:.2f} | {ms:.1f} | {cpu:.1f} | {res.expansions:,} | {per_cell:.1f} "
-              f"| {base_ms} | {speedup} |", flush=True)
+              f"| {base_ms} | {base_exp} | {speedup} |", flush=True)
     return status
 
 

@@ -21,8 +21,9 @@ def astar_heapq(
     start: tuple[int, int],
     goal: tuple[int, int],
     cost: np.ndarray | None = None,
-) -> tuple[float, int]:
-    """(path length in cells, expansions); raises LookupError when there is no path."""
+) -> tuple[float, float, int]:
+    """(path length in cells, minimised cost, expansions); raises LookupError when there is
+    no path."""
     height, width = occupied.shape
     occ = occupied.ravel().tolist()
     c = cost.ravel().tolist() if cost is not None else None
@@ -89,4 +90,4 @@ def astar_heapq(
         p = parent[cur]
         length += SQRT2 if abs(cur - p) not in (1, width) else 1.0
         cur = p
-    return length, expansions
+    return length, g[t], expansions

@@ -22,7 +22,7 @@ decrease-key (per entry its f float64, its g as float32 for tie-breaking, its ce
 cell its heap position int32), the direction each cell was entered from (uint8) and its state
 (uint8: unseen, open, closed). Only the state array is zeroed; the others are read only where
 the state says they were written, so untouched pages of ``np.empty`` never cost physical
-memory.
+memory. The kernel releases the GIL, so threads can search in parallel.
 """
 
 from __future__ import annotations
@@ -168,7 +168,7 @@ def _octile(r, c, gr, gc):
     return (dr - dc) + 1.4142135623730951 * dc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
             g, heap_f, heap_g, heap_i, pos, came, state):
     """A* over flat indices of the row-major grid ``occ`` (bool, flat); returns
@@ -252,7 +252,7 @@ def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
     return _NO_PATH, expansions
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _trace(came, width, start, goal):
     """Walk the entry directions back from the goal: (k, 2) int64 (row, col), start first,
     and the number of diagonal steps."""
