@@ -158,7 +158,8 @@ def plot_simulation(reference: Trajectory, result: SimResult, path: str | Path) 
                               (result.v, "commanded", cmd_style)], "v (m/s)")
     _time_series(axes[1], t, [(result.omega_ref, "reference", ref_style),
                               (result.omega, "commanded", cmd_style)], "omega (rad/s)")
-    error = np.maximum(np.asarray(result.error, dtype=float), 1e-12)
+    # floor at 1 nm so a zero initial error does not stretch the log axis to rounding noise
+    error = np.maximum(np.asarray(result.error, dtype=float), 1e-9)
     axes[2].semilogy(t, error, color="tab:red", linewidth=1)
     axes[2].axhline(0.05, color="0.5", linestyle=":", linewidth=1)
     axes[2].set_ylabel("position error (m)")
