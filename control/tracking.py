@@ -117,7 +117,12 @@ def tracking_error(pose, ref):
     x_r, y_r, theta_r = (np.asarray(p, dtype=float) for p in ref)
     dx, dy = x_r - x, y_r - y
     c, s = np.cos(theta), np.sin(theta)
-    return c * dx + s * dy, -s * dx + c * dy, theta_r - theta
+    return _scalar_or_array(c * dx + s * dy, -s * dx + c * dy, theta_r - theta)
+
+
+def _scalar_or_array(*arrays):
+    """Plain floats for 0-d results, arrays otherwise."""
+    return tuple(float(a) if np.ndim(a) == 0 else a for a in arrays)
 
 
 def control_law(x_e, y_e, theta_e, v_r, omega_r, gains: Gains):
@@ -132,7 +137,7 @@ def control_law(x_e, y_e, theta_e, v_r, omega_r, gains: Gains):
     sh, ch = np.sin(0.5 * theta_e), np.cos(0.5 * theta_e)
     v = v_r + gains.c1 * x_e / S
     omega = omega_r + gains.c2 * v_r * (y_e * ch - x_e * sh) / S + gains.c3 * sh
-    return v, omega
+    return _scalar_or_array(v, omega)
 
 
 def speed_floor(robot: SimRobot, v_r):
