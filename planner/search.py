@@ -367,6 +367,9 @@ def astar(
     flat_cost = _check_cost(cost, occ.shape) if use_cost else np.zeros(1, dtype=np.float64)
 
     n = occ.size
+    if n >= np.iinfo(np.int32).max:
+        raise InvalidInput(f"occupied has {n} cells; the search indexes at most 2**31 - 2",
+                           field="occupied")
     g = np.empty(n, dtype=np.float64)
     heap_f = np.empty(n + 1, dtype=np.float64)
     heap_g = np.empty(n + 1, dtype=np.float32)
@@ -397,23 +400,26 @@ def astar(
 
 
 def _world_point(point: Any, name: str) -> tuple[float, float]:
-    x = getattr(point, "x", None)
-    y = getattr(point, "y", None)
+    """(x, y) in m of a pair, an (x, y, theta) triple, or an object with ``x`` and ``y``."""
     try:
-        xy = (float(x), float(y)) if x is not None and y is not None else \
-            tuple(float(v) for v in np.asarray(point, dtype=float).reshape(-1)[:2])
-        ok = len(xy) == 2 and all(math.isfinite(v) for v in xy)
+        if hasattr(point, "x") and hasattr(point, "y"):
+            values = np.array([point.x, point.y], dtype=float)
+        else:
+            values = np.asarray(point, dtype=float)
+            ok_shape = values.ndim == 1 and len(values) in (2, 3)
+            values = values[:2] if ok_shape else np.array([np.nan, np.nan])
+        ok = bool(np.isfinite(values).all())
     except (TypeError, ValueError):
         ok = False
     if not ok:
         raise InvalidInput(f"{name} must be a finite (x, y) point in m, got {point!r}", field=name)
-    return xy
+    return float(values[0]), float(values[1])
 
 
 def _describe(name: str, xy: tuple[float, float]) -> str:
+    """``the start at (x, y)``, ``the goal at ...`` or ``key_points[i] at ...`` (m)."""
     where = f"at ({xy[0]:.2f}, {xy[1]:.2f})"
-    return {"start": f"the start {where}", "goal": f"the goal {where}"}.get(name,
-                                                                           f"{name} {where}")
+    return f"the {name} {where}" if name in ("start", "goal") else f"{name} {where}"
 
 
 def _nearest_free_m(grid: Any, lethal: np.ndarray, xy: tuple[float, float]) -> float | None:

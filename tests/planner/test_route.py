@@ -226,3 +226,15 @@ def test_malformed_points_name_the_field(args, field) -> None:
         route(grid, grid.blocked(), *args)
     assert err.value.field == field
     assert str(err.value).startswith(f"{field} must be a finite (x, y) point in m")
+
+
+def test_array_points_must_be_flat_pairs_or_triples() -> None:
+    grid = walled()
+    lethal = grid.blocked()
+    a = route(grid, lethal, np.array([1.3, -1.7, 0.5]), (5.9, 0.9))
+    b = route(grid, lethal, (1.3, -1.7), (5.9, 0.9))
+    np.testing.assert_array_equal(a.cells, b.cells)
+    with pytest.raises(InvalidInput, match=r"start must be a finite \(x, y\) point"):
+        route(grid, lethal, np.array([[1.3, -1.7], [2.0, 0.0]]), (5.9, 0.9))
+    with pytest.raises(InvalidInput, match=r"goal must be a finite \(x, y\) point"):
+        route(grid, lethal, (1.3, -1.7), (5.9,))
