@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import base64
 import copy
+import dataclasses
 import io
 import json
 import logging
@@ -489,3 +490,32 @@ def test_bad_settings_name_the_variable(name: str, value: str) -> None:
     with pytest.raises(SettingsError) as info:
         Settings.from_env({name: value})
     assert name in str(info.value) and value in str(info.value)
+
+
+def test_outer_deadline_is_a_problem_and_the_pool_is_replaced(client: TestClient) -> None:
+    pool = client.app.state.service.pool
+    saved, generation = pool.settings, pool.generation
+    pool.settings = dataclasses.replace(saved, request_timeout=0.001)
+    try:
+        r = client.post("/v1/plans", json=plan_body())
+    finally:
+        pool.settings = saved
+    assert r.status_code == 422 and problem_type(r) == "deadline-exceeded"
+    assert "0.001 s" in r.json()["detail"]
+    assert pool.generation == generation + 1
+    assert client.post("/v1/plans", json=plan_body()).status_code == 200  # the new pool serves
+    assert re.search(r"trackplan_worker_restarts_total [1-9]", client.get("/metrics").text)
+
+
+def test_an_unexpected_error_is_a_generic_500_problem(settings: Settings) -> None:
+    app = create_app(dataclasses.replace(settings, warmup=False))
+
+    @app.get("/boom")
+    async def boom() -> None:
+        raise RuntimeError("secret internals")
+
+    with TestClient(app, raise_server_exceptions=False) as c:
+        r = c.get("/boom", headers={"X-Request-ID": "boom-1"})
+    assert r.status_code == 500 and problem_type(r) == "internal-error"
+    assert "secret" not in r.text and "Traceback" not in r.text
+    assert r.headers["x-request-id"] == "boom-1"
