@@ -238,3 +238,22 @@ def test_array_points_must_be_flat_pairs_or_triples() -> None:
         route(grid, lethal, np.array([[1.3, -1.7], [2.0, 0.0]]), (5.9, 0.9))
     with pytest.raises(InvalidInput, match=r"goal must be a finite \(x, y\) point"):
         route(grid, lethal, (1.3, -1.7), (5.9,))
+
+
+def test_route_on_an_inflated_costmap_keeps_clearance() -> None:
+    from planner.costmap import inflate_grid
+
+    # A 0.4 x 0.8 m block in the middle of a 6 x 4 m room; start and goal on either side.
+    rows = ["." * 60] * 16 + ["." * 28 + "@" * 4 + "." * 28] * 8 + ["." * 60] * 16
+    grid = OccupancyGrid.from_rows(rows, resolution=0.1)
+    cm = inflate_grid(grid, 0.25, inflation_radius=1.0)
+    start, goal = (0.55, 2.05), (5.45, 2.05)
+    plain = route(grid, cm.lethal, start, goal)
+    banded = route(grid, cm.lethal, start, goal, cost=cm.cost)
+    clearance = [cm.distance[r.cells[:, 0], r.cells[:, 1]].min() for r in (plain, banded)]
+    for r in (plain, banded):
+        assert not cm.lethal[r.cells[:, 0], r.cells[:, 1]].any()
+    assert clearance[0] >= 0.25 - 1e-6
+    # The plain route grazes the inflated block; the band trades length for clearance.
+    assert clearance[1] > clearance[0] + 0.1
+    assert banded.length > plain.length
