@@ -1,1 +1,10 @@
-"""trackplan's simulator: unicycle model, the paper's bounded tracking controller, replay."""
+"""trackplan's simulator: unicycle model, the paper's bounded tracking controller, replay.
+
+``control`` consumes a :class:`planner.trajectory.Trajectory` and knows nothing else of the
+planner (``references.paper_test2`` plans the paper's example through ``planner.plan``).
+"""
+
+from control.simulate import Disturbance, SimMetrics, SimResult, simulate
+from control.tracking import Gains, SimRobot
+
+__all__ = ["Disturbance", "Gains", "SimMetrics", "SimResult", "SimRobot", "simulate"]
