@@ -26,13 +26,17 @@ def main(argv: list[str]) -> int:
                   file=sys.stderr)
             return 2
         return _run(name, rest)
+    if rest:
+        print("bench: 'all' runs each benchmark with its defaults and takes no arguments",
+              file=sys.stderr)
+        return 2
     status = 0
     for bench_name in ALL:
         if importlib.util.find_spec(f"bench.{bench_name}") is None:
             print(f"\n<!-- bench.{bench_name} does not exist yet: skipped -->")
             continue
         print(f"\n## {bench_name}\n", flush=True)
-        status = max(status, _run(bench_name, rest))
+        status = max(status, _run(bench_name, []))
     return status
 
 
