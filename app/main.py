@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import copy
+import json
 import logging
 import re
 import signal
@@ -48,6 +49,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app import __version__
 from app.errors import (
     PROBLEM_MEDIA_TYPE,
+    PROBLEM_TYPES,
     MapNotFound,
     NotReady,
     Overloaded,
@@ -55,6 +57,7 @@ from app.errors import (
     RequestDeadline,
     problem_for,
     problem_headers,
+    problem_type,
 )
 from app.logs import configure_logging
 from app.metrics import Metrics
@@ -71,7 +74,7 @@ REQUEST_ID_HEADER = "X-Request-ID"
 _REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
 # Problem responses every operation may give (the OpenAPI document declares them all).
 COMMON_PROBLEMS = {
-    "400": "The body could not be parsed (malformed multipart)",
+    "400": "The body could not be parsed",
     "404": "Unknown map_id, or no such resource",
     "413": "The request body or the map exceeds the configured limit",
     "422": "Invalid request, or an infeasible planning problem (its own problem type)",
@@ -338,8 +341,17 @@ def _install_docs(app: FastAPI) -> None:
         )
 
 
-def _problem_content() -> dict:
-    return {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/ProblemDocument"}}}
+def _problem_content(code: str) -> dict:
+    """The problem+json content of a status, with one example per problem type it has."""
+    examples = {
+        slug: {"summary": title, "value": {"type": problem_type(slug), "title": title,
+                                           "status": status, "detail": f"({title.lower()})"}}
+        for slug, (status, title) in PROBLEM_TYPES.items() if str(status) == code
+    }
+    media: dict = {"schema": {"$ref": "#/components/schemas/ProblemDocument"}}
+    if examples:
+        media["examples"] = examples
+    return {PROBLEM_MEDIA_TYPE: media}
 
 
 def _openapi(app: FastAPI) -> dict:
@@ -365,14 +377,20 @@ def _openapi(app: FastAPI) -> dict:
                 if code == "400" and "requestBody" not in operation:
                     continue
                 entry = copy.deepcopy(responses.get(code, {}))
-                entry["description"] = entry.get("description") or description
+                if code == "422" or not entry.get("description"):
+                    entry["description"] = description
                 if code == "422" or "content" not in entry:
-                    entry["content"] = _problem_content()
+                    entry["content"] = _problem_content(code)
                 if code == "503":
                     entry["headers"] = {"Retry-After": {
                         "description": "seconds to wait before retrying",
                         "schema": {"type": "integer", "minimum": 1}}}
                 responses[code] = entry
+    # FastAPI's own 422 schemas are no longer referenced once the problem document replaces them.
+    text = json.dumps(doc["paths"])
+    for unused in ("HTTPValidationError", "ValidationError"):
+        if f'"#/components/schemas/{unused}"' not in text:
+            components.pop(unused, None)
     app.openapi_schema = doc
     return doc
 
