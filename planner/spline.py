@@ -68,7 +68,6 @@ _W_CAP = 1e6  # data-weight multiplier range: h_eff from 0.03 h0 (interpolation)
 _W_FLOOR = 1e-8
 _KAPPA_TARGET = 0.999  # aim just under kappa_max so that sampling cannot hide a violation
 _CHECK_PER_CELL = 8  # check samples per resolution of arc length
-_DEBUG = False
 
 
 def curvature(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
@@ -98,6 +97,18 @@ class _Cubic:
 
     def interval(self, u: np.ndarray) -> np.ndarray:
         return np.clip(np.searchsorted(self.breaks, u, side="right") - 1, 0, self.breaks.size - 2)
+
+    def jet(self, u: np.ndarray, i: np.ndarray | None = None):
+        """r, r', r'' at u (each (n, 2)); i optionally the known interval of every u."""
+        u = np.asarray(u, dtype=float).ravel()
+        if i is None:
+            i = self.interval(u)
+        tau = (u - self.breaks[i])[:, None]
+        p0, p1, p2, p3 = (self.P[i, k] for k in range(4))
+        r = ((p3 * tau + p2) * tau + p1) * tau + p0
+        d1 = (3.0 * p3 * tau + 2.0 * p2) * tau + p1
+        d2 = 6.0 * p3 * tau + 2.0 * p2
+        return r, d1, d2
 
     def __call__(self, u: np.ndarray, nu: int = 0) -> np.ndarray:
         u = np.asarray(u, dtype=float).ravel()
@@ -191,9 +202,7 @@ class SmoothPath:
         lengths s (n,) m (clipped to [0, length])."""
         s = np.clip(np.asarray(s, dtype=float).ravel(), 0.0, self.length)
         u = self.u_at(s)
-        p = self._spline(u)
-        d1 = self._spline(u, 1)
-        d2 = self._spline(u, 2)
+        p, d1, d2 = self._spline.jet(u)
         raw = np.arctan2(d1[:, 1], d1[:, 0])
         ref = np.interp(s, self._s_tab, self._theta_tab)
         theta = ref + _wrap(raw - ref)
@@ -292,14 +301,15 @@ class KeyPointFit:
 @dataclass(frozen=True, eq=False)
 class SplineFit:
     """The spline stage's result: the path, each key point's fate (in input order), warnings,
-    the largest |kappa| (1/m) on the dense check sampling, and how many local collision repairs
-    were applied."""
+    the largest |kappa| (1/m) on the dense check sampling, how many local collision repairs
+    were applied and how many fit-and-check rounds ran."""
 
     path: SmoothPath
     key_points: tuple[KeyPointFit, ...]
     warnings: tuple[str, ...]
     max_abs_kappa: float
     repairs: int
+    rounds: int = 1  # fit-and-check rounds used
 
 
 # ---------------------------------------------------------------------------------------------
@@ -569,15 +579,16 @@ def _check_samples(t, c, breaks, step, clearance) -> _Check:
     # u is a chord length of the route, so the curve's speed |r'(u)| is about 1 or less: a step
     # in u is a step in s. Where it runs faster than 1.5 the sampling is refined.
     per = np.maximum(2, np.ceil(np.diff(breaks) / step).astype(int))
-    u = _subdivide(breaks, per)
-    d1 = spline(u, 1)
-    fast = np.maximum.reduceat(np.hypot(d1[:, 0], d1[:, 1])[:-1], np.cumsum(per) - per)
-    if np.any(fast > 1.5):
-        per = np.maximum(per, np.ceil(np.diff(breaks) * fast * 1.1 / step).astype(int))
+    for _ in range(2):
         u = _subdivide(breaks, per)
-        d1 = spline(u, 1)
-    xy = spline(u)
-    kappa = curvature(d1, spline(u, 2))
+        i = np.minimum(np.repeat(np.arange(per.size), per + np.r_[np.zeros(per.size - 1), 1]
+                                 .astype(int)), per.size - 1)
+        xy, d1, d2 = spline.jet(u, i)
+        fast = np.maximum.reduceat(np.hypot(d1[:, 0], d1[:, 1])[:-1], np.cumsum(per) - per)
+        if not np.any(fast > 1.5):
+            break
+        per = np.maximum(per, np.ceil(np.diff(breaks) * fast * 1.1 / step).astype(int))
+    kappa = curvature(d1, d2)
     kappa = np.where(np.isfinite(kappa), kappa, np.inf)
     clear = np.asarray(clearance(xy), dtype=float).ravel()
     if clear.shape != (u.size,):
@@ -676,7 +687,8 @@ def fit_path(
     strikes: dict = {}
     c = None
     check = None
-    for _round in range(_MAX_ROUNDS):
+    rounds = 0
+    for rounds in range(1, _MAX_ROUNDS + 1):  # noqa: B007 (reported below)
         w = w_mult * kp_factor * kp_window_factor()
         pinned = [int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)]
         c = fitter.solve(w, np.ones(m - 1), dirs["start"], dirs["goal"], pinned)
@@ -684,8 +696,6 @@ def fit_path(
         strict = check.clear < radius
         soft = check.clear < radius + soft_margin
         curv = np.abs(check.kappa) > kappa_target
-        if _DEBUG:
-            print(_round, float(np.abs(check.kappa).max()), [(round(float(check.u[a]), 2), round(float(np.abs(check.kappa[a : b + 1]).max()), 2)) for a, b in _runs(curv)][:6], [(round(float(check.u[a]), 2), round(float(check.clear[a:b+1].min() - radius), 4)) for a, b in _runs(soft)][:6])  # noqa
         if not curv.any() and (
             not soft.any() or (not strict.any() and soft_rounds >= _SOFT_ROUNDS)
         ):
@@ -727,15 +737,19 @@ def fit_path(
             soft_sites = w_mult * kp_factor <= 1e-2
             j0, j1 = site_range(ua, ub, 0.0)
             if soft_sites[j0:j1].any():
-                lo = j0 - int(np.argmin(soft_sites[j0::-1])) if not soft_sites[: j0 + 1].all() else 0
-                hi = j1 + int(np.argmin(soft_sites[j1:])) if not soft_sites[j1:].all() else m - 1
-                za, zb = min(za, u[max(lo, 0)] - kp_reach), max(zb, u[min(hi, m - 1)] + kp_reach)
+                hard = np.flatnonzero(~soft_sites)
+                lo = hard[hard < j0].max(initial=0)
+                hi = hard[hard >= j1].min(initial=m - 1)
+                za, zb = min(za, u[lo] - kp_reach), max(zb, u[hi] + kp_reach)
             blamed = [("kp", int(i)) for i in np.flatnonzero(kp_pinned)
                       if za <= u[sites.kp_site[i]] <= zb]
             blamed += [("end", e) for e, ue in (("start", u[0]), ("goal", u[-1]))
                        if dirs[e] is not None and za <= ue <= zb]
             for who in blamed:
-                ue = u[sites.kp_site[who[1]]] if who[0] == "kp" else (u[0] if who[1] == "start" else u[-1])
+                if who[0] == "kp":
+                    ue = u[sites.kp_site[who[1]]]
+                else:
+                    ue = u[0] if who[1] == "start" else u[-1]
                 gap = max(ua - ue, ue - ub, 0.0)
                 old = round_peak.get(who)
                 if old is None or kpeak > old[0]:
@@ -820,6 +834,7 @@ def fit_path(
         warnings=tuple(warnings),
         max_abs_kappa=float(np.max(np.abs(check.kappa))),
         repairs=repairs,
+        rounds=rounds,
     )
 
 

@@ -444,10 +444,15 @@ def test_random_routes_respect_kappa_and_pass_key_points(pts, kappa_max, res):
     pts = [np.array(p) for p in pts]
     legs = [np.linalg.norm(b - a) for a, b in zip(pts, pts[1:], strict=False)]
     assume(min(legs) > 1.0)
+    turns = []
     for a, b, c in zip(pts, pts[1:], pts[2:], strict=False):
         u, v = b - a, c - b
-        turn = math.acos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1))
-        assume(turn < math.radians(120))
+        turns.append(math.acos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1)))
+    # Smoothing rounds corners and never adds a loop, so a route that turns back on itself
+    # within a few turning radii cannot become a curvature-bounded curve (that raises
+    # CurvatureInfeasible, tested above); keep each corner, and each pair of corners, open.
+    assume(all(t < math.radians(120) for t in turns))
+    assume(all(a + b < math.radians(150) for a, b in zip(turns, turns[1:], strict=False)))
     start, goal, kps = pts[0], pts[-1], pts[1:-1]
     result = fit(start, goal, kps, res=res, kappa_max=kappa_max)
     assert_path_valid(result, kappa_max, kps)
