@@ -296,10 +296,9 @@ def check_plan(body: dict, request: dict) -> None:
     assert abs(last["x"] - request["goal"]["x"]) < 1e-6
     v = np.array([s["v"] for s in samples])
     robot = request["robot"]
-    # 1 % slack: the service is under test here, not the limits (the pipeline overshoots
-    # omega_max by 0.5 % on the depot; tests/planner own that bound)
-    assert v.max() <= robot["v_max"] * (1 + 1e-2)
-    assert np.abs([s["omega"] for s in samples]).max() <= robot["omega_max"] * (1 + 1e-2)
+    # The limits hold to 1e-6 relative (the JSON round trip and IPOPT's tolerance).
+    assert v.max() <= robot["v_max"] * (1 + 1e-6)
+    assert np.abs([s["omega"] for s in samples]).max() <= robot["omega_max"] * (1 + 1e-6)
     assert body["report"]["timing"]["method"] == request.get("options", {}).get("timing", "nlp")
 
 
