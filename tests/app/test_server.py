@@ -315,3 +315,63 @@ def test_a_killed_worker_is_replaced_and_its_job_retried_once() -> None:
             pool.shutdown()
 
     asyncio.run(scenario())
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (from /proc), so a test can clean up what it started."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
+def test_kill_9_of_the_server_loses_no_acknowledged_map(server, tmp_path: Path) -> None:
+    db = tmp_path / "crash.db"
+    s = server(db)
+    acked: list[tuple[int, str]] = []
+    stop = threading.Event()
+
+    def writer() -> None:
+        with httpx.Client(base_url=s.url, timeout=10) as c:
+            for i in range(10_000):
+                if stop.is_set():
+                    return
+                rows = ["." * 16] * 4 + [format(i, "016b").replace("0", ".").replace("1", "#")]
+                try:
+                    r = c.post("/v1/maps", json={"resolution": 0.1, "rows": rows})
+                except httpx.TransportError:
+                    return  # the server died mid-request: not acknowledged
+                if r.status_code == 201:
+                    acked.append((i, r.json()["map_id"]))
+
+    t = threading.Thread(target=writer)
+    t.start()
+    deadline = time.monotonic() + 60
+    while len(acked) < 30 and time.monotonic() < deadline and t.is_alive():
+        time.sleep(0.02)
+    family = _descendants(s.proc.pid)
+    s.proc.kill()  # SIGKILL: no shutdown, no flush
+    s.proc.wait(timeout=10)
+    stop.set()
+    t.join(timeout=30)
+    for pid in family:  # workers and the forkserver notice the parent's death; make sure
+        if _alive(pid):
+            os.kill(pid, signal.SIGKILL)
+    assert len(acked) >= 30, "the writer did not get going"
+
+    again = server(db)
+    with httpx.Client(base_url=again.url, timeout=30) as c:
+        stored = {m["map_id"] for m in c.get("/v1/maps").json()["maps"]}
+        for i, map_id in acked:
+            assert map_id in stored, f"acknowledged map {i} ({map_id}) was lost"
+        i, map_id = acked[-1]
+        assert c.get(f"/v1/maps/{map_id}").json()["cols"] == 16
