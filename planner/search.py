@@ -54,13 +54,14 @@ BYTES_PER_CELL = 8 + 8 + 4 + 4 + 4 + 1 + 1
 # Two f-scores closer than this (relative) count as equal, and the larger g then wins (ties
 # broken toward the goal). Without costs every f is a + b*sqrt(2) with integers a, b below
 # the grid's diameter; two different such values differ by more than ~1/(3 b) (> 3e-5 for
-# b < 1e4), while summation rounding stays below 1e-12 relative, so 1e-11 separates real
+# b < 1e4), while summation rounding stays near 1e-12 relative, so 1e-11 separates real
 # differences from rounding noise and keeps the search exactly optimal.
 _TIE_RTOL = 1e-11
 
 # Kernel status codes.
 _FOUND, _NO_PATH, _DEADLINE = 0, 1, 2
 _UNSEEN, _OPEN, _CLOSED = 0, 1, 2
+
 
 @dataclass(frozen=True, eq=False)
 class SearchResult:
