@@ -6,6 +6,7 @@
   with ``resolution``, ``origin`` and an optional ``name``).
 - ``multipart/form-data``: a ROS map_server map as its files, fields ``yaml`` (the map YAML)
   and ``image`` (its PGM or PNG), and an optional ``name`` (default: the YAML file's stem).
+  Two files under other field names are accepted too when exactly one is named ``*.yaml``.
   The YAML's ``resolution``, ``origin``, ``negate``, ``occupied_thresh``, ``free_thresh`` and
   ``mode`` are read as map_server reads them; its ``image:`` key is ignored in favour of the
   uploaded image.
@@ -139,19 +140,31 @@ def _ros_grid(yaml_bytes: bytes, yaml_name: str, image: bytes, image_name: str,
     )
 
 
+def _pick_parts(form) -> dict[str, object]:
+    """The ``yaml`` and ``image`` parts by field name; failing that, two files told apart by
+    the YAML's extension (clients name the fields differently: ``map_yaml``, ``file``, ...)."""
+    picked = {f: form.get(f) for f in ("yaml", "image") if form.get(f) is not None}
+    if len(picked) == 2:
+        return picked
+    files = [v for _, v in form.multi_items() if isinstance(v, UploadFile)]
+    yaml_files = [f for f in files if (f.filename or "").lower().endswith((".yaml", ".yml"))]
+    others = [f for f in files if f not in yaml_files]
+    if len(files) == 2 and len(yaml_files) == 1:
+        return {"yaml": yaml_files[0], "image": others[0]}
+    missing = next(f for f in ("yaml", "image") if f not in picked)
+    raise MapError(f"{missing}: the multipart upload needs a {missing!r} file field (the ROS map "
+                   "YAML and its image)", field=missing)
+
+
 async def _multipart(request: Request, state: ServiceState) -> tuple[OccupancyGrid, str | None]:
     form = await request.form(max_files=2, max_fields=4)
     try:
         parts = {}
-        for field in ("yaml", "image"):
-            part = form.get(field)
-            if part is None:
-                raise MapError(f"{field}: the multipart upload needs a {field!r} file field",
-                               field=field)
+        for field, part in _pick_parts(form).items():
             if isinstance(part, UploadFile):
                 parts[field] = (await part.read(), part.filename or field)
             else:
-                parts[field] = (part.encode(), field)
+                parts[field] = (str(part).encode(), field)
         name = form.get("name")
         yaml_bytes, yaml_name = parts["yaml"]
         image_bytes, image_name = parts["image"]

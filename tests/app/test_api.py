@@ -518,3 +518,12 @@ def test_an_unexpected_error_is_a_generic_500_problem(settings: Settings) -> Non
     assert r.status_code == 500 and problem_type(r) == "internal-error"
     assert "secret" not in r.text and "Traceback" not in r.text
     assert r.headers["x-request-id"] == "boom-1"
+
+
+def test_ros_upload_under_other_field_names(client: TestClient) -> None:
+    yaml_text = "image: x.pgm\nresolution: 0.5\norigin: [0, 0, 0]\n"
+    files = [("files", ("site.yaml", yaml_text)),
+             ("files", ("site.pgm", _pgm(np.full((2, 3), 254))))]
+    r = client.post("/v1/maps", files=files)
+    assert r.status_code == 201, r.text
+    assert (r.json()["rows"], r.json()["cols"], r.json()["name"]) == (2, 3, "site")
