@@ -32,15 +32,12 @@ def astar_heapq(
     t = goal[0] * width + goal[1]
     gr, gc = goal
 
-    def h(r: int, col: int) -> float:
-        dr, dc = abs(r - gr), abs(col - gc)
-        return abs(dr - dc) + SQRT2 * min(dr, dc)
-
     g = [math.inf] * n
     parent = [-1] * n
     closed = bytearray(n)
     g[s] = 0.0
-    heap = [(h(*start), -0.0, s)]
+    dr0, dc0 = abs(start[0] - gr), abs(start[1] - gc)
+    heap = [(abs(dr0 - dc0) + SQRT2 * min(dr0, dc0), -0.0, s)]
     expansions = 0
     while heap:
         _, _, cur = heapq.heappop(heap)
@@ -81,7 +78,9 @@ def astar_heapq(
             if gn < g[nb]:
                 g[nb] = gn
                 parent[nb] = cur
-                heapq.heappush(heap, (gn + h(r + dr, col + dc), -gn, nb))
+                hr, hc = abs(r + dr - gr), abs(col + dc - gc)  # octile heuristic, inlined
+                h = hr - hc + SQRT2 * hc if hr > hc else hc - hr + SQRT2 * hr
+                heapq.heappush(heap, (gn + h, -gn, nb))
     else:
         raise LookupError(f"no path from {start} to {goal}")
     length = 0.0
