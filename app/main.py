@@ -170,7 +170,8 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
             log.warning("shutting down with %d jobs still admitted", pool.admitted)
         if state.warm_task is not None and not state.warm_task.done():
             state.warm_task.cancel()
-        await asyncio.get_running_loop().run_in_executor(None, pool.shutdown)
+        await asyncio.get_running_loop().run_in_executor(
+            None, lambda: pool.shutdown(force=not drained))
         state.store.close()
         if previous is not None and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, previous)

@@ -233,10 +233,14 @@ class WorkerPool:
         _kill(old)
         self.start()
 
-    def shutdown(self) -> None:
-        """Stop the workers (after :meth:`drain`, nothing is running)."""
+    def shutdown(self, *, force: bool = False) -> None:
+        """Stop the workers: wait for them (after :meth:`drain`, nothing is running), or with
+        ``force`` kill them (jobs that outlived the drain)."""
         if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
+            if force:
+                _kill(self._executor)
+            else:
+                self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
 
     async def drain(self, timeout: float) -> bool:
