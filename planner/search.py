@@ -456,9 +456,12 @@ def route(
     cell); NoPath(leg=i) naming both ends of the unreachable leg; DeadlineExceeded.
     """
     lethal = np.ascontiguousarray(np.asarray(lethal), dtype=np.bool_)
+    shape = tuple(getattr(grid, "shape", lethal.shape))
+    if lethal.ndim != 2 or lethal.shape != shape:
+        raise InvalidInput(f"lethal has shape {lethal.shape}, the map {shape}", field="lethal")
     named = [("start", _world_point(start_xy, "start"))]
     named += [(f"key_points[{i}]", _world_point(p, f"key_points[{i}]"))
-              for i, p in enumerate(key_points_xy)]
+              for i, p in enumerate(() if key_points_xy is None else key_points_xy)]
     named.append(("goal", _world_point(goal_xy, "goal")))
 
     xy = np.array([p for _, p in named], dtype=float)

@@ -257,3 +257,10 @@ def test_route_on_an_inflated_costmap_keeps_clearance() -> None:
     # The plain route grazes the inflated block; the band trades length for clearance.
     assert clearance[1] > clearance[0] + 0.1
     assert banded.length > plain.length
+
+
+def test_lethal_mask_must_match_the_map() -> None:
+    grid = walled()
+    with pytest.raises(InvalidInput, match=r"lethal has shape \(5, 10\), the map \(6, 10\)"):
+        route(grid, grid.blocked()[:5], (1.3, -1.7), (5.9, 0.9))
+    assert route(grid, grid.blocked(), (1.3, -1.7), (5.9, 0.9), None).waypoint_index.size == 2
