@@ -316,7 +316,12 @@ def _install_handlers(app: FastAPI) -> None:
 
 # -- docs and OpenAPI -------------------------------------------------------------------------
 def _docs_assets() -> str:
-    return str(resources.files("fastapi_offline") / "static")
+    """The folder of swagger-ui and redoc files shipped by the ``fastapi-offline`` package."""
+    try:
+        return str(resources.files("fastapi_offline") / "static")
+    except ModuleNotFoundError as exc:
+        raise RuntimeError("the /docs and /redoc assets come from the fastapi-offline package, "
+                           "which is not installed: pip install fastapi-offline") from exc
 
 
 def _install_docs(app: FastAPI) -> None:
