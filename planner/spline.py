@@ -64,8 +64,9 @@ _KP_WINDOW_WEIGHT = 1e-3
 _PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give it up
 _MAX_ROUNDS = 40
 _SOFT_ROUNDS = 3  # rounds spent on clearance margin (not violations)
-_W_CAP = 1e6  # data-weight multiplier range: h_eff from 0.03 h0 (interpolation) to 100 h0
-_W_FLOOR = 1e-8
+_W_CAP = 1e6  # data-weight multiplier cap: h_eff down to 0.03 h0, i.e. interpolation
+_H_MAX_H0 = 30.0  # the smoothing length never grows past max(30 h0, 8 / kappa_max): a turn of
+_H_MAX_RADII = 8.0  # the robot's tightest radius needs h of a few radii, not of the whole map
 _KAPPA_TARGET = 0.999  # aim just under kappa_max so that sampling cannot hide a violation
 _CHECK_PER_CELL = 8  # check samples per resolution of arc length
 
@@ -658,6 +659,7 @@ def fit_path(
     kp_factor = np.ones(m)
     mean_step = max(float(u[-1]) / max(m - 1, 1), 1e-9)
     kp_reach = _KP_WINDOW_SITES * 1.5 * mean_step + h0  # note 7's adjusted span, plus one h
+    w_floor = (h0 / max(_H_MAX_H0 * h0, _H_MAX_RADII / kappa_max)) ** 4
 
     def kp_window_factor():
         f = np.ones(m)
@@ -755,7 +757,7 @@ def fit_path(
                 if old is None or kpeak > old[0]:
                     round_peak[who] = (kpeak, peak, gap)
                 round_factor[who] = factor
-            if not blamed and np.all(w_mult[s0:s1] <= _W_FLOOR):
+            if not blamed and np.all(w_mult[s0:s1] <= w_floor * 1.0001):
                 _raise_curvature(check, peak, kappa_max)
             near = [w for w in blamed if w[0] == "kp" and round_peak[w][2] <= kp_reach]
             if near:  # smooth symmetrically about the key point at the violation
@@ -763,14 +765,14 @@ def fit_path(
                 ua, ub = min(ua, uk), max(ub, uk)
             # taper over a few of the new h, so that the smoother stretch eases into the data
             bump = _bump(u, ua - width, ub + width, 2.0 * hh * factor**0.25)
-            w_mult = np.maximum(w_mult / factor**bump, _W_FLOOR)
+            w_mult = np.maximum(w_mult / factor**bump, w_floor)
         # Give a key point (or a clamped heading) up when the curvature at it does not yield to
         # more smoothing (PAPER.md step 4): in three rounds its peak hardly fell.
         for who, (kpeak, _, _) in round_peak.items():
             prev = last_peak.get(who)
             last_peak[who] = (kpeak, round_factor[who])
-            # a corner's peak falls like factor^(-1/4); a quarter of that fall counts as yielding
-            if prev is None or kpeak < prev[0] * prev[1] ** (-1.0 / 16.0):
+            # a corner's peak falls like factor^(-1/4); an eighth of that fall counts as yielding
+            if prev is None or kpeak < prev[0] * prev[1] ** (-1.0 / 32.0):
                 continue
             strikes[who] = strikes.get(who, 0) + 1
         stalled = [w for w in round_peak if strikes.get(w, 0) >= _PATIENCE]
