@@ -556,6 +556,20 @@ def _band_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
 # The check sampling
 
 
+def _spur(xy: np.ndarray, k: int, gap: float, limit: int = 800) -> tuple[int, int]:
+    """The sites lo < k < hi of the out-and-back spur ending at site k: going back from k and
+    forward from k, the stretch where the way out and the way back stay within ``gap``."""
+    a = xy[max(0, k - limit) : k + 1][::-1]  # k, k-1, ...
+    b = xy[k : k + limit + 1]  # k, k+1, ...
+    d = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+    # the spur is where the lanes are close, excluding the trivial match near k itself
+    back = d[:, 1:].min(axis=1) < gap if b.shape[0] > 1 else np.zeros(a.shape[0], bool)
+    fwd = d[1:, :].min(axis=0) < gap if a.shape[0] > 1 else np.zeros(b.shape[0], bool)
+    nb = int(np.argmin(back)) if not back.all() else a.shape[0] - 1
+    nf = int(np.argmin(fwd)) if not fwd.all() else b.shape[0] - 1
+    return k - nb, k + nf
+
+
 def _bump(x: np.ndarray, lo: float, hi: float, taper: float) -> np.ndarray:
     """1 on [lo, hi], falling to 0 as cos^2 over ``taper`` on either side."""
     d = np.clip(np.maximum(lo - x, x - hi) / max(taper, 1e-12), 0.0, 1.0)
@@ -794,6 +808,27 @@ def fit_path(
                 r = kp_reach + h_eff(uk, uk)
                 # start the smoothing there afresh (a log-space blend back to 1)
                 w_mult = w_mult ** (1.0 - _bump(u, uk - r, uk + r, r))
+                # A key point at the end of a spur is reached by going there and back along
+                # two lanes closer than a U-turn needs: without the key point the spur is only
+                # a cusp to smooth, so the spur's sites leave the fit.
+                lo, hi = _spur(sites.xy, int(sites.kp_site[i]), max(3 * resolution, 2 / kappa_max))
+                if hi - lo > 1:
+                    # re-parametrise without them (a parameter stretch with no way to go would
+                    # be a cusp), carrying the local weights over
+                    keep = np.ones(m, dtype=bool)
+                    keep[lo + 1 : hi] = False
+                    new_index = np.cumsum(keep) - 1
+                    xy = sites.xy[keep]
+                    sites = _Sites(
+                        xy=xy,
+                        u=np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T)))),
+                        kp_site=new_index[sites.kp_site],
+                    )
+                    fitter = _Fitter(sites, h0)
+                    m, u = fitter.m, sites.u
+                    w_mult, kp_factor = w_mult[keep], kp_factor[keep]
+                    last_peak.clear()
+                    strikes.clear()
             else:
                 end = who[1]
                 dirs[end] = None
