@@ -18,8 +18,9 @@ from app import schemas
 from planner.errors import InvalidInput
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
+    from planner.costmap import Costmap
     from planner.maps import OccupancyGrid
-    from planner.problem import Plan, Problem
+    from planner.problem import Plan, PlanOptions, Problem, RobotLimits
     from planner.trajectory import Trajectory
 
 
@@ -28,6 +29,8 @@ class MapSource(Protocol):
     raises :class:`app.errors.MapNotFound`."""
 
     def load(self, map_id: str) -> OccupancyGrid: ...
+
+    def costmap(self, map_id: str, robot: RobotLimits, options: PlanOptions) -> Costmap: ...
 
 
 def plan_request(
@@ -44,7 +47,11 @@ def plan_request(
     """
     resolve = store.load if store is not None else None
     problem = schemas.to_problem(request, resolve_map=resolve, max_cells=max_cells)
-    plan = planner.plan(problem)
+    costmap = None
+    if store is not None and isinstance(request.map, schemas.MapRef):
+        # stored maps keep their inflation cached by map_id (TRACKPLAN_COSTMAP_CACHE)
+        costmap = store.costmap(request.map.map_id, problem.robot, problem.options)
+    plan = planner.plan(problem, costmap=costmap)
     n = len(plan.trajectory)
     if n > max_samples:
         dt = problem.options.sample_dt

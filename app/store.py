@@ -40,6 +40,7 @@ from app.errors import MapNotFound
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from planner.costmap import Costmap
     from planner.maps import OccupancyGrid
+    from planner.problem import PlanOptions, RobotLimits
 
 BUSY_TIMEOUT_MS = 30_000
 SCHEMA_VERSION = 1
@@ -305,37 +306,21 @@ class MapStore:
         self._grids.put(map_id, grid)
         return grid
 
-    def costmap(
-        self,
-        map_id: str,
-        *,
-        radius: float,
-        inflation_radius: float | None = None,
-        cost_scaling: float = 3.0,
-        unknown_is_free: bool = False,
-    ) -> Costmap:
-        """The inflated costmap of a stored map for these robot and band settings, cached
-        per (map_id, radius, inflation_radius, cost_scaling, unknown_is_free).
+    def costmap(self, map_id: str, robot: RobotLimits, options: PlanOptions) -> Costmap:
+        """The inflated costmap of a stored map for this robot and these band settings,
+        cached per (map_id, :func:`planner.pipeline.costmap_key`).
 
         Raises :class:`app.errors.MapNotFound`.
         """
-        from planner.costmap import inflate
+        from planner.pipeline import build_costmap, costmap_key
 
         grid = self.load(map_id)
-        key = (map_id, float(radius), inflation_radius, float(cost_scaling), bool(unknown_is_free))
+        key = (map_id, *costmap_key(robot, options))
         cached = self._costmaps.get(key)
-        if cached is not None:
-            return cached
-        result = inflate(
-            grid.blocked(unknown_is_free=unknown_is_free),
-            grid.resolution,
-            radius,
-            origin=grid.origin,
-            inflation_radius=inflation_radius,
-            cost_scaling=cost_scaling,
-        )
-        self._costmaps.put(key, result)
-        return result
+        if cached is None:
+            cached = build_costmap(grid, robot, options)
+            self._costmaps.put(key, cached)
+        return cached
 
 
 def _unknown_mask(grid: OccupancyGrid) -> np.ndarray:

@@ -19,11 +19,12 @@ from planner.trajectory import Trajectory
 __version__ = "0.1.0"
 
 
-def plan(problem: Problem) -> Plan:
-    """Plan a timed trajectory for ``problem`` (see :mod:`planner.pipeline`)."""
+def plan(problem: Problem, *, costmap=None) -> Plan:
+    """Plan a timed trajectory for ``problem`` (see :func:`planner.pipeline.plan`); callers
+    that cache inflation per map pass its ``costmap``."""
     from planner.pipeline import plan as _plan
 
-    return _plan(problem)
+    return _plan(problem, costmap=costmap)
 
 
 __all__ = [

@@ -40,6 +40,18 @@ class TrackplanError(Exception):
     def __str__(self) -> str:
         return self.message
 
+    def __reduce__(self):
+        # Subclasses take keyword-only arguments, which Exception's default pickling drops;
+        # rebuild from the instance dict so errors cross process boundaries intact.
+        return (_rebuild, (type(self), self.args, self.__dict__))
+
+
+def _rebuild(cls: type, args: tuple, state: dict) -> TrackplanError:
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, *args)
+    exc.__dict__.update(state)
+    return exc
+
 
 class InvalidInput(TrackplanError, ValueError):
     """A field of the problem is malformed or outside its allowed range."""

@@ -19,7 +19,14 @@ import numpy as np
 from planner import costmap as costmap_stage
 from planner import search, spline, timing
 from planner.errors import InvalidInput, NoPath, PointBlocked
-from planner.problem import KeyPointResult, Plan, PlanReport, Problem
+from planner.problem import (
+    KeyPointResult,
+    Plan,
+    PlanOptions,
+    PlanReport,
+    Problem,
+    RobotLimits,
+)
 from planner.trajectory import Trajectory, arc_positions, replay_errors, sample_times
 
 # Timing is solved on one of a few standard node counts so each worker process reuses a
@@ -66,27 +73,36 @@ class _StageTimer:
         return {**self.times, "total": time.perf_counter() - self._start}
 
 
+def build_costmap(grid, robot: RobotLimits, options: PlanOptions) -> costmap_stage.Costmap:
+    """The inflated costmap of ``grid`` for this robot radius and these band settings."""
+    return costmap_stage.inflate(
+        grid.blocked(unknown_is_free=options.unknown_is_free),
+        grid.resolution,
+        robot.radius,
+        origin=grid.origin,
+        inflation_radius=options.inflation_radius,
+        cost_scaling=options.cost_scaling,
+    )
+
+
+def costmap_key(robot: RobotLimits, options: PlanOptions) -> tuple:
+    """What besides the map decides the costmap: the cache key's robot and band part."""
+    return (robot.radius, options.inflation_radius, options.cost_scaling,
+            options.unknown_is_free)
+
+
 def inflated_costmap(problem: Problem) -> costmap_stage.Costmap:
-    """The problem's costmap, cached per (map content, radius, band settings).
+    """The problem's costmap, cached per (map content, :func:`costmap_key`).
 
     A small per-process LRU: repeated plans on one site map skip the distance transform.
     """
-    grid, robot, opts = problem.grid, problem.robot, problem.options
-    key = (grid.content_hash(), robot.radius, opts.inflation_radius, opts.cost_scaling,
-           opts.unknown_is_free)
+    key = (problem.grid.content_hash(), *costmap_key(problem.robot, problem.options))
     with _COSTMAP_LOCK:
         cached = _COSTMAP_CACHE.get(key)
         if cached is not None:
             _COSTMAP_CACHE.move_to_end(key)
             return cached
-    result = costmap_stage.inflate(
-        grid.blocked(unknown_is_free=opts.unknown_is_free),
-        grid.resolution,
-        robot.radius,
-        origin=grid.origin,
-        inflation_radius=opts.inflation_radius,
-        cost_scaling=opts.cost_scaling,
-    )
+    result = build_costmap(problem.grid, problem.robot, problem.options)
     with _COSTMAP_LOCK:
         _COSTMAP_CACHE[key] = result
         while len(_COSTMAP_CACHE) > _COSTMAP_CACHE_SIZE:

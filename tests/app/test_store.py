@@ -152,20 +152,22 @@ def test_grid_cache_is_bounded(tmp_path: Path) -> None:
 
 def test_costmap_cache_matches_direct_inflation_and_is_keyed_by_radius(store: MapStore) -> None:
     from planner.costmap import inflate
+    from planner.problem import PlanOptions, RobotLimits
 
+    opts = PlanOptions()
     grid = random_grid(5)
     map_id = store.put(grid).map_id
-    first = store.costmap(map_id, radius=0.1)
-    assert store.costmap(map_id, radius=0.1) is first
+    first = store.costmap(map_id, RobotLimits(radius=0.1), opts)
+    assert store.costmap(map_id, RobotLimits(radius=0.1), opts) is first
     direct = inflate(grid.blocked(), grid.resolution, 0.1, origin=grid.origin)
     np.testing.assert_array_equal(first.lethal, direct.lethal)
     np.testing.assert_allclose(first.cost, direct.cost, rtol=0, atol=0)
-    wider = store.costmap(map_id, radius=0.2)
+    wider = store.costmap(map_id, RobotLimits(radius=0.2), opts)
     assert wider is not first
     assert wider.lethal.sum() >= first.lethal.sum()
     store.delete(map_id)
     with pytest.raises(MapNotFound):
-        store.costmap(map_id, radius=0.1)
+        store.costmap(map_id, RobotLimits(radius=0.1), opts)
 
 
 def test_threads_writing_at_once_all_land(store: MapStore) -> None:
