@@ -257,6 +257,49 @@ def test_key_point_that_forces_too_much_curvature_is_removed():
     assert not any("heading" in w for w in result.warnings)
 
 
+def test_key_point_at_the_end_of_a_spur_is_removed_and_the_spur_left_out():
+    # a T of corridors: along y = 0.125 with a 2 m dead-end spur 0.65 m wide up to K. Going
+    # there and back needs a U-turn of radius 0.5 m, which does not fit: K is given up and the
+    # path runs straight past the spur.
+    res, radius = 0.05, 0.05
+    clearance = boxes_and_discs(boxes=[(-1.0, -1.0, 7.0, -0.3), (-1.0, 0.55, 2.8, 3.0),
+                                       (3.45, 0.55, 7.0, 3.0), (2.8, 2.5, 3.45, 3.0)])
+    start, goal, K = (0.125, 0.125), (6.125, 0.125), (3.125, 2.125)
+    via = [start, (3.125, 0.125), K, (3.125, 0.125), goal]
+    grid, index = octile_route([tuple(int(v // res) for v in p) for p in via])
+    grid = (grid + 0.5) * res
+    assert np.all(clearance(grid) >= radius)
+    result = fit_path(grid, index[[0, 2, 4]], np.array([K]), start, goal, resolution=res,
+                      kappa_max=2.0, clearance=clearance, radius=radius)
+    assert np.min(clearance(result.path.dense(0.25 * res))) >= radius
+    kp = result.key_points[0]
+    assert kp.status == "removed"
+    assert any("key_points[0]" in w for w in result.warnings)
+    assert kp.deviation == pytest.approx(2.0, abs=0.02)  # from the corridor's centre line
+    xy = result.path.dense(0.01)
+    assert np.max(np.abs(xy[:, 1] - 0.125)) <= 0.02
+    assert result.path.length == pytest.approx(6.0, abs=0.01)
+    assert_path_valid(result, 2.0, [K])
+
+
+def test_smoothing_override_sets_the_smoothing_length():
+    # on a staircase at slope 1/3, a longer smoothing length leaves less curvature
+    res = 0.05
+    grid, index = route([(0.1, 0.1), (6.1, 2.1)], res)
+    kappas = []
+    for h in (0.05, 0.1, 0.4):
+        r = fit_path(grid, index, np.zeros((0, 2)), (0.1, 0.1), (6.1, 2.1), resolution=res,
+                     kappa_max=1e3, clearance=empty_map, radius=0.0, smoothing=h)
+        kappas.append(r.max_abs_kappa)
+    assert kappas[0] > kappas[1] > kappas[2]
+    default = fit_path(grid, index, np.zeros((0, 2)), (0.1, 0.1), (6.1, 2.1), resolution=res,
+                       kappa_max=1e3, clearance=empty_map, radius=0.0)
+    assert default.max_abs_kappa == pytest.approx(kappas[1], rel=1e-9)  # h = 2 resolution
+    with pytest.raises(InvalidInput, match="smoothing"):
+        fit_path(grid, index, np.zeros((0, 2)), (0.1, 0.1), (6.1, 2.1), resolution=res,
+                 kappa_max=1.0, clearance=empty_map, radius=0.0, smoothing=-1.0)
+
+
 def test_sharp_corners_are_smoothed_locally_until_kappa_fits():
     # a zig-zag of 90-degree corners: the default smoothing is far too tight for kappa_max = 1
     res = 0.05
@@ -432,7 +475,7 @@ def test_malformed_route_is_rejected():
 # property: random routes through random key points on an empty map
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     pts=st.lists(
         st.tuples(st.floats(0.0, 12.0), st.floats(0.0, 12.0)), min_size=2, max_size=5
