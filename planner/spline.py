@@ -74,6 +74,7 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 # fewer nodes for the partial interval of a query (its Newton step only corrects an O(h^4) guess)
 _GL4_X, _GL4_W = np.polynomial.legendre.leggauss(4)
 _MERGE_EPS = 1e-6  # m: consecutive route sites closer than this are one site
+_KP_TOLERANCE = 1e-3  # m: a key point counts as passed within this
 _KP_WINDOW_SITES = 3  # note 7: the adjusted span is 3 l on either side of a key point
 _KP_WINDOW_WEIGHT = 1e-3
 _PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give it up
@@ -616,17 +617,26 @@ class _Check:
 def _check_samples(t, c, breaks, step, clearance) -> _Check:
     spline = _Cubic(t, c)
     # u is a chord length of the route, so the curve's speed |r'(u)| is about 1 or less: a step
-    # in u is a step in s. Where it runs faster than 1.5 the sampling is refined.
-    per = np.maximum(2, np.ceil(np.diff(breaks) / step).astype(int))
-    for _ in range(2):
-        u = _subdivide(breaks, per)
-        i = np.minimum(np.repeat(np.arange(per.size), per + np.r_[np.zeros(per.size - 1), 1]
-                                 .astype(int)), per.size - 1)
-        xy, d1, d2 = spline.jet(u, i)
-        fast = np.maximum.reduceat(np.hypot(d1[:, 0], d1[:, 1])[:-1], np.cumsum(per) - per)
-        if not np.any(fast > 1.5):
+    # in u is a step in s. The same number of samples in every knot interval lets the pieces
+    # broadcast against the samples; where the curve runs faster than 1.5 it is refined.
+    h = np.diff(breaks)
+    q = max(2, int(math.ceil(h.max() / step)))
+    P = spline.P[:, None, :, :]  # (intervals, 1, 4, 2)
+    for _ in range(3):
+        tau = (h[:, None] * (np.arange(q) / q))[:, :, None]  # (intervals, q, 1)
+        xy = ((P[:, :, 3] * tau + P[:, :, 2]) * tau + P[:, :, 1]) * tau + P[:, :, 0]
+        d1 = (3.0 * P[:, :, 3] * tau + 2.0 * P[:, :, 2]) * tau + P[:, :, 1]
+        speed = np.hypot(d1[..., 0], d1[..., 1])
+        fast = float((speed.max(axis=1) * h).max()) / step
+        if fast <= 1.5 * q:
             break
-        per = np.maximum(per, np.ceil(np.diff(breaks) * fast * 1.1 / step).astype(int))
+        q = int(math.ceil(fast * 1.1))
+    d2 = 6.0 * P[:, :, 3] * tau + 2.0 * P[:, :, 2]
+    end = [v[-1:] for v in spline.jet(breaks[-1:])]
+    u = np.concatenate(((breaks[:-1, None] + tau[..., 0]).ravel(), breaks[-1:]))
+    xy = np.concatenate((xy.reshape(-1, 2), end[0]))
+    d1 = np.concatenate((d1.reshape(-1, 2), end[1]))
+    d2 = np.concatenate((d2.reshape(-1, 2), end[2]))
     kappa = curvature(d1, d2)
     kappa = np.where(np.isfinite(kappa), kappa, np.inf)
     clear = np.asarray(clearance(xy), dtype=float).ravel()
@@ -853,7 +863,11 @@ def fit_path(
                 # A key point at the end of a spur is reached by going there and back along
                 # two lanes closer than a U-turn needs: without the key point the spur is only
                 # a cusp to smooth, so the spur's sites leave the fit.
-                lo, hi = _spur(sites.xy, int(sites.kp_site[i]), max(3 * resolution, 2 / kappa_max))
+                k = int(sites.kp_site[i])
+                lo, hi = _spur(sites.xy, k, max(3 * resolution, 2 / kappa_max))
+                others = sites.kp_site[kp_pinned]  # the spur stops short of kept key points
+                lo = max([lo, *others[others < k].tolist()])
+                hi = min([hi, *others[others > k].tolist()])
                 if hi - lo > 1:
                     # re-parametrise without them (a parameter stretch with no way to go would
                     # be a cusp), carrying the local weights over
@@ -906,6 +920,14 @@ def fit_path(
             s = float(path.s_at_u(u[j : j + 1])[0])
             px, py, _, _ = path.evaluate(np.array([s]))
             dev = float(math.hypot(px[0] - x, py[0] - y))
+            if dev > _KP_TOLERANCE:  # cannot happen by construction; never report it passed
+                dev, s = path.closest((x, y))
+                status = "passed" if dev <= _KP_TOLERANCE else "removed"
+                if status == "removed":
+                    warnings.append(f"key_points[{i}] at ({x:.3f}, {y:.3f}) is missed by "
+                                    f"{dev:.3f} m")
+                fits.append(KeyPointFit(i, float(x), float(y), status, dev, s))
+                continue
             fits.append(KeyPointFit(i, float(x), float(y), "passed", dev, s))
     return SplineFit(
         path=path,

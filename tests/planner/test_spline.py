@@ -6,6 +6,7 @@ then straight ones), and obstacles are exact boxes and discs, so every clearance
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import numpy as np
@@ -505,3 +506,73 @@ def test_random_routes_respect_kappa_and_pass_key_points(pts, kappa_max, res):
     for k in result.key_points:
         if k.status == "removed":
             assert any(f"key_points[{k.index}]" in w for w in result.warnings)
+
+
+def astar_cells(free: np.ndarray, a, b):
+    """8-connected A* without corner cutting on free[row=y, col=x]; None when unreachable."""
+    h_, w_ = free.shape
+
+    def h(c):
+        dx, dy = abs(c[0] - b[0]), abs(c[1] - b[1])
+        return max(dx, dy) + (math.sqrt(2) - 1) * min(dx, dy)
+
+    g, prev, heap = {a: 0.0}, {}, [(h(a), a)]
+    while heap:
+        _, c = heapq.heappop(heap)
+        if c == b:
+            out = [b]
+            while out[-1] != a:
+                out.append(prev[out[-1]])
+            return out[::-1]
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                n = (c[0] + dx, c[1] + dy)
+                if (dx, dy) == (0, 0) or not (0 <= n[0] < w_ and 0 <= n[1] < h_):
+                    continue
+                if not free[n[1], n[0]] or (dx and dy and not (free[c[1], n[0]]
+                                                                and free[n[1], c[0]])):
+                    continue
+                ng = g[c] + math.hypot(dx, dy)
+                if ng < g.get(n, math.inf):
+                    g[n], prev[n] = ng, c
+                    heapq.heappush(heap, (ng + h(n), n))
+    return None
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), kappa_max=st.sampled_from([2.0, 4.0, 7.85]))
+def test_random_maps_give_safe_paths_or_named_errors(seed, kappa_max):
+    # boxes on a 6 m x 6 m map at 0.1 m, A* between random free points through key points
+    res, radius, size = 0.1, 0.2, 6.0
+    rng = np.random.default_rng(seed)
+    boxes = [(x, y, x + w, y + h) for x, y, w, h in
+             zip(*rng.uniform(0, size, (2, 5)), *rng.uniform(0.3, 1.5, (2, 5)), strict=True)]
+    walls = [(-1, -1, size + 1, 0), (-1, size, size + 1, size + 1),
+             (-1, -1, 0, size + 1), (size, -1, size + 1, size + 1)]
+    clearance = boxes_and_discs(boxes=boxes + walls)
+    n = int(size / res)
+    centres = (np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1) + 0.5) * res
+    free = (clearance(centres.reshape(-1, 2)) >= radius).reshape(n, n)
+    cells = np.argwhere(free)[:, ::-1]  # (x, y)
+    assume(len(cells) > 10)
+    picks = cells[rng.choice(len(cells), 4, replace=False)]
+    pts = [(c + rng.uniform(0.05, 0.95, 2)) * res for c in picks]
+    assume(all(clearance(np.array([p]))[0] >= radius for p in pts))
+    route_cells, index = [tuple(picks[0])], [0]
+    for a, b in zip(picks, picks[1:], strict=False):
+        leg = astar_cells(free, tuple(a), tuple(b))
+        assume(leg is not None)
+        route_cells += leg[1:]
+        index.append(len(route_cells) - 1)
+    grid = (np.array(route_cells) + 0.5) * res
+    try:
+        result = fit_path(grid, np.array(index), np.array(pts[1:-1]), pts[0], pts[-1],
+                          resolution=res, kappa_max=kappa_max, clearance=clearance,
+                          radius=radius)
+    except (CurvatureInfeasible, PathCollision) as err:
+        assert "(" in str(err)  # says where
+        return
+    assert np.min(clearance(result.path.dense(0.25 * res))) >= radius
+    assert_path_valid(result, kappa_max, pts[1:-1])
+    x, y, _, _ = result.path.evaluate(np.array([0.0, result.path.length]))
+    np.testing.assert_allclose([x[0], y[0], x[1], y[1]], [*pts[0], *pts[-1]], atol=1e-9)
