@@ -356,12 +356,15 @@ def _segment_lengths(spline: BSpline, breaks: np.ndarray) -> np.ndarray:
 def _arc_length(spline, breaks, s_breaks, u):
     """s(u) (n,) for u (n,) within [breaks[0], breaks[-1]]."""
     i = np.clip(np.searchsorted(breaks, u, side="right") - 1, 0, breaks.size - 2)
-    a = breaks[i]
+    # integrate from the nearer end of the knot interval: exact at the knots (so s(u) agrees
+    # with the knots' arc lengths, and s(end) is the length), half the span otherwise
+    right = u - breaks[i] > breaks[i + 1] - u
+    a = np.where(right, breaks[i + 1], breaks[i])
     half = 0.5 * (u - a)
     nodes = (a + half)[:, None] + half[:, None] * _GL4_X[None, :]
     d1 = spline(nodes.ravel(), 1)
     speed = np.hypot(d1[:, 0], d1[:, 1]).reshape(nodes.shape)
-    return s_breaks[i] + half * (speed @ _GL4_W)
+    return np.where(right, s_breaks[i + 1], s_breaks[i]) + half * (speed @ _GL4_W)
 
 
 def _clamped_knots(u: np.ndarray) -> np.ndarray:
