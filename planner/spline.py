@@ -915,9 +915,9 @@ def fit_path(
             dev, s = path.closest((x, y))
             fits.append(KeyPointFit(i, float(x), float(y), "removed", dev, s))
             warnings.append(
-                f"key_points[{i}] at ({x:.3f}, {y:.3f}) removed: passing it needs |kappa| "
-                f"{kp_removed_kappa[i]:.4g} 1/m > kappa_max {kappa_max:.4g} 1/m; the path "
-                f"misses it by {dev:.3f} m"
+                f"key point key_points[{i}] at ({x:.3f}, {y:.3f}) removed: passing it needs "
+                f"|kappa| {kp_removed_kappa[i]:.4g} 1/m > kappa_max {kappa_max:.4g} 1/m; the "
+                f"path misses it by {dev:.3f} m"
             )
         else:
             s = float(path.s_at_u(u[j : j + 1])[0])
@@ -927,8 +927,8 @@ def fit_path(
                 dev, s = path.closest((x, y))
                 status = "passed" if dev <= _KP_TOLERANCE else "removed"
                 if status == "removed":
-                    warnings.append(f"key_points[{i}] at ({x:.3f}, {y:.3f}) is missed by "
-                                    f"{dev:.3f} m")
+                    warnings.append(f"key point key_points[{i}] at ({x:.3f}, {y:.3f}) is "
+                                    f"missed by {dev:.3f} m")
                 fits.append(KeyPointFit(i, float(x), float(y), status, dev, s))
                 continue
             fits.append(KeyPointFit(i, float(x), float(y), "passed", dev, s))
