@@ -714,7 +714,12 @@ def fit_path(
     w_floor = (h0 / max(_H_MAX_H0 * h0, _H_MAX_RADII / kappa_max)) ** 4
 
     def kp_window_factor():
+        # the start and the goal are exact points too, up to half a cell off the line of the
+        # cell centres after them: a window three times a key point's lets the curve ease onto that
+        # line instead of jinking (a short S-bend is a curvature feature at full speed)
         f = np.ones(m)
+        f[1 : min(m - 1, 1 + 3 * _KP_WINDOW_SITES)] = _KP_WINDOW_WEIGHT
+        f[max(1, m - 1 - 3 * _KP_WINDOW_SITES) : m - 1] = _KP_WINDOW_WEIGHT
         for i in np.flatnonzero(kp_pinned):
             j = sites.kp_site[i]
             lo, hi = max(1, j - _KP_WINDOW_SITES), min(m - 1, j + _KP_WINDOW_SITES + 1)
