@@ -179,7 +179,8 @@ class SmoothPath:
         length = float(s_breaks[-1])
         if not length > 0.0:
             raise InvalidInput("the path has zero length (start and goal coincide)")
-        per = np.maximum(4, np.ceil(seg / spacing).astype(int))
+        # the table only seeds one Newton step (its O(h^4) error squares): ~4 points per cell
+        per = np.maximum(3, np.ceil(seg / (2.0 * spacing)).astype(int))
         u_tab = _subdivide(breaks, per)
         s_tab = _arc_length(spline, breaks, s_breaks, u_tab)
         d1 = spline(u_tab, 1)
@@ -623,19 +624,16 @@ def _check_samples(t, c, breaks, step, clearance) -> _Check:
     spline = _Cubic(t, c)
     # u is a chord length of the route, so the curve's speed |r'(u)| is about 1 or less: a step
     # in u is a step in s. The same number of samples in every knot interval lets the pieces
-    # broadcast against the samples; where the curve runs faster than 1.5 it is refined.
+    # broadcast against the samples; they are at most 1.5 steps apart in arc length.
     h = np.diff(breaks)
-    q = max(2, int(math.ceil(h.max() / step)))
+    # a bound on each interval's arc length: |r'| <= |p1| + 2 |p2| h + 3 |p3| h^2
+    norm = np.hypot(spline.P[..., 0], spline.P[..., 1])  # (intervals, 4)
+    bound = h * (norm[:, 1] + 2.0 * norm[:, 2] * h + 3.0 * norm[:, 3] * h * h)
+    q = max(2, int(math.ceil(max(float(h.max()), float(bound.max()) / 1.5) / step)))
     P = spline.P[:, None, :, :]  # (intervals, 1, 4, 2)
-    for _ in range(3):
-        tau = (h[:, None] * (np.arange(q) / q))[:, :, None]  # (intervals, q, 1)
-        xy = ((P[:, :, 3] * tau + P[:, :, 2]) * tau + P[:, :, 1]) * tau + P[:, :, 0]
-        d1 = (3.0 * P[:, :, 3] * tau + 2.0 * P[:, :, 2]) * tau + P[:, :, 1]
-        speed = np.hypot(d1[..., 0], d1[..., 1])
-        fast = float((speed.max(axis=1) * h).max()) / step
-        if fast <= 1.5 * q:
-            break
-        q = int(math.ceil(fast * 1.1))
+    tau = (h[:, None] * (np.arange(q) / q))[:, :, None]  # (intervals, q, 1)
+    xy = ((P[:, :, 3] * tau + P[:, :, 2]) * tau + P[:, :, 1]) * tau + P[:, :, 0]
+    d1 = (3.0 * P[:, :, 3] * tau + 2.0 * P[:, :, 2]) * tau + P[:, :, 1]
     d2 = 6.0 * P[:, :, 3] * tau + 2.0 * P[:, :, 2]
     end = [v[-1:] for v in spline.jet(breaks[-1:])]
     u = np.concatenate(((breaks[:-1, None] + tau[..., 0]).ravel(), breaks[-1:]))
