@@ -622,24 +622,16 @@ class _Check:
 
 def _check_samples(t, c, breaks, step, clearance) -> _Check:
     spline = _Cubic(t, c)
-    # u is a chord length of the route, so the curve's speed |r'(u)| is about 1 or less: a step
-    # in u is a step in s. The same number of samples in every knot interval lets the pieces
-    # broadcast against the samples; they are at most 1.5 steps apart in arc length.
+    # Samples at most 1.5 steps apart in arc length, from a bound on each knot interval's arc
+    # length: |r'| <= |p1| + 2 |p2| h + 3 |p3| h^2. (u is a chord length of the route, so the
+    # curve's speed is about 1 or less and the bound is close.)
     h = np.diff(breaks)
-    # a bound on each interval's arc length: |r'| <= |p1| + 2 |p2| h + 3 |p3| h^2
     norm = np.hypot(spline.P[..., 0], spline.P[..., 1])  # (intervals, 4)
     bound = h * (norm[:, 1] + 2.0 * norm[:, 2] * h + 3.0 * norm[:, 3] * h * h)
-    q = max(2, int(math.ceil(max(float(h.max()), float(bound.max()) / 1.5) / step)))
-    P = spline.P[:, None, :, :]  # (intervals, 1, 4, 2)
-    tau = (h[:, None] * (np.arange(q) / q))[:, :, None]  # (intervals, q, 1)
-    xy = ((P[:, :, 3] * tau + P[:, :, 2]) * tau + P[:, :, 1]) * tau + P[:, :, 0]
-    d1 = (3.0 * P[:, :, 3] * tau + 2.0 * P[:, :, 2]) * tau + P[:, :, 1]
-    d2 = 6.0 * P[:, :, 3] * tau + 2.0 * P[:, :, 2]
-    end = [v[-1:] for v in spline.jet(breaks[-1:])]
-    u = np.concatenate(((breaks[:-1, None] + tau[..., 0]).ravel(), breaks[-1:]))
-    xy = np.concatenate((xy.reshape(-1, 2), end[0]))
-    d1 = np.concatenate((d1.reshape(-1, 2), end[1]))
-    d2 = np.concatenate((d2.reshape(-1, 2), end[2]))
+    per = np.maximum(2, np.ceil(np.maximum(h, bound / 1.5) / step).astype(int))
+    u = _subdivide(breaks, per)
+    i = np.repeat(np.arange(per.size), per)
+    xy, d1, d2 = spline.jet(u, np.append(i, per.size - 1))
     kappa = curvature(d1, d2)
     kappa = np.where(np.isfinite(kappa), kappa, np.inf)
     clear = np.asarray(clearance(xy), dtype=float).ravel()
