@@ -287,7 +287,8 @@ class SmoothPath:
     def closest(self, point) -> tuple[float, float]:
         """(distance m, arc length s m) of the point of the curve closest to ``point`` (x, y)."""
         q = np.asarray(point, dtype=float)
-        u = _subdivide(self._breaks, np.full(self._breaks.size - 1, 8))
+        per = np.maximum(8, np.ceil(np.diff(self._s_breaks) / (4.0 * self.spacing)).astype(int))
+        u = _subdivide(self._breaks, per)
         p = self._spline(u)
         d2 = np.einsum("ij,ij->i", p - q, p - q)
         # refine the few best candidates by Newton on (r(u) - q) . r'(u) = 0
