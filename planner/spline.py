@@ -734,6 +734,7 @@ def fit_path(
         return h0 * float(np.min(w_mult[s0:s1])) ** -0.25
 
     repairs = 0
+    smoothed = False  # whether the curvature check has smoothed anything locally
     soft_rounds = 0
     last_peak: dict = {}
     strikes: dict = {}
@@ -833,6 +834,7 @@ def fit_path(
             # taper over a few of the new h, so that the smoother stretch eases into the data
             bump = _bump(u, ua - width, ub + width, 2.0 * hh * factor**0.25)
             w_mult = np.maximum(w_mult / factor**bump, w_floor)
+            smoothed = True
         # Give a key point (or a clamped heading) up when the curvature at it does not yield to
         # more smoothing (PAPER.md step 4): in three rounds its peak hardly fell.
         for who, (kpeak, _, _) in round_peak.items():
@@ -900,7 +902,7 @@ def fit_path(
         if strict.any():
             runs = _runs(strict)
             a, b = min(runs, key=lambda r: check.clear[r[0] : r[1] + 1].min())
-            _raise_collision(check, a, b, radius, repairs)
+            _raise_collision(check, a, b, radius, repairs, kappa_max if smoothed else None)
         bad = np.abs(check.kappa) > kappa_max
         if bad.any():
             _raise_curvature(check, int(np.argmax(np.abs(check.kappa))), kappa_max)
@@ -940,13 +942,20 @@ def fit_path(
     )
 
 
-def _raise_collision(check: _Check, a: int, b: int, radius: float, repairs: int):
+def _raise_collision(check: _Check, a: int, b: int, radius: float, repairs: int,
+                     kappa_max: float | None = None):
     j = a + int(np.argmin(check.clear[a : b + 1]))
     x, y = float(check.xy[j, 0]), float(check.xy[j, 1])
+    why = (
+        "could not keep it clear"
+        if kappa_max is None
+        else f"could not keep it clear while also keeping |kappa| <= kappa_max {kappa_max:.4g} "
+        "1/m (the turns there need more room than the map leaves)"
+    )
     raise PathCollision(
         f"the smoothed path passes {check.clear[j]:.4f} m from an obstacle at ({x:.3f}, {y:.3f}), "
         f"closer than the robot radius {radius:.4g} m, and {repairs} local repairs (down to "
-        "interpolating the grid cells there) could not keep it clear",
+        f"interpolating the grid cells there) {why}",
         x=x,
         y=y,
     )
