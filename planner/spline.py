@@ -701,6 +701,7 @@ def fit_path(
     # puts a curvature spike on the soft side; a jump in w does not.
     w_mult = np.ones(m)
     kp_factor = np.ones(m)
+    guarded = np.zeros(m, dtype=bool)  # sites a collision repair had to pull back
     moved = np.zeros(m)  # m, how far the collision repair has moved each site off its cell
     mean_step = max(float(u[-1]) / max(m - 1, 1), 1e-9)
     kp_reach = _KP_WINDOW_SITES * 1.5 * mean_step + h0  # note 7's adjusted span, plus one h
@@ -785,6 +786,8 @@ def fit_path(
             w_mult = np.minimum(w_mult * 10.0**bump, _W_CAP)
             kp_factor[bump > 0] = 1.0
             touched |= bump > 0
+            if hit:
+                guarded |= bump >= 0.5
             repairs += int(hit)
         # curvature: smooth more around the span (a corner's kappa falls like w^(1/4))
         round_peak: dict = {}
@@ -832,7 +835,10 @@ def fit_path(
                 uk = u[sites.kp_site[near[0][1]]]
                 ua, ub = min(ua, uk), max(ub, uk)
             # taper over a few of the new h, so that the smoother stretch eases into the data
+            # (at half strength where a collision repair was needed, so that the smoothing
+            # spreads to the neighbours rather than undoing the repair round after round)
             bump = _bump(u, ua - width, ub + width, 2.0 * hh * factor**0.25)
+            bump = bump * np.where(guarded, 0.5, 1.0)
             w_mult = np.maximum(w_mult / factor**bump, w_floor)
             smoothed = True
         # Give a key point (or a clamped heading) up when the curvature at it does not yield to
@@ -886,6 +892,7 @@ def fit_path(
                     fitter = _Fitter(sites, h0)
                     m, u = fitter.m, sites.u
                     w_mult, kp_factor, moved = w_mult[keep], kp_factor[keep], moved[keep]
+                    guarded = guarded[keep]
                     last_peak.clear()
                     strikes.clear()
             else:
