@@ -93,8 +93,10 @@ def test_paper_n_shape_end_to_end():
     assert timing.method == "nlp"
     assert timing.max_relative_dt_deviation <= 1e-6
     assert result.report.duration == pytest.approx(timing.nlp_duration, rel=1e-3)
-    # The N's strokes are ~6 m, 8.5 m, 8.5 m, 6 m long: the path is at least that.
-    assert result.report.length >= 6 + 2 * math.hypot(3, 3) * 2 - 1e-6
+    # Any curve through the waypoints in order is at least as long as their polyline
+    # (6 m up, two 4.24 m diagonals, 6 m up), and a good one is not much longer.
+    polyline = 6 + 2 * math.hypot(3, 3) + 6
+    assert polyline - 1e-6 <= result.report.length <= 1.1 * polyline
     for stage in ("search", "smoothing", "timing", "total"):
         assert stage in result.report.stage_times
 
@@ -179,8 +181,13 @@ def random_problems(draw):
     robot = RobotLimits(radius=draw(st.sampled_from([0.0, 0.1, 0.15])), v_min=0.1,
                         v_max=draw(st.sampled_from([0.5, 1.0, 2.0])),
                         omega_max=draw(st.sampled_from([0.5, 1.0, 3.0])), a_max=a_max)
+    # Replay from samples measures the integrator's error as much as the trajectory's: it
+    # shrinks like sample_dt^2, while the 0.1 % tolerance shrinks with the path. Random paths
+    # are short (about 1 m) and turn hard at full speed, so they are sampled at 0.01 s; the
+    # N-shape and the depot plan above are checked at the default 0.05 s.
     return Problem(grid=grid, start=Pose(*xy[0]), goal=Pose(*xy[1]),
-                   key_points=tuple(Point(*p) for p in xy[2:]), robot=robot)
+                   key_points=tuple(Point(*p) for p in xy[2:]), robot=robot,
+                   options=PlanOptions(sample_dt=0.01))
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
