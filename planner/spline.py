@@ -83,8 +83,10 @@ _PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give i
 _MAX_ROUNDS = 40
 _SOFT_ROUNDS = 3  # rounds spent on clearance margin (not violations)
 _W_CAP = 1e6  # data-weight multiplier cap: h_eff down to 0.03 h0, i.e. interpolation
-_H_MAX_H0 = 30.0  # the smoothing length never grows past max(30 h0, 8 / kappa_max): a turn of
-_H_MAX_RADII = 8.0  # the robot's tightest radius needs h of a few radii, not of the whole map
+# The local smoothing length never grows past max(30 h0, 8 / kappa_max): rounding a corner to
+# the robot's tightest radius needs an h of a few radii, not one of the whole map.
+_H_MAX_H0 = 30.0
+_H_MAX_RADII = 8.0
 _KAPPA_TARGET = 0.999  # aim just under kappa_max so that sampling cannot hide a violation
 _CHECK_PER_CELL = 8  # check samples per resolution of arc length
 
