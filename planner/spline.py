@@ -251,26 +251,23 @@ class SmoothPath:
         gaps = np.diff(s_nodes)
         if np.any(gaps < 0):
             raise ValueError("s_nodes must be sorted")
-        per = np.maximum(1, np.ceil(gaps / self.spacing).astype(int))
+        per = np.maximum(2, np.ceil(gaps / self.spacing).astype(int))
         # |kappa| has kinks at the knots (kappa' jumps there): sample them too
         knots = self._s_breaks[(self._s_breaks > s_nodes[0]) & (self._s_breaks < s_nodes[-1])]
         s = np.unique(np.concatenate((_subdivide(s_nodes, per), knots)))
         k = np.abs(self.evaluate(s)[3])
-        # refine every interior local maximum by the vertex of the parabola through it and its
-        # neighbours: sampling alone under-reads a sharp peak by O(spacing^2)
+        # add the vertex of the parabola through every local maximum and its neighbours as a
+        # sample of its own: sampling alone under-reads a smooth peak by O(spacing^2)
         j = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
         if j.size:
             den = k[j - 1] - 2.0 * k[j] + k[j + 1]
             off = np.where(den < 0, 0.5 * (k[j - 1] - k[j + 1]) / np.where(den < 0, den, -1.0), 0)
             off = np.clip(off, -1.0, 1.0)
             sv = s[j] + off * np.where(off < 0, s[j] - s[j - 1], s[j + 1] - s[j])
-            kv = np.abs(self.evaluate(sv)[3])
-            # only samples strictly inside a node interval, with the vertex in that interval
-            cell = np.searchsorted(s_nodes, s[j], "left")
-            inside = (cell == np.searchsorted(s_nodes, s[j], "right")) & (
-                cell == np.searchsorted(s_nodes, sv, "left")
-            ) & (cell == np.searchsorted(s_nodes, sv, "right"))
-            k[j] = np.where(inside, np.maximum(k[j], kv), k[j])
+            s = np.concatenate((s, sv))
+            k = np.concatenate((k, np.abs(self.evaluate(sv)[3])))
+            order = np.argsort(s, kind="stable")
+            s, k = s[order], k[order]
         first = np.searchsorted(s, s_nodes)  # every node is a sample
         seg = np.maximum.reduceat(k, first[:-1])
         seg = np.maximum(seg, k[first[1:]])  # each interval's right end

@@ -397,6 +397,15 @@ def test_kappa_abs_max_between_covers_the_intervals():
         assert kmax[i] == pytest.approx(true, rel=1e-4)
         assert kmax[i] >= true * (1 - 1e-9)  # never below what sampling finds
     assert np.all(kmax >= np.abs(path.evaluate(nodes)[3]) - 1e-12)
+    # nodes about as far apart as the path's own sampling: a peak between two nodes is found
+    nodes = np.arange(2.0, 4.0, 0.99 * path.spacing)
+    kmax = path.kappa_abs_max_between(nodes)
+    s_knots = path.s_at_u(np.unique(path.knots))  # |kappa| may peak at a kink there
+    for i in range(1, nodes.size - 1):
+        lo, hi = nodes[i - 1], nodes[i + 1]
+        s = np.concatenate((np.linspace(lo, hi, 401), s_knots[(s_knots > lo) & (s_knots < hi)]))
+        true = np.max(np.abs(path.evaluate(s)[3]))
+        assert kmax[i] == pytest.approx(true, rel=1e-6)
 
 
 def test_dense_includes_both_ends_and_respects_the_step():
