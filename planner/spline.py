@@ -66,7 +66,14 @@ import scipy.sparse as sparse
 from scipy.interpolate import BSpline, CubicHermiteSpline
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
 
-from planner.errors import CurvatureInfeasible, InvalidInput, PathCollision
+from planner.errors import (
+    CurvatureInfeasible,
+    GoalBlocked,
+    InvalidInput,
+    KeyPointBlocked,
+    PathCollision,
+    StartBlocked,
+)
 
 __all__ = ["KeyPointFit", "SmoothPath", "SplineFit", "fit_path", "curvature"]
 
@@ -668,9 +675,10 @@ def fit_path(
     callable (n, 2) -> (n,) m to the nearest obstacle; radius m; smoothing the smoothing length
     h in m (None: 2 * resolution).
 
-    Raises InvalidInput (malformed route), PathCollision (no local repair keeps the curve
-    ``radius`` off obstacles; x, y say where), CurvatureInfeasible (|kappa| > kappa_max cannot
-    be removed; the message gives where and the curvature found).
+    Raises InvalidInput (malformed route), StartBlocked / GoalBlocked / KeyPointBlocked (the
+    exact point itself is closer than ``radius`` to an obstacle), PathCollision (no local repair
+    keeps the curve ``radius`` off obstacles; x, y say where), CurvatureInfeasible (|kappa| >
+    kappa_max cannot be removed; the message gives where and the curvature found).
     """
     if not (resolution > 0 and math.isfinite(resolution)):
         raise InvalidInput(f"resolution must be > 0, got {resolution!r}", field="map.resolution")
@@ -681,6 +689,7 @@ def fit_path(
         raise InvalidInput(f"smoothing must be > 0 m, got {smoothing!r}", field="options.smoothing")
     kps = np.asarray(key_points_xy, dtype=float).reshape(-1, 2)
     sites = _route_sites(grid_xy, waypoint_index, kps, start_xy, goal_xy)
+    _check_exact_points(clearance, radius, sites.xy[0], sites.xy[-1], kps)
     fitter = _Fitter(sites, h0)
     m, u = fitter.m, sites.u
     step = resolution / _CHECK_PER_CELL
@@ -946,6 +955,24 @@ def fit_path(
         repairs=repairs,
         rounds=rounds,
     )
+
+
+def _check_exact_points(clearance, radius, start, goal, kps) -> None:
+    """The curve passes these points exactly, so each must itself keep the radius: a point in a
+    free cell can still be up to half a cell diagonal closer to an obstacle than the cell's
+    centre."""
+    pts = np.vstack((start, goal, kps))
+    c = np.asarray(clearance(pts), dtype=float).ravel()
+    for j in np.flatnonzero(c < radius):
+        x, y = float(pts[j, 0]), float(pts[j, 1])
+        what = ("start", "goal")[j] if j < 2 else f"key_points[{j - 2}]"
+        msg = (f"{what} ({x:.3f}, {y:.3f}) is {c[j]:.4f} m from an obstacle, closer than the "
+               f"robot radius {radius:.4g} m: the path cannot pass it exactly")
+        if j == 0:
+            raise StartBlocked(msg, x=x, y=y, field="start")
+        if j == 1:
+            raise GoalBlocked(msg, x=x, y=y, field="goal")
+        raise KeyPointBlocked(msg, index=j - 2, x=x, y=y)
 
 
 def _raise_collision(check: _Check, a: int, b: int, radius: float, repairs: int,

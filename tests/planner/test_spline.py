@@ -14,7 +14,13 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from planner.errors import CurvatureInfeasible, InvalidInput, PathCollision
+from planner.errors import (
+    CurvatureInfeasible,
+    GoalBlocked,
+    InvalidInput,
+    KeyPointBlocked,
+    PathCollision,
+)
 from planner.spline import SmoothPath, SplineFit, fit_path
 
 FREE = 1e9  # clearance of an empty map
@@ -230,6 +236,19 @@ def test_unrepairable_collision_names_the_place():
     assert math.hypot(e.x - 1.5, e.y - 0.5) <= 0.35
     assert f"({e.x:.3f}, {e.y:.3f})" in str(e)
     assert "radius" in str(e)
+
+
+def test_exact_points_closer_than_the_radius_are_refused_by_name():
+    # free cells whose exact points sit near an obstacle: the curve cannot pass them safely
+    res, radius = 0.1, 0.2
+    clearance = boxes_and_discs(boxes=[(2.0, 0.6, 3.0, 1.0)])
+    start, K, goal = (0.15, 0.35), (2.55, 0.45), (4.15, 0.35)  # K is 0.15 m below the box
+    with pytest.raises(KeyPointBlocked) as err:
+        fit(start, goal, [K], res=res, clearance=clearance, radius=radius)
+    assert err.value.index == 0 and err.value.field == "key_points[0]"
+    assert "(2.550, 0.450)" in str(err.value)
+    with pytest.raises(GoalBlocked, match=r"goal \(2\.450, 0\.450\)"):
+        fit(start, (2.45, 0.45), res=res, clearance=clearance, radius=radius)
 
 
 # ----------------------------------------------------------------------------------------------
