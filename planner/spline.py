@@ -86,6 +86,7 @@ _MERGE_EPS = 1e-6  # m: consecutive route sites closer than this are one site
 _KP_TOLERANCE = 1e-3  # m: a key point counts as passed within this
 _KP_WINDOW_SITES = 3  # note 7: the adjusted span is 3 l on either side of a key point
 _KP_WINDOW_WEIGHT = 1e-3
+_SLOW = 0.8  # |r'(u)| at a key point below which the spline is slowing down there
 _PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give it up
 _MAX_ROUNDS = 40
 _SOFT_ROUNDS = 3  # rounds spent on clearance margin (not violations)
@@ -271,8 +272,14 @@ class SmoothPath:
             off = np.where(den < 0, 0.5 * (k[j - 1] - k[j + 1]) / np.where(den < 0, den, -1.0), 0)
             off = np.clip(off, -1.0, 1.0)
             sv = s[j] + off * np.where(off < 0, s[j] - s[j - 1], s[j + 1] - s[j])
-            s = np.concatenate((s, sv))
-            k = np.concatenate((k, np.abs(self.evaluate(sv)[3])))
+            # and once more, on a parabola 20 times narrower about that vertex
+            d = 0.05 * (s[j + 1] - s[j - 1])
+            k3 = np.abs(self.evaluate(np.concatenate((sv - d, sv, sv + d)))[3]).reshape(3, -1)
+            den = k3[0] - 2.0 * k3[1] + k3[2]
+            off = np.where(den < 0, 0.5 * (k3[0] - k3[2]) / np.where(den < 0, den, -1.0), 0)
+            sv2 = np.clip(sv + np.clip(off, -1.0, 1.0) * d, s[j - 1], s[j + 1])
+            s = np.concatenate((s, sv, sv2))
+            k = np.concatenate((k, k3[1], np.abs(self.evaluate(sv2)[3])))
             order = np.argsort(s, kind="stable")
             s, k = s[order], k[order]
         first = np.searchsorted(s, s_nodes)  # every node is a sample
@@ -517,17 +524,28 @@ class _Fitter:
         flat += np.bincount(self.p_idx, self.p_val * np.repeat(lam, self.npair), minlength=4 * n)
         return flat.reshape(4, n)
 
-    def basis_rows(self, sites: list[int]) -> np.ndarray:
+    def basis_rows(self, sites: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Values and first derivatives (each (len(sites), n)) of the basis at the sites."""
         rows = [j for j in sites if j not in self.kp_rows]
         if rows:
-            dm = BSpline.design_matrix(self.sites.u[rows], self.t, _DEGREE).toarray()
-            self.kp_rows.update(zip(rows, dm, strict=True))
-        return np.array([self.kp_rows[j] for j in sites])
+            x = self.sites.u[rows]
+            dm = BSpline.design_matrix(x, self.t, _DEGREE).toarray()
+            # B'_{i,3} = 3 (B_{i,2} / (t[i+3] - t[i]) - B_{i+1,2} / (t[i+4] - t[i+1]))
+            d2 = BSpline.design_matrix(x, self.t, _DEGREE - 1).toarray()  # (r, n + 1)
+            t, n = self.t, self.n
+            span_a = t[3 : n + 3] - t[0:n]
+            span_b = t[4 : n + 4] - t[1 : n + 1]
+            inv_a = np.where(span_a > 0, 1.0 / np.where(span_a > 0, span_a, 1.0), 0.0)
+            inv_b = np.where(span_b > 0, 1.0 / np.where(span_b > 0, span_b, 1.0), 0.0)
+            dd = 3.0 * (d2[:, :n] * inv_a - d2[:, 1 : n + 1] * inv_b)
+            self.kp_rows.update(zip(rows, zip(dm, dd, strict=True), strict=True))
+        return (np.array([self.kp_rows[j][0] for j in sites]),
+                np.array([self.kp_rows[j][1] for j in sites]))
 
-    def solve(self, w, lam_mult, start_dir, goal_dir, pinned_sites):
+    def solve(self, w, lam_mult, start_dir, goal_dir, pinned_sites, pinned_dirs=None):
         """Coefficients (n, 2) in world m. w (m,) data weights, lam_mult (m - 1,) lambda
         multipliers, start_dir / goal_dir unit tangents or None, pinned_sites the interior sites
-        the curve must interpolate."""
+        the curve must interpolate, pinned_dirs their unit tangents (r'(u) there) or None."""
         n, t = self.n, self.t
         wd = w * self.spacing
         ab = self.band(wd, self.lam0 * lam_mult)
@@ -548,12 +566,20 @@ class _Fitter:
         abf = ab[:, a:b]
         cb = cholesky_banded(abf, lower=False)
         x = cho_solve_banded((cb, False), rhs_f)
-        pinned_sites = [j for j in pinned_sites if 0 < j < self.m - 1]
+        if pinned_dirs is None:
+            pinned_dirs = [None] * len(pinned_sites)
+        keep = [i for i, j in enumerate(pinned_sites) if 0 < j < self.m - 1]
+        pinned_sites = [pinned_sites[i] for i in keep]
+        pinned_dirs = [pinned_dirs[i] for i in keep]
         if pinned_sites:
-            Bk = self.basis_rows(pinned_sites)
-            C = Bk[:, a:b]
+            Bk, Dk = self.basis_rows(pinned_sites)
+            tangent = [i for i, d in enumerate(pinned_dirs) if d is not None]
+            rows = np.vstack((Bk, Dk[tangent]))
+            goal = np.vstack((self.p[pinned_sites],
+                              np.array([pinned_dirs[i] for i in tangent]).reshape(-1, 2)))
+            C = rows[:, a:b]
             fixed = np.r_[0:a, b:n]
-            target = self.p[pinned_sites] - Bk[:, fixed] @ c[fixed]
+            target = goal - rows[:, fixed] @ c[fixed]
             Y = cho_solve_banded((cb, False), C.T)
             S = C @ Y
             try:
@@ -715,6 +741,18 @@ def fit_path(
     kp_reach = _KP_WINDOW_SITES * 1.5 * mean_step + h0  # note 7's adjusted span, plus one h
     w_floor = (h0 / max(_H_MAX_H0 * h0, _H_MAX_RADII / kappa_max)) ** 4
 
+    def curve_tangents(c) -> list:
+        # Through a sharp key point the spline slows down (|r'(u)| well below the chord
+        # parameter's 1) and its curvature piles up there. There the key point also gets a
+        # tangent: unit speed along the direction the first fit passes it with. Elsewhere, and
+        # where the curve turns back (speed ~ 0), None.
+        _, d1, _ = _Cubic(fitter.t, c).jet(u[sites.kp_site])
+        speed = np.hypot(d1[:, 0], d1[:, 1])
+        return [d1[i] / speed[i] if (pinned and 0.2 < speed[i] < _SLOW) else None
+                for i, pinned in enumerate(kp_pinned)]
+
+    kp_dirs = [None] * kps.shape[0]
+
     def kp_window_factor():
         # the start and the goal are exact points too, up to half a cell off the line of the
         # cell centres after them: a window three times a key point's lets the curve ease onto that
@@ -750,10 +788,16 @@ def fit_path(
     c = None
     check = None
     rounds = 0
+    if kp_pinned.any():
+        w = w_mult * kp_factor * kp_window_factor()
+        pinned = [int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)]
+        kp_dirs = curve_tangents(fitter.solve(w, np.ones(m - 1), dirs["start"], dirs["goal"],
+                                              pinned))
     for rounds in range(1, _MAX_ROUNDS + 1):  # noqa: B007 (reported below)
         w = w_mult * kp_factor * kp_window_factor()
         pinned = [int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)]
-        c = fitter.solve(w, np.ones(m - 1), dirs["start"], dirs["goal"], pinned)
+        pinned_dirs = [kp_dirs[i] for i in np.flatnonzero(kp_pinned)]
+        c = fitter.solve(w, np.ones(m - 1), dirs["start"], dirs["goal"], pinned, pinned_dirs)
         check = _check_samples(fitter.t, c, u, step, clearance)
         strict = check.clear < radius
         soft = check.clear < radius + soft_margin
