@@ -268,10 +268,14 @@ class SmoothPath:
         # sample of its own: sampling alone under-reads a smooth peak by O(spacing^2)
         j = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
         if j.size:
-            den = k[j - 1] - 2.0 * k[j] + k[j + 1]
-            off = np.where(den < 0, 0.5 * (k[j - 1] - k[j + 1]) / np.where(den < 0, den, -1.0), 0)
-            off = np.clip(off, -1.0, 1.0)
-            sv = s[j] + off * np.where(off < 0, s[j] - s[j - 1], s[j + 1] - s[j])
+            # vertex of the parabola through three unequally spaced points (knots are samples)
+            a, b = s[j] - s[j - 1], s[j] - s[j + 1]
+            ya, yb = k[j] - k[j + 1], k[j] - k[j - 1]
+            num = a * a * ya - b * b * yb
+            den = a * ya - b * yb
+            ok = np.abs(den) > 1e-300
+            sv = s[j] - 0.5 * num / np.where(ok, den, 1.0)
+            sv = np.where(ok, np.clip(sv, s[j - 1], s[j + 1]), s[j])
             # and once more, on a parabola 20 times narrower about that vertex
             d = 0.05 * (s[j + 1] - s[j - 1])
             k3 = np.abs(self.evaluate(np.concatenate((sv - d, sv, sv + d)))[3]).reshape(3, -1)
