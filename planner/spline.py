@@ -88,7 +88,7 @@ _KP_WINDOW_SITES = 3  # note 7: the adjusted span is 3 l on either side of a key
 _KP_WINDOW_WEIGHT = 1e-3
 _SLOW = 0.8  # |r'(u)| at a key point below which the spline is slowing down there
 _PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give it up
-_MAX_ROUNDS = 40
+_MAX_ROUNDS = 60
 _SOFT_ROUNDS = 3  # rounds spent on clearance margin (not violations)
 _W_CAP = 1e6  # data-weight multiplier cap: h_eff down to 0.03 h0, i.e. interpolation
 # The local smoothing length never grows past max(30 h0, 8 / kappa_max): rounding a corner to
@@ -747,15 +747,17 @@ def fit_path(
 
     def curve_tangents(c) -> list:
         # Through a sharp key point the spline slows down (|r'(u)| well below the chord
-        # parameter's 1) and its curvature piles up there. There the key point also gets a
-        # tangent: unit speed along the direction the first fit passes it with. Elsewhere, and
-        # where the curve turns back (speed ~ 0), None.
+        # parameter's 1) and its curvature piles up there, more smoothing or not. Such a key
+        # point gets a second chance before it is given up: a tangent, unit speed along the
+        # direction the first fit passes it with. None where the curve is not slow there, or
+        # turns back (speed ~ 0).
         _, d1, _ = _Cubic(fitter.t, c).jet(u[sites.kp_site])
         speed = np.hypot(d1[:, 0], d1[:, 1])
         return [d1[i] / speed[i] if (pinned and 0.2 < speed[i] < _SLOW) else None
                 for i, pinned in enumerate(kp_pinned)]
 
-    kp_dirs = [None] * kps.shape[0]
+    kp_dirs = [None] * kps.shape[0]  # the tangents in use
+    kp_spare = [None] * kps.shape[0]  # the second chances
 
     def kp_window_factor():
         # the start and the goal are exact points too, up to half a cell off the line of the
@@ -795,8 +797,8 @@ def fit_path(
     if kp_pinned.any():
         w = w_mult * kp_factor * kp_window_factor()
         pinned = [int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)]
-        kp_dirs = curve_tangents(fitter.solve(w, np.ones(m - 1), dirs["start"], dirs["goal"],
-                                              pinned))
+        kp_spare = curve_tangents(fitter.solve(w, np.ones(m - 1), dirs["start"], dirs["goal"],
+                                               pinned))
     for rounds in range(1, _MAX_ROUNDS + 1):  # noqa: B007 (reported below)
         w = w_mult * kp_factor * kp_window_factor()
         pinned = [int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)]
@@ -917,9 +919,12 @@ def fit_path(
             strikes.clear()
             last_peak.clear()
             where = f"({check.xy[peak, 0]:.3f}, {check.xy[peak, 1]:.3f})"
-            if who[0] == "kp":
+            if who[0] == "kp" and kp_spare[who[1]] is not None:
+                kp_dirs[who[1]], kp_spare[who[1]] = kp_spare[who[1]], None
+            elif who[0] == "kp":
                 i = who[1]
                 kp_pinned[i] = False
+                kp_dirs[i] = None
                 kp_removed_kappa[i] = kpeak
                 uk = u[sites.kp_site[i]]
                 r = kp_reach + h_eff(uk, uk)
