@@ -320,6 +320,17 @@ def test_smoothing_override_sets_the_smoothing_length():
                  kappa_max=1.0, clearance=empty_map, radius=0.0, smoothing=-1.0)
 
 
+@pytest.mark.parametrize("kappa_max", [7.85, 2.0])
+def test_sharp_key_points_of_an_n_are_passed(kappa_max):
+    # the paper's N: 135-degree turns at the key points. Passing a vertex with bounded
+    # curvature needs an overshoot; 2 1/m (radius 0.5 m) still fits on a 6 m N.
+    kps = [(0.5, 6.5), (6.5, 0.5), (6.5, 6.5)]
+    result = fit((0.5, 0.5), (7.5, 7.5), kps, res=0.05, kappa_max=kappa_max)
+    assert [k.status for k in result.key_points] == ["passed"] * 3
+    assert result.warnings == ()
+    assert_path_valid(result, kappa_max, kps)
+
+
 def test_sharp_corners_are_smoothed_locally_until_kappa_fits():
     # a zig-zag of 90-degree corners: the default smoothing is far too tight for kappa_max = 1
     res = 0.05
