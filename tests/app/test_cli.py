@@ -252,3 +252,42 @@ def test_plan_matches_the_library_on_the_paper_n_shape(tmp_path, capsys, no_stor
     assert resp.report.length >= straight
     assert resp.report.duration >= resp.report.length / problem.robot.v_max * (1 - 1e-9)
     assert resp.trajectory.samples[-1].s == pytest.approx(resp.report.length, rel=1e-3)
+
+
+def _is_png(path) -> bool:
+    with open(path, "rb") as fh:
+        return fh.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plan_and_simulate_plot(tmp_path, capsys, no_store):
+    plan_png = tmp_path / "plan.png"
+    body = copy.deepcopy(schemas.PLAN_REQUEST_EXAMPLE)
+    code, out, err = run(["plan", write(tmp_path, body), "--plot", str(plan_png)], capsys)
+    assert code == 0, err
+    schemas.PlanResponse.model_validate_json(out)
+    assert _is_png(plan_png) and plan_png.stat().st_size > 10_000
+    sim_png = tmp_path / "sim.png"
+    code, out, err = run(["simulate", write(tmp_path, SIM_TEST1, "sim.json"), "--plot",
+                          str(sim_png)], capsys)
+    assert code == 0, err
+    assert _is_png(sim_png) and sim_png.stat().st_size > 10_000
+
+
+def test_plot_without_matplotlib_explains_the_extra(tmp_path, capsys, no_store, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_matplotlib(name, *args, **kwargs):
+        if name == "matplotlib" or name.startswith("matplotlib."):
+            raise ImportError("No module named 'matplotlib'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_matplotlib)
+    body = copy.deepcopy(schemas.PLAN_REQUEST_EXAMPLE)
+    with pytest.raises(SystemExit) as exc:
+        main(["plan", write(tmp_path, body), "--plot", str(tmp_path / "p.png")])
+    assert exc.value.code == 3
+    _, err = capsys.readouterr()
+    assert "trackplan[plot]" in err
+    assert not (tmp_path / "p.png").exists()
