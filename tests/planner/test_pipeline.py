@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
-from planner.errors import NoPath, PointBlocked
+from planner.errors import CurvatureInfeasible, NoPath, PathCollision, PointBlocked
 from planner.examples import paper_n_shape
 from planner.maps import OccupancyGrid
 from planner.trajectory import replay_errors
@@ -190,13 +190,50 @@ def random_problems(draw):
                    options=PlanOptions(sample_dt=0.01))
 
 
+# A random map can make a problem truly infeasible (a point in the inflated band, a walled-off
+# goal, a turn in a corridor narrower than the turn radius): those must be refused by name,
+# saying where. How often they occur is held down separately below.
+REFUSALS = (PointBlocked, NoPath, CurvatureInfeasible, PathCollision)
+
+
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(random_problems())
 def test_random_plans_are_trackable(problem):
     try:
         result = plan(problem)
-    except (PointBlocked, NoPath) as exc:
-        assert str(exc)  # a named, legitimate refusal: a point in the inflated band, or walled off
+    except REFUSALS as exc:
+        assert " at (" in str(exc) or isinstance(exc, PointBlocked), str(exc)
         assume(False)
         return
     assert_trackable(problem, result)
+
+
+def test_random_open_maps_almost_always_plan():
+    """On roomy random maps (few boxes, turn radius 0.1 m, radius one cell) nearly every
+    problem whose points are reachable gets a plan: refusals are for real infeasibility."""
+    planned = refused = 0
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        occ = np.zeros((40, 40), dtype=bool)
+        occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+        for _ in range(3):
+            r, c = rng.integers(5, 30, size=2)
+            occ[r:r + rng.integers(2, 6), c:c + rng.integers(2, 6)] = True
+        grid = OccupancyGrid(occupied=occ, resolution=0.1)
+        free = np.argwhere(~occ)
+        xy = grid.cell_to_world(free[rng.choice(len(free), size=4, replace=False)])
+        problem = Problem(grid=grid, start=Pose(*xy[0]), goal=Pose(*xy[1]),
+                          key_points=tuple(Point(*p) for p in xy[2:]),
+                          robot=RobotLimits(radius=0.1, v_min=0.1, v_max=1.0, omega_max=1.0),
+                          options=PlanOptions(sample_dt=0.01))
+        try:
+            result = plan(problem)
+        except (PointBlocked, NoPath):
+            continue
+        except (CurvatureInfeasible, PathCollision):
+            refused += 1
+            continue
+        assert_trackable(problem, result)
+        planned += 1
+    assert planned >= 20
+    assert refused <= 0.1 * (planned + refused), (planned, refused)
