@@ -264,28 +264,31 @@ class SmoothPath:
         knots = self._s_breaks[(self._s_breaks > s_nodes[0]) & (self._s_breaks < s_nodes[-1])]
         s = np.unique(np.concatenate((_subdivide(s_nodes, per), knots)))
         k = np.abs(self.evaluate(s)[3])
-        # add the vertex of the parabola through every local maximum and its neighbours as a
-        # sample of its own: sampling alone under-reads a smooth peak by O(spacing^2)
+        # Sampling alone under-reads a smooth peak by O(spacing^2). Every peak lies between a
+        # local maximum of the samples and one of its neighbours, inside one knot interval
+        # (knots are samples), where |kappa| is smooth: there d|kappa|/du falls from > 0 to
+        # < 0, and bisection finds the peak to 2^-30 of the gap. The peak is added as a sample.
         j = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
         if j.size:
-            # vertex of the parabola through three unequally spaced points (knots are samples)
-            a, b = s[j] - s[j - 1], s[j] - s[j + 1]
-            ya, yb = k[j] - k[j + 1], k[j] - k[j - 1]
-            num = a * a * ya - b * b * yb
-            den = a * ya - b * yb
-            ok = np.abs(den) > 1e-300
-            sv = s[j] - 0.5 * num / np.where(ok, den, 1.0)
-            sv = np.where(ok, np.clip(sv, s[j - 1], s[j + 1]), s[j])
-            # and once more, on a parabola 20 times narrower about that vertex
-            d = 0.05 * (s[j + 1] - s[j - 1])
-            k3 = np.abs(self.evaluate(np.concatenate((sv - d, sv, sv + d)))[3]).reshape(3, -1)
-            den = k3[0] - 2.0 * k3[1] + k3[2]
-            off = np.where(den < 0, 0.5 * (k3[0] - k3[2]) / np.where(den < 0, den, -1.0), 0)
-            sv2 = np.clip(sv + np.clip(off, -1.0, 1.0) * d, s[j - 1], s[j + 1])
-            s = np.concatenate((s, sv, sv2))
-            k = np.concatenate((k, k3[1], np.abs(self.evaluate(sv2)[3])))
-            order = np.argsort(s, kind="stable")
-            s, k = s[order], k[order]
+            sa = np.concatenate((s[j - 1], s[j]))
+            sb = np.concatenate((s[j], s[j + 1]))
+            ua, ub = self.u_at(sa), self.u_at(sb)
+            # stay inside the knot interval of the gap: _Cubic takes the right-hand piece at a
+            # knot, so the right end is nudged left
+            ub = ua + (ub - ua) * (1.0 - 1e-9)
+            up = (self._abs_kappa_slope(ua) > 0) & (self._abs_kappa_slope(ub) < 0) & (ub > ua)
+            lo, hi = ua[up], ub[up]
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                rising = self._abs_kappa_slope(mid) > 0
+                lo, hi = np.where(rising, mid, lo), np.where(rising, hi, mid)
+            if lo.size:
+                um = 0.5 * (lo + hi)
+                _, d1, d2 = self._spline.jet(um)
+                s = np.concatenate((s, self.s_at_u(um)))
+                k = np.concatenate((k, np.abs(curvature(d1, d2))))
+                order = np.argsort(s, kind="stable")
+                s, k = s[order], k[order]
         first = np.searchsorted(s, s_nodes)  # every node is a sample
         seg = np.maximum.reduceat(k, first[:-1])
         seg = np.maximum(seg, k[first[1:]])  # each interval's right end
@@ -294,6 +297,17 @@ class SmoothPath:
         out[-1] = seg[-1]
         out[1:-1] = np.maximum(seg[:-1], seg[1:])
         return out
+
+    def _abs_kappa_slope(self, u: np.ndarray) -> np.ndarray:
+        """d|kappa|/du (n,) at spline parameters u (n,) (right-hand piece at a knot)."""
+        d1, d2, d3 = (self._spline(u, q) for q in (1, 2, 3))
+        speed2 = np.einsum("ij,ij->i", d1, d1)
+        cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+        cross3 = d1[:, 0] * d3[:, 1] - d1[:, 1] * d3[:, 0]
+        dot = np.einsum("ij,ij->i", d1, d2)
+        # d kappa / du times speed^5 (its sign is all that is needed): kappa = cross / speed^3
+        slope = cross3 * speed2 - 3.0 * cross * dot
+        return np.sign(cross) * slope
 
     def dense(self, ds: float) -> np.ndarray:
         """(m, 2) x, y (m) every <= ds of arc length, both ends included."""
@@ -638,6 +652,26 @@ def _spur(xy: np.ndarray, k: int, gap: float, limit: int = 800) -> tuple[int, in
     return k - nb, k + nf
 
 
+def _spur_cut(sites: _Sites, k: int, kept: np.ndarray, clearance, clear_min: float,
+              gaps, ds: float) -> tuple[int, int]:
+    """The sites lo <= k <= hi bounding the stretch of the spur ending at site k to leave out:
+    for the first of ``gaps`` (m, widest first) whose cut leaves a chord from lo to hi at least
+    ``clear_min`` from obstacles (sampled every ``ds`` m); the spur stops short of the ``kept``
+    key points' sites. (k - 1, k + 1), only site k left out, when no gap gives a clear chord."""
+    for gap in gaps:
+        lo, hi = _spur(sites.xy, k, gap)
+        lo = max([lo, *kept[kept < k].tolist()])
+        hi = min([hi, *kept[kept > k].tolist()])
+        if hi - lo <= 1:
+            return k - 1, k + 1
+        a, b = sites.xy[lo], sites.xy[hi]
+        n = int(math.ceil(math.hypot(*(b - a)) / ds)) + 2
+        chord = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        if np.all(np.asarray(clearance(chord), dtype=float) >= clear_min):
+            return lo, hi
+    return k - 1, k + 1
+
+
 def _bump(x: np.ndarray, lo: float, hi: float, taper: float) -> np.ndarray:
     """1 on [lo, hi], falling to 0 as cos^2 over ``taper`` on either side."""
     d = np.clip(np.maximum(lo - x, x - hi) / max(taper, 1e-12), 0.0, 1.0)
@@ -756,6 +790,15 @@ def fit_path(
         return [d1[i] / speed[i] if (pinned and 0.2 < speed[i] < _SLOW) else None
                 for i, pinned in enumerate(kp_pinned)]
 
+    # key points where the route turns back on itself (the end of a dead end): its way in and
+    # its way out stay closer than a U-turn of radius 1 / kappa_max needs for more than twice
+    # that width on both sides
+    u_turn = 2.0 / kappa_max
+    turned_back = np.zeros(kps.shape[0], dtype=bool)
+    for i in np.flatnonzero(kp_pinned):
+        k = int(sites.kp_site[i])
+        lo, hi = _spur(sites.xy, k, max(3 * resolution, u_turn))
+        turned_back[i] = min(u[k] - u[lo], u[hi] - u[k]) > 2.0 * max(3 * resolution, u_turn)
     kp_dirs = [None] * kps.shape[0]  # the tangents in use
     kp_spare = [None] * kps.shape[0]  # the second chances
 
@@ -901,7 +944,14 @@ def fit_path(
             smoothed = True
         # Give a key point (or a clamped heading) up when the curvature at it does not yield to
         # more smoothing (PAPER.md step 4): in three rounds its peak hardly fell.
-        for who, (kpeak, _, _) in round_peak.items():
+        for who, (kpeak, _, gap) in round_peak.items():
+            if who[0] == "kp" and turned_back[who[1]] and gap <= kp_reach:
+                # The route turns back at this key point, its way in and out closer than a
+                # U-turn of radius 1 / kappa_max needs: smoothing only pulls the lanes closer
+                # and can never open the loop passing it would take. Give it up now, before
+                # rounds of smoothing around it spread over the open space next to it.
+                strikes[who] = _PATIENCE
+                continue
             prev = last_peak.get(who)
             last_peak[who] = (kpeak, round_factor[who])
             # a corner's peak falls like factor^(-1/4); an eighth of that fall counts as yielding
@@ -919,30 +969,42 @@ def fit_path(
             strikes.clear()
             last_peak.clear()
             where = f"({check.xy[peak, 0]:.3f}, {check.xy[peak, 1]:.3f})"
-            if who[0] == "kp" and kp_spare[who[1]] is not None:
+            if who[0] == "kp" and kp_spare[who[1]] is not None and not turned_back[who[1]]:
                 kp_dirs[who[1]], kp_spare[who[1]] = kp_spare[who[1]], None
             elif who[0] == "kp":
                 i = who[1]
                 kp_pinned[i] = False
                 kp_dirs[i] = None
                 kp_removed_kappa[i] = kpeak
-                uk = u[sites.kp_site[i]]
-                r = kp_reach + h_eff(uk, uk)
-                # start the smoothing there afresh (a log-space blend back to 1)
-                w_mult = w_mult ** (1.0 - _bump(u, uk - r, uk + r, r))
                 # A key point at the end of a spur is reached by going there and back along
                 # two lanes closer than a U-turn needs: without the key point the spur is only
-                # a cusp to smooth, so the spur's sites leave the fit.
+                # a cusp to smooth, so the spur's sites leave the fit. The cut is made where
+                # the lanes are 3 / kappa_max apart (a half turn there needs 2/3 kappa_max,
+                # slack for the spline's non-circular turn), or 2 / kappa_max if the chord
+                # between the cut's ends would pass an obstacle (at least 3 cells: the key
+                # point's own cell may be a diagonal step off the lanes).
                 k = int(sites.kp_site[i])
-                lo, hi = _spur(sites.xy, k, max(3 * resolution, 2 / kappa_max))
-                others = sites.kp_site[kp_pinned]  # the spur stops short of kept key points
-                lo = max([lo, *others[others < k].tolist()])
-                hi = min([hi, *others[others > k].tolist()])
+                lo, hi = _spur_cut(sites, k, sites.kp_site[kp_pinned], clearance,
+                                   radius + soft_margin,
+                                   sorted({max(3.0 * resolution, g / kappa_max)
+                                           for g in (3.0, 2.0)}, reverse=True), step)
+                # start the smoothing there afresh (a log-space blend back to 1), over the
+                # spur and as far beyond as its smoothing had spread: the smoothing that the
+                # key point's unyielding curvature caused must not stay on the turn left after
+                # the cut (over-smoothing a hairpin pulls its lanes together and tightens it)
+                uk = u[sites.kp_site[i]]
+                ua, ub = min(uk, u[lo]), max(uk, u[hi])
+                r = kp_reach + h_eff(ua, ub)
+                w_mult = w_mult ** (1.0 - _bump(u, ua - r, ub + r, r))
                 if hi - lo > 1:
                     # re-parametrise without them (a parameter stretch with no way to go would
                     # be a cusp), carrying the local weights over
                     keep = np.ones(m, dtype=bool)
                     keep[lo + 1 : hi] = False
+                    if math.dist(sites.xy[lo], sites.xy[hi]) < _MERGE_EPS:
+                        # the way out leaves from the way in's cell: one site of the two
+                        fixed = {0, m - 1, *sites.kp_site[kp_pinned].tolist()}
+                        keep[hi if hi not in fixed else lo] = lo in fixed and hi in fixed
                     new_index = np.cumsum(keep) - 1
                     xy = sites.xy[keep]
                     sites = _Sites(
@@ -982,10 +1044,18 @@ def fit_path(
         if not np.isnan(kp_removed_kappa[i]):
             dev, s = path.closest((x, y))
             fits.append(KeyPointFit(i, float(x), float(y), "removed", dev, s))
+            why = (
+                f"the route turns back there (a dead end), its way in and way out closer than "
+                f"the {u_turn:.4g} m a U-turn of radius 1 / kappa_max needs, and the fit "
+                f"through it reaches |kappa| {kp_removed_kappa[i]:.4g} 1/m > kappa_max "
+                f"{kappa_max:.4g} 1/m"
+                if turned_back[i]
+                else f"passing it needs |kappa| {kp_removed_kappa[i]:.4g} 1/m > kappa_max "
+                f"{kappa_max:.4g} 1/m"
+            )
             warnings.append(
-                f"key point key_points[{i}] at ({x:.3f}, {y:.3f}) removed: passing it needs "
-                f"|kappa| {kp_removed_kappa[i]:.4g} 1/m > kappa_max {kappa_max:.4g} 1/m; the "
-                f"path misses it by {dev:.3f} m"
+                f"key point key_points[{i}] at ({x:.3f}, {y:.3f}) removed: {why}; the path "
+                f"misses it by {dev:.3f} m"
             )
         else:
             s = float(path.s_at_u(u[j : j + 1])[0])
