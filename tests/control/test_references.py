@@ -92,14 +92,10 @@ def test_test1_validation(kwargs, field):
 
 
 def test_test2_is_the_planned_n_shape():
-    try:
-        ref = paper_test2()
-    except ImportError as exc:  # the planner pipeline's modules are still being written
-        pytest.skip(f"planner pipeline not importable: {exc}")
-    # Section II-D limits: v in [0.1, 3] m/s, omega_max = pi/4 (0.1 % slack: the planner's
-    # sampled omega = kappa v may overshoot its node constraints between nodes)
-    assert ref.v.min() >= 0.1 * (1 - 1e-3) and ref.v.max() <= 3.0 * (1 + 1e-3)
-    assert np.abs(ref.omega).max() <= math.pi / 4 * (1 + 1e-3)
+    ref = paper_test2()
+    # Section II-D limits: v in [0.1, 3] m/s, omega_max = pi/4
+    assert ref.v.min() >= 0.1 * (1 - 1e-9) and ref.v.max() <= 3.0 * (1 + 1e-9)
+    assert np.abs(ref.omega).max() <= math.pi / 4 * (1 + 1e-9)
     # from the lower-left start (1, 1) to the upper-right goal (7, 7)
     np.testing.assert_allclose([ref.x[0], ref.y[0]], [1.0, 1.0], atol=0.05)
     np.testing.assert_allclose([ref.x[-1], ref.y[-1]], [7.0, 7.0], atol=0.05)
