@@ -831,6 +831,21 @@ def fit_path(
 
     repairs = 0
     smoothed = False  # whether the curvature check has smoothed anything locally
+    # the largest |kappa| (1/m) over kappa_max the check found around each site: where a
+    # collision cannot be repaired, this tells whether the curvature limit is what forced the
+    # curve off the grid path there
+    kappa_seen = np.zeros(m)
+
+    def fail_collision(a, b):
+        """Raise for the unrepairable collision on check samples a..b: CurvatureInfeasible when
+        the curvature check had to smooth that span (the limit forced the curve wide),
+        PathCollision otherwise."""
+        ua, ub = check.u[a], check.u[b]
+        s0, s1 = site_range(ua, ub, 2.0 * mean_step + 2.0 * h_eff(ua, ub))
+        need = float(kappa_seen[s0:s1].max(initial=0.0))
+        if need > kappa_max:
+            _raise_curvature_room(check, a, b, radius, kappa_max, need)
+        _raise_collision(check, a, b, radius, repairs, kappa_max if smoothed else None)
     soft_rounds = 0
     last_peak: dict = {}
     strikes: dict = {}
@@ -875,7 +890,7 @@ def fit_path(
                 room = 0.5 * resolution - moved[idx]
                 idx, room = idx[room > 1e-9], room[room > 1e-9]
                 if idx.size == 0:
-                    _raise_collision(check, a, b, radius, repairs)
+                    fail_collision(a, b)
                 step_len = np.minimum(room, min(0.25 * resolution, 2.0 * deficit))
                 g = _clearance_gradient(clearance, sites.xy[idx], 0.1 * resolution)
                 sites.xy[idx] += g * step_len[:, None]
@@ -901,6 +916,7 @@ def fit_path(
             factor = float(np.clip(1.1 * (kpeak / kappa_target) ** 4, 2.0, 8.0))
             width = 2.0 * mean_step + 2.0 * hh
             s0, s1 = site_range(ua, ub, width)
+            kappa_seen[s0:s1] = np.maximum(kappa_seen[s0:s1], kpeak)
             if touched[s0:s1].any():
                 continue  # a collision repair is under way here; let it settle first
             # Who could be forcing this? Key points and clamped ends in the violation's
@@ -996,6 +1012,7 @@ def fit_path(
                 ua, ub = min(uk, u[lo]), max(uk, u[hi])
                 r = kp_reach + h_eff(ua, ub)
                 w_mult = w_mult ** (1.0 - _bump(u, ua - r, ub + r, r))
+                kappa_seen[(u >= ua - r) & (u <= ub + r)] = 0.0  # that curvature was the point's
                 if hi - lo > 1:
                     # re-parametrise without them (a parameter stretch with no way to go would
                     # be a cusp), carrying the local weights over
@@ -1015,7 +1032,7 @@ def fit_path(
                     fitter = _Fitter(sites, h0)
                     m, u = fitter.m, sites.u
                     w_mult, kp_factor, moved = w_mult[keep], kp_factor[keep], moved[keep]
-                    guarded = guarded[keep]
+                    guarded, kappa_seen = guarded[keep], kappa_seen[keep]
                     last_peak.clear()
                     strikes.clear()
             else:
@@ -1032,7 +1049,7 @@ def fit_path(
         if strict.any():
             runs = _runs(strict)
             a, b = min(runs, key=lambda r: check.clear[r[0] : r[1] + 1].min())
-            _raise_collision(check, a, b, radius, repairs, kappa_max if smoothed else None)
+            fail_collision(a, b)
         bad = np.abs(check.kappa) > kappa_max
         if bad.any():
             _raise_curvature(check, int(np.argmax(np.abs(check.kappa))), kappa_max)
@@ -1114,6 +1131,21 @@ def _raise_collision(check: _Check, a: int, b: int, radius: float, repairs: int,
         f"interpolating the grid cells there) {why}",
         x=x,
         y=y,
+    )
+
+
+def _raise_curvature_room(check: _Check, a: int, b: int, radius: float, kappa_max: float,
+                          need: float):
+    j = a + int(np.argmin(check.clear[a : b + 1]))
+    x, y = float(check.xy[j, 0]), float(check.xy[j, 1])
+    raise CurvatureInfeasible(
+        f"near ({x:.3f}, {y:.3f}) the path cannot keep both |kappa| <= kappa_max = omega_max / "
+        f"v_min = {kappa_max:.4g} 1/m and the robot radius {radius:.4g} m from obstacles: "
+        f"following the grid path closely enough to stay clear there needs |kappa| up to "
+        f"{need:.4g} 1/m, and the curve smoothed towards kappa_max passes {check.clear[j]:.4f} m "
+        f"from an obstacle (the turn needs more room than the map leaves there; a turn of "
+        f"radius 1 / kappa_max = {1.0 / kappa_max:.4g} m)",
+        field="robot.omega_max",
     )
 
 
