@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from scipy.optimize import minimize_scalar
 
 from planner.errors import (
     CurvatureInfeasible,
@@ -615,3 +616,121 @@ def test_random_maps_give_safe_paths_or_named_errors(seed, kappa_max):
     assert_path_valid(result, kappa_max, pts[1:-1])
     x, y, _, _ = result.path.evaluate(np.array([0.0, result.path.length]))
     np.testing.assert_allclose([x[0], y[0], x[1], y[1]], [*pts[0], *pts[-1]], atol=1e-9)
+
+
+# ----------------------------------------------------------------------------------------------
+# regressions: dead ends next to open space, curvature-forced collisions, kinks of |kappa|
+
+
+def test_dead_end_key_point_beside_open_space_is_given_up_and_the_turn_left_is_smooth():
+    # The AWS warehouse's geometry at its 0.02 m cells: a route east with a jog, a diagonal
+    # into a 2.4 m dead end (down to K and back up on the same cells), then back west 0.3 m
+    # above the way in. The way in and out are one lane, so K is given up; the smoothing it
+    # took must not stay on the hairpin left beside it (0.3 m between the lanes, room for a
+    # half turn at 6.7 1/m): over-smoothed, that hairpin closes up and its curvature exceeds
+    # kappa_max in open space.
+    res, radius, kappa_max = 0.02, 0.3, 10.0
+    K = (1.63, -3.0)
+    clearance = boxes_and_discs(boxes=[(-5.0, -10.0, 10.0, K[1] - 0.31),
+                                       (-5.0, -10.0, 0.55, -1.2), (2.71, -10.0, 10.0, -1.2)])
+    via = [(0.01, 0.01), (0.51, 0.01), (0.91, -0.07), (1.21, -0.21), (1.63, -0.63), K,
+           (1.63, -0.41), (0.91, 0.31), (-0.5, 0.31)]
+    grid, index = octile_route([tuple(int(math.floor(v / res)) for v in p) for p in via])
+    grid = (grid + 0.5) * res
+    assert np.all(clearance(grid) >= radius)
+    start, goal = via[0], via[-1]
+    result = fit_path(grid, index[[0, 5, 8]], np.array([K]), start, goal, resolution=res,
+                      kappa_max=kappa_max, clearance=clearance, radius=radius)
+    assert_path_valid(result, kappa_max, [K])
+    assert np.min(clearance(result.path.dense(0.25 * res))) >= radius
+    kp = result.key_points[0]
+    assert kp.status == "removed"
+    assert any("key_points[0]" in w and "turns back" in w for w in result.warnings)
+    xy = result.path.dense(0.001)
+    assert kp.deviation == pytest.approx(np.min(np.hypot(*(xy - K).T)), abs=2e-3)
+    x, y, _, _ = result.path.evaluate(np.array([0.0, result.path.length]))
+    np.testing.assert_allclose([x[0], y[0], x[1], y[1]], [*start, *goal], atol=1e-9)
+    # the path stays out of the dead end: it turns where the lanes part
+    assert np.min(xy[:, 1]) > -1.0
+
+
+def test_turn_too_tight_for_the_space_left_by_the_map_is_curvature_infeasible():
+    # A 3 m room at 0.1 m cells, kappa_max 5 (radius 0.2 m), robot radius 0.15 m: the route
+    # leaves along a 0.1 m wide lane under a box and turns up beside the box's end. With the
+    # curvature limit kept the curve swings wide into the box; following the cells to clear it
+    # needs about 9 1/m. That is the curvature limit's failure, named with kappa_max.
+    res, radius, kappa_max = 0.1, 0.15, 5.0
+    occ = np.zeros((30, 30), dtype=bool)
+    occ[0] = occ[-1] = occ[:, 0] = occ[:, -1] = True
+    occ[5:7, 6:11] = True
+    occ[4, 17:22] = True
+    occ[4:6, 25:] = True
+    clearance = boxes_and_discs(boxes=[(c * res, r * res, (c + 1) * res, (r + 1) * res)
+                                       for r, c in np.argwhere(occ)])
+    grid, _ = octile_route([(6, 2), (5, 2), (4, 3), (4, 10), (8, 14), (8, 20), (3, 25)])
+    grid = (grid + 0.5) * res
+    assert np.all(clearance(grid) >= radius)
+    start, goal = (0.6823, 0.2778), (0.3852, 2.5763)
+    with pytest.raises(CurvatureInfeasible) as err:
+        fit_path(grid, np.array([0, len(grid) - 1]), np.zeros((0, 2)), start, goal,
+                 resolution=res, kappa_max=kappa_max, clearance=clearance, radius=radius)
+    msg = str(err.value)
+    assert "kappa_max" in msg and "5 1/m" in msg and "radius 0.15 m" in msg
+    assert err.value.field == "robot.omega_max"
+    # where: near the box's lower left corner (0.6, 0.5), beside which the turn is made
+    x, y = (float(v) for v in msg.split("near (")[1].split(")")[0].split(", "))
+    assert math.hypot(x - 0.6, y - 0.5) <= 0.3
+
+
+def test_curvature_limit_too_small_for_the_map_is_curvature_infeasible():
+    # The service's example map (4 m x 1.6 m at 0.1 m, a wall x 1.8-2.2 up to y = 1.0) with
+    # kappa_max = 0.01 1/m (a 100 m turn radius): going over the wall through K cannot be done
+    # and it is the curvature limit that says so, not the collision the wide curve would have.
+    res, radius, kappa_max = 0.1, 0.1, 0.01
+    boxes = [(1.8, 0.0, 2.2, 1.0), (-1.0, -1.0, 0.0, 2.6), (4.0, -1.0, 5.0, 2.6),
+             (-1.0, -1.0, 5.0, 0.0), (-1.0, 1.6, 5.0, 2.6)]
+    clearance = boxes_and_discs(boxes=boxes)
+    n_x, n_y = 40, 16
+    centres = (np.stack(np.meshgrid(np.arange(n_x), np.arange(n_y)), -1) + 0.5) * res
+    free = (clearance(centres.reshape(-1, 2)) >= radius).reshape(n_y, n_x)
+    start, K, goal = (0.5, 0.5), (2.0, 1.3), (3.5, 0.5)
+    cells = [tuple(int(v / res) for v in p) for p in (start, K, goal)]
+    leg1, leg2 = astar_cells(free, cells[0], cells[1]), astar_cells(free, cells[1], cells[2])
+    route_cells = leg1 + leg2[1:]
+    grid = (np.array(route_cells) + 0.5) * res
+    index = np.array([0, len(leg1) - 1, len(route_cells) - 1])
+    with pytest.raises(CurvatureInfeasible, match="kappa_max") as err:
+        fit_path(grid, index, np.array([K]), start, goal, resolution=res, kappa_max=kappa_max,
+                 clearance=clearance, radius=radius)
+    assert "0.01 1/m" in str(err.value) and "(" in str(err.value)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_kappa_abs_max_between_finds_peaks_just_past_a_knot(seed):
+    # |kappa| has a kink at every knot (kappa' jumps there); a peak just past the kink was
+    # read from the samples' parabola across the kink, up to 2 % low. The oracle: bounded
+    # scalar maximisation inside every knot interval of each node window, and the knots.
+    rng = np.random.default_rng(seed)
+    u = np.cumsum(np.r_[0.0, rng.uniform(0.05, 0.15, 9)])
+    t = np.r_[[u[0]] * 3, u, [u[-1]] * 3]
+    c = np.cumsum(rng.normal([0.1, 0.0], 0.04, (12, 2)), axis=0)
+    path = SmoothPath.from_bspline(t, c, spacing=0.0125)
+    nodes = np.arange(0.0, path.length, 0.0125 * rng.uniform(0.8, 3.0))
+    kmax = path.kappa_abs_max_between(nodes)
+    s_knots = path.s_at_u(np.unique(t))
+
+    def neg_abs_kappa(s):
+        return -abs(path.evaluate(np.array([s]))[3][0])
+
+    for i in range(1, nodes.size - 1):
+        lo, hi = nodes[i - 1], nodes[i + 1]
+        cuts = np.r_[lo, s_knots[(s_knots > lo) & (s_knots < hi)], hi]
+        best = max(-neg_abs_kappa(s) for s in cuts)
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            edges = np.linspace(a, b, 4)
+            for a2, b2 in zip(edges[:-1], edges[1:], strict=True):
+                r = minimize_scalar(neg_abs_kappa, bounds=(a2, b2), method="bounded",
+                                    options={"xatol": 1e-12})
+                best = max(best, -r.fun)
+        assert kmax[i] >= best * (1 - 1e-9)
+        assert kmax[i] <= best * (1 + 1e-9)
