@@ -65,6 +65,7 @@ import numpy as np
 import scipy.sparse as sparse
 from scipy.interpolate import BSpline, CubicHermiteSpline
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+from scipy.spatial import cKDTree
 
 from planner.errors import (
     CurvatureInfeasible,
@@ -643,10 +644,15 @@ def _spur(xy: np.ndarray, k: int, gap: float, limit: int = 800) -> tuple[int, in
     forward from k, the stretch where the way out and the way back stay within ``gap``."""
     a = xy[max(0, k - limit) : k + 1][::-1]  # k, k-1, ...
     b = xy[k : k + limit + 1]  # k, k+1, ...
-    d = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
     # the spur is where the lanes are close, excluding the trivial match near k itself
-    back = d[:, 1:].min(axis=1) < gap if b.shape[0] > 1 else np.zeros(a.shape[0], bool)
-    fwd = d[1:, :].min(axis=0) < gap if a.shape[0] > 1 else np.zeros(b.shape[0], bool)
+    if b.shape[0] > 1:
+        back = cKDTree(b[1:]).query(a, k=1, distance_upper_bound=gap)[0] < gap
+    else:
+        back = np.zeros(a.shape[0], bool)
+    if a.shape[0] > 1:
+        fwd = cKDTree(a[1:]).query(b, k=1, distance_upper_bound=gap)[0] < gap
+    else:
+        fwd = np.zeros(b.shape[0], bool)
     nb = int(np.argmin(back)) if not back.all() else a.shape[0] - 1
     nf = int(np.argmin(fwd)) if not fwd.all() else b.shape[0] - 1
     return k - nb, k + nf
@@ -670,6 +676,28 @@ def _spur_cut(sites: _Sites, k: int, kept: np.ndarray, clearance, clear_min: flo
         if np.all(np.asarray(clearance(chord), dtype=float) >= clear_min):
             return lo, hi
     return k - 1, k + 1
+
+
+def _leave_out(sites: _Sites, lo: int, hi: int, kept: np.ndarray) -> tuple[_Sites, np.ndarray]:
+    """The sites without lo + 1 .. hi - 1, re-parametrised (a parameter stretch with no way to
+    go would be a cusp), and the (m,) mask of the sites kept. ``kept`` key points' sites stay."""
+    m = sites.u.size
+    keep = np.ones(m, dtype=bool)
+    keep[lo + 1 : hi] = False
+    if math.dist(sites.xy[lo], sites.xy[hi]) < _MERGE_EPS:
+        # the way out leaves from the way in's cell: one site of the two
+        fixed = {0, m - 1, *np.asarray(kept).tolist()}
+        if hi not in fixed:
+            keep[hi] = False
+        elif lo not in fixed:
+            keep[lo] = False
+    new_index = np.cumsum(keep) - 1
+    xy = sites.xy[keep]
+    return _Sites(
+        xy=xy,
+        u=np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T)))),
+        kp_site=new_index[sites.kp_site],
+    ), keep
 
 
 def _bump(x: np.ndarray, lo: float, hi: float, taper: float) -> np.ndarray:
@@ -768,6 +796,31 @@ def fit_path(
     # key points merged into the start or the goal are passed by the end constraints
     kp_pinned = np.array([0 < j < m - 1 for j in sites.kp_site], dtype=bool)
     kp_removed_kappa = np.full(kps.shape[0], np.nan)
+    cut_gaps = sorted({max(3.0 * resolution, g / kappa_max) for g in (3.0, 2.0)}, reverse=True)
+    # Key points where the route turns back on itself (the end of a dead end): its way in and
+    # its way out stay closer than a U-turn of radius 1 / kappa_max needs, for more than twice
+    # that width on both sides. Smoothing only pulls such lanes closer and can never open the
+    # loop that passing the point would take, so the point is given up before any fit (PAPER.md
+    # step 4; rounds of smoothing around it would spread over the open space next to it and
+    # stay on the turn left after the cut), and the spur's sites leave the fit.
+    u_turn = 2.0 / kappa_max
+    turned_back = np.zeros(kps.shape[0], dtype=bool)
+    for i in np.flatnonzero(kp_pinned):
+        k = int(sites.kp_site[i])
+        spur_gap = max(3 * resolution, u_turn)
+        lo, hi = _spur(sites.xy, k, spur_gap)
+        if min(u[k] - u[lo], u[hi] - u[k]) <= 2.0 * spur_gap:
+            continue
+        turned_back[i] = True
+        kp_pinned[i] = False
+        kp_removed_kappa[i] = np.inf
+        lo, hi = _spur_cut(sites, k, sites.kp_site[kp_pinned], clearance, radius + soft_margin,
+                           cut_gaps, step)
+        sites, _ = _leave_out(sites, lo, hi, sites.kp_site[kp_pinned])
+        u = sites.u
+    if turned_back.any():
+        fitter = _Fitter(sites, h0)
+        m = fitter.m
     # Local smoothing is steered by the data weights alone (lambda stays h0^4): h_eff = h0 w^-1/4.
     # A jump in lambda would be a jump in bending stiffness, and the bending moment crossing it
     # puts a curvature spike on the soft side; a jump in w does not.
@@ -790,15 +843,6 @@ def fit_path(
         return [d1[i] / speed[i] if (pinned and 0.2 < speed[i] < _SLOW) else None
                 for i, pinned in enumerate(kp_pinned)]
 
-    # key points where the route turns back on itself (the end of a dead end): its way in and
-    # its way out stay closer than a U-turn of radius 1 / kappa_max needs for more than twice
-    # that width on both sides
-    u_turn = 2.0 / kappa_max
-    turned_back = np.zeros(kps.shape[0], dtype=bool)
-    for i in np.flatnonzero(kp_pinned):
-        k = int(sites.kp_site[i])
-        lo, hi = _spur(sites.xy, k, max(3 * resolution, u_turn))
-        turned_back[i] = min(u[k] - u[lo], u[hi] - u[k]) > 2.0 * max(3 * resolution, u_turn)
     kp_dirs = [None] * kps.shape[0]  # the tangents in use
     kp_spare = [None] * kps.shape[0]  # the second chances
 
@@ -960,14 +1004,7 @@ def fit_path(
             smoothed = True
         # Give a key point (or a clamped heading) up when the curvature at it does not yield to
         # more smoothing (PAPER.md step 4): in three rounds its peak hardly fell.
-        for who, (kpeak, _, gap) in round_peak.items():
-            if who[0] == "kp" and turned_back[who[1]] and gap <= kp_reach:
-                # The route turns back at this key point, its way in and out closer than a
-                # U-turn of radius 1 / kappa_max needs: smoothing only pulls the lanes closer
-                # and can never open the loop passing it would take. Give it up now, before
-                # rounds of smoothing around it spread over the open space next to it.
-                strikes[who] = _PATIENCE
-                continue
+        for who, (kpeak, _, _) in round_peak.items():
             prev = last_peak.get(who)
             last_peak[who] = (kpeak, round_factor[who])
             # a corner's peak falls like factor^(-1/4); an eighth of that fall counts as yielding
@@ -985,7 +1022,7 @@ def fit_path(
             strikes.clear()
             last_peak.clear()
             where = f"({check.xy[peak, 0]:.3f}, {check.xy[peak, 1]:.3f})"
-            if who[0] == "kp" and kp_spare[who[1]] is not None and not turned_back[who[1]]:
+            if who[0] == "kp" and kp_spare[who[1]] is not None:
                 kp_dirs[who[1]], kp_spare[who[1]] = kp_spare[who[1]], None
             elif who[0] == "kp":
                 i = who[1]
@@ -1001,9 +1038,7 @@ def fit_path(
                 # point's own cell may be a diagonal step off the lanes).
                 k = int(sites.kp_site[i])
                 lo, hi = _spur_cut(sites, k, sites.kp_site[kp_pinned], clearance,
-                                   radius + soft_margin,
-                                   sorted({max(3.0 * resolution, g / kappa_max)
-                                           for g in (3.0, 2.0)}, reverse=True), step)
+                                   radius + soft_margin, cut_gaps, step)
                 # start the smoothing there afresh (a log-space blend back to 1), over the
                 # spur and as far beyond as its smoothing had spread: the smoothing that the
                 # key point's unyielding curvature caused must not stay on the turn left after
@@ -1014,21 +1049,8 @@ def fit_path(
                 w_mult = w_mult ** (1.0 - _bump(u, ua - r, ub + r, r))
                 kappa_seen[(u >= ua - r) & (u <= ub + r)] = 0.0  # that curvature was the point's
                 if hi - lo > 1:
-                    # re-parametrise without them (a parameter stretch with no way to go would
-                    # be a cusp), carrying the local weights over
-                    keep = np.ones(m, dtype=bool)
-                    keep[lo + 1 : hi] = False
-                    if math.dist(sites.xy[lo], sites.xy[hi]) < _MERGE_EPS:
-                        # the way out leaves from the way in's cell: one site of the two
-                        fixed = {0, m - 1, *sites.kp_site[kp_pinned].tolist()}
-                        keep[hi if hi not in fixed else lo] = lo in fixed and hi in fixed
-                    new_index = np.cumsum(keep) - 1
-                    xy = sites.xy[keep]
-                    sites = _Sites(
-                        xy=xy,
-                        u=np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T)))),
-                        kp_site=new_index[sites.kp_site],
-                    )
+                    # re-parametrise without them, carrying the local weights over
+                    sites, keep = _leave_out(sites, lo, hi, sites.kp_site[kp_pinned])
                     fitter = _Fitter(sites, h0)
                     m, u = fitter.m, sites.u
                     w_mult, kp_factor, moved = w_mult[keep], kp_factor[keep], moved[keep]
@@ -1063,9 +1085,8 @@ def fit_path(
             fits.append(KeyPointFit(i, float(x), float(y), "removed", dev, s))
             why = (
                 f"the route turns back there (a dead end), its way in and way out closer than "
-                f"the {u_turn:.4g} m a U-turn of radius 1 / kappa_max needs, and the fit "
-                f"through it reaches |kappa| {kp_removed_kappa[i]:.4g} 1/m > kappa_max "
-                f"{kappa_max:.4g} 1/m"
+                f"the {u_turn:.4g} m a U-turn of radius 1 / kappa_max = {1 / kappa_max:.4g} m "
+                "needs, and smoothing cannot add the loop passing it would take"
                 if turned_back[i]
                 else f"passing it needs |kappa| {kp_removed_kappa[i]:.4g} 1/m > kappa_max "
                 f"{kappa_max:.4g} 1/m"
