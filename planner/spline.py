@@ -717,9 +717,18 @@ class _Check:
     xy: np.ndarray
     kappa: np.ndarray
     clear: np.ndarray
+    t: np.ndarray | None = None  # the knots, coefficients and samples per interval checked
+    c: np.ndarray | None = None
+    per: np.ndarray | None = None
 
 
-def _check_samples(t, c, breaks, step, clearance) -> _Check:
+def _check_samples(t, c, breaks, step, clearance, prev: _Check | None = None,
+                   eps: float = 0.0) -> _Check:
+    """The curve (t, c) sampled every <= 1.5 step of arc length, with clearance and kappa.
+    With ``prev`` (a check of the same knots) the knot intervals whose four coefficients all
+    moved less than ``eps`` (m) keep prev's samples: the curve there moved less than eps (a
+    B-spline piece lies in the hull of its coefficients), so its clearance changed by less
+    than eps and its curvature by ~ eps / interval^2."""
     spline = _Cubic(t, c)
     # Samples at most 1.5 steps apart in arc length, from a bound on each knot interval's arc
     # length: |r'| <= |p1| + 2 |p2| h + 3 |p3| h^2. (u is a chord length of the route, so the
@@ -729,14 +738,41 @@ def _check_samples(t, c, breaks, step, clearance) -> _Check:
     bound = h * (norm[:, 1] + 2.0 * norm[:, 2] * h + 3.0 * norm[:, 3] * h * h)
     per = np.maximum(2, np.ceil(np.maximum(h, bound / 1.5) / step).astype(int))
     u = _subdivide(breaks, per)
-    i = np.repeat(np.arange(per.size), per)
-    xy, d1, d2 = spline.jet(u, np.append(i, per.size - 1))
-    kappa = curvature(d1, d2)
+    i = np.append(np.repeat(np.arange(per.size), per), per.size - 1)
+    n = u.size
+    todo = np.ones(n, dtype=bool)
+    if prev is not None and prev.t is t and prev.per.shape == per.shape:
+        moved = np.max(np.abs(c - prev.c), axis=1) >= eps  # (n_coef,)
+        # interval q uses coefficients q .. q + 3
+        window = np.lib.stride_tricks.sliding_window_view(moved, 4).any(axis=1)
+        changed = window[: per.size] | (per != prev.per)
+        todo = np.append(changed[i[:-1]], True)
+    if todo.all():
+        xy, d1, d2 = spline.jet(u, i)
+        kappa = curvature(d1, d2)
+        clear = np.asarray(clearance(xy), dtype=float).ravel()
+        if clear.shape != (u.size,):
+            raise InvalidInput(f"clearance returned shape {clear.shape}, expected ({u.size},)")
+    else:
+        # an unchanged interval has the same samples, at its old offset in prev's arrays
+        off = np.cumsum(per) - per
+        off_prev = np.cumsum(prev.per) - prev.per
+        src_idx = np.arange(n)
+        src_idx[:-1] += (off_prev - off)[i[:-1]]
+        keep = ~todo
+        xy, kappa, clear = np.empty((n, 2)), np.empty(n), np.empty(n)
+        xy[keep], kappa[keep], clear[keep] = (prev.xy[src_idx[keep]], prev.kappa[src_idx[keep]],
+                                              prev.clear[src_idx[keep]])
+        j = np.flatnonzero(todo)
+        xy_j, d1, d2 = spline.jet(u[j], i[j])
+        xy[j] = xy_j
+        kappa[j] = curvature(d1, d2)
+        clear_j = np.asarray(clearance(xy_j), dtype=float).ravel()
+        if clear_j.shape != (j.size,):
+            raise InvalidInput(f"clearance returned shape {clear_j.shape}, expected ({j.size},)")
+        clear[j] = clear_j
     kappa = np.where(np.isfinite(kappa), kappa, np.inf)
-    clear = np.asarray(clearance(xy), dtype=float).ravel()
-    if clear.shape != (u.size,):
-        raise InvalidInput(f"clearance returned shape {clear.shape}, expected ({u.size},)")
-    return _Check(u=u, xy=xy, kappa=kappa, clear=clear)
+    return _Check(u=u, xy=xy, kappa=kappa, clear=clear, t=t, c=c, per=per)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -906,7 +942,7 @@ def fit_path(
         pinned = [int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)]
         pinned_dirs = [kp_dirs[i] for i in np.flatnonzero(kp_pinned)]
         c = fitter.solve(w, np.ones(m - 1), dirs["start"], dirs["goal"], pinned, pinned_dirs)
-        check = _check_samples(fitter.t, c, u, step, clearance)
+        check = _check_samples(fitter.t, c, u, step, clearance, check, 1e-7 * resolution)
         strict = check.clear < radius
         soft = check.clear < radius + soft_margin
         curv = np.abs(check.kappa) > kappa_target
