@@ -261,36 +261,38 @@ class SmoothPath:
         if np.any(gaps < 0):
             raise ValueError("s_nodes must be sorted")
         per = np.maximum(2, np.ceil(gaps / self.spacing).astype(int))
+        # sampled in u between the nodes' exact u (arc length only matters at the nodes)
+        u_nodes = self.u_at(s_nodes)
         # |kappa| has kinks at the knots (kappa' jumps there): sample them too
-        knots = self._s_breaks[(self._s_breaks > s_nodes[0]) & (self._s_breaks < s_nodes[-1])]
-        s = np.unique(np.concatenate((_subdivide(s_nodes, per), knots)))
-        k = np.abs(self.evaluate(s)[3])
+        knots = self._breaks[(self._breaks > u_nodes[0]) & (self._breaks < u_nodes[-1])]
+        uu = np.unique(np.concatenate((_subdivide(u_nodes, per), knots)))
+        _, d1, d2 = self._spline.jet(uu)
+        k = np.abs(curvature(d1, d2))
         # Sampling alone under-reads a smooth peak by O(spacing^2). Every peak lies between a
         # local maximum of the samples and one of its neighbours, inside one knot interval
         # (knots are samples), where |kappa| is smooth: there d|kappa|/du falls from > 0 to
-        # < 0, and bisection finds the peak to 2^-30 of the gap. The peak is added as a sample.
+        # < 0, and bisection finds the peak to 2^-24 of the gap. The peak is added as a sample.
         j = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
         if j.size:
-            sa = np.concatenate((s[j - 1], s[j]))
-            sb = np.concatenate((s[j], s[j + 1]))
-            ua, ub = self.u_at(sa), self.u_at(sb)
+            ua = np.concatenate((uu[j - 1], uu[j]))
+            ub = np.concatenate((uu[j], uu[j + 1]))
             # stay inside the knot interval of the gap: _Cubic takes the right-hand piece at a
             # knot, so the right end is nudged left
             ub = ua + (ub - ua) * (1.0 - 1e-9)
             up = (self._abs_kappa_slope(ua) > 0) & (self._abs_kappa_slope(ub) < 0) & (ub > ua)
             lo, hi = ua[up], ub[up]
-            for _ in range(30):
+            for _ in range(24):
                 mid = 0.5 * (lo + hi)
                 rising = self._abs_kappa_slope(mid) > 0
                 lo, hi = np.where(rising, mid, lo), np.where(rising, hi, mid)
             if lo.size:
                 um = 0.5 * (lo + hi)
                 _, d1, d2 = self._spline.jet(um)
-                s = np.concatenate((s, self.s_at_u(um)))
+                uu = np.concatenate((uu, um))
                 k = np.concatenate((k, np.abs(curvature(d1, d2))))
-                order = np.argsort(s, kind="stable")
-                s, k = s[order], k[order]
-        first = np.searchsorted(s, s_nodes)  # every node is a sample
+                order = np.argsort(uu, kind="stable")
+                uu, k = uu[order], k[order]
+        first = np.searchsorted(uu, u_nodes)  # every node is a sample
         seg = np.maximum.reduceat(k, first[:-1])
         seg = np.maximum(seg, k[first[1:]])  # each interval's right end
         out = np.empty(s_nodes.size)
