@@ -321,8 +321,18 @@ class SmoothPath:
     def closest(self, point) -> tuple[float, float]:
         """(distance m, arc length s m) of the point of the curve closest to ``point`` (x, y)."""
         q = np.asarray(point, dtype=float)
-        per = np.maximum(8, np.ceil(np.diff(self._s_breaks) / (4.0 * self.spacing)).astype(int))
-        u = _subdivide(self._breaks, per)
+        # only knot intervals that may hold the closest point: every point of interval i lies
+        # within half its arc length L_i of one of its ends
+        seg = np.diff(self._s_breaks)
+        d_b = np.hypot(*(self._spline(self._breaks) - q).T)
+        near = np.minimum(d_b[:-1], d_b[1:]) - 0.5 * seg <= d_b.min()
+        lo = self._breaks[:-1][near]
+        per = np.maximum(8, np.ceil(seg[near] / (4.0 * self.spacing)).astype(int))
+        # per[i] points from each candidate interval's left end (its right end is a knot)
+        idx = np.repeat(np.arange(per.size), per)
+        frac = (np.arange(idx.size) - np.repeat(np.cumsum(per) - per, per)) / np.repeat(per, per)
+        u = lo[idx] + frac * (self._breaks[1:][near][idx] - lo[idx])
+        u = np.concatenate((u, self._breaks))
         p = self._spline(u)
         d2 = np.einsum("ij,ij->i", p - q, p - q)
         # refine the few best candidates by Newton on (r(u) - q) . r'(u) = 0
