@@ -131,17 +131,38 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
                        key_xy: list[tuple[float, float]]) -> search.Route:
     """The A* route, kept SEARCH_MARGIN_CELLS beyond the radius where the map allows.
 
-    Falls back to the radius alone when the margin closes a passage or covers a route point;
-    the errors of that second search are the ones reported.
+    Around each route point the margin is lifted (a window a cell wider than the margin), so
+    a point near a wall can leave the band; elsewhere the search stays out of it. Falls back
+    to the radius alone when the margin closes a passage; the errors of that second search
+    are the ones reported.
     """
-    margin = SEARCH_MARGIN_CELLS * problem.grid.resolution
+    grid = problem.grid
+    margin_cells = int(np.ceil(SEARCH_MARGIN_CELLS)) + 1
     ends = ((problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y))
     kwargs = {"cost": cmap.cost, "max_expansions": problem.options.max_expansions}
-    wide = cmap.lethal | (cmap.distance < problem.robot.radius + margin)
+    wide = cmap.distance < problem.robot.radius + SEARCH_MARGIN_CELLS * grid.resolution
+    points = np.array([ends[0], *key_xy, ends[1]], dtype=float)
+    for row, col in grid.world_to_cell(points):
+        r0, c0 = max(row - margin_cells, 0), max(col - margin_cells, 0)
+        wide[r0:row + margin_cells + 1, c0:col + margin_cells + 1] = False
+    wide |= cmap.lethal
     try:
-        return search.route(problem.grid, wide, ends[0], ends[1], key_xy, **kwargs)
+        return search.route(grid, wide, ends[0], ends[1], key_xy, **kwargs)
     except (PointBlocked, NoPath):
-        return search.route(problem.grid, cmap.lethal, ends[0], ends[1], key_xy, **kwargs)
+        return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, **kwargs)
+
+
+def _arc_model_dkappa(problem: Problem, path: spline.SmoothPath) -> float:
+    """max |dkappa/ds| (1/m^2) of the path where eq. (8) must match the NLP to 1e-6, else 0.
+
+    That check holds when only speed and turn-rate limits act (no a_max, no alpha_max); with
+    either set the two timings legitimately differ and nodes need only the base spacing.
+    """
+    if problem.robot.a_max is not None or problem.robot.alpha_max is not None:
+        return 0.0
+    res = problem.grid.resolution
+    probe = np.linspace(0.0, path.length, max(2, int(path.length / res) * 4))
+    return float(np.max(np.abs(path.dkappa_ds(probe))))
 
 
 def _check_distinct_ends(problem: Problem) -> None:
@@ -186,8 +207,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         path = fit.path
 
     with timer("velocity"):
-        probe = np.linspace(0.0, path.length, max(2, int(path.length / grid.resolution) * 4))
-        n = node_count(path.length, grid.resolution, float(np.max(np.abs(path.dkappa_ds(probe)))))
+        n = node_count(path.length, grid.resolution, _arc_model_dkappa(problem, path))
         s_nodes = np.linspace(0.0, path.length, n + 1)
         x, y, theta, kappa = path.evaluate(s_nodes)
         ds = np.diff(s_nodes)

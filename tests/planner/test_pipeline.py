@@ -183,11 +183,11 @@ def random_problems(draw):
                         omega_max=draw(st.sampled_from([0.5, 1.0, 3.0])), a_max=a_max)
     # Replay from samples measures the integrator's error as much as the trajectory's: it
     # shrinks like sample_dt^2, while the 0.1 % tolerance shrinks with the path. Random paths
-    # are short (about 1 m) and turn hard at full speed, so they are sampled at 0.01 s; the
+    # are short (often under 1 m) and turn hard at full speed, so they are sampled at 0.005 s; the
     # N-shape and the depot plan above are checked at the default 0.05 s.
     return Problem(grid=grid, start=Pose(*xy[0]), goal=Pose(*xy[1]),
                    key_points=tuple(Point(*p) for p in xy[2:]), robot=robot,
-                   options=PlanOptions(sample_dt=0.01))
+                   options=PlanOptions(sample_dt=0.005))
 
 
 # A random map can make a problem truly infeasible (a point in the inflated band, a walled-off
@@ -225,7 +225,7 @@ def test_random_open_maps_almost_always_plan():
         problem = Problem(grid=grid, start=Pose(*xy[0]), goal=Pose(*xy[1]),
                           key_points=tuple(Point(*p) for p in xy[2:]),
                           robot=RobotLimits(radius=0.1, v_min=0.1, v_max=1.0, omega_max=1.0),
-                          options=PlanOptions(sample_dt=0.01))
+                          options=PlanOptions(sample_dt=0.005))
         try:
             result = plan(problem)
         except (PointBlocked, NoPath):
