@@ -44,13 +44,22 @@ falls like w^(1/4)); only the weights change, never lambda, because a jump in be
 puts a curvature spike on its soft side. A key point (or else a clamped end heading) in the
 neighbourhood of a violation that does not yield to this for three rounds is given up, one per
 round, key points first (PAPER.md step 4: status "removed", a warning, its deviation); the end
-heading then stays free, with a warning. If the given-up key point sits at the end of an
-out-and-back spur (the way there and back closer than a U-turn of radius 1 / kappa_max needs),
-the spur's sites leave the fit: smoothing never adds a loop, so a spur without its key point is
-only a cusp. A violation that nothing explains and smoothing cannot remove raises
-:class:`~planner.errors.CurvatureInfeasible` with the place, the curvature and kappa_max. This
-includes a route that turns back within less than a U-turn's width: smoothing cannot add the
-loop such a turn needs.
+heading then stays free, with a warning. A key point where the route turns back on itself (the
+end of a dead end: the way there and the way back closer than the 2 / kappa_max a U-turn needs,
+for more than twice that on both sides) is given up before the first fit: smoothing only pulls
+such lanes together and never adds the loop passing it would take, and rounds of smoothing
+around it would spread over the open space beside it and stay on the turn left behind. The
+spur's sites then leave the fit, cut where the lanes are 3 / kappa_max apart (2 / kappa_max if
+the chord between the cut's ends would pass an obstacle), so the remaining half turn needs at
+most 2/3 kappa_max. When a key point is given up later, the smoothing its curvature caused is
+undone over its spur and as far as that smoothing had spread. A violation that nothing
+explains and smoothing cannot remove raises :class:`~planner.errors.CurvatureInfeasible` with
+the place, the curvature and kappa_max. So does a collision that no repair removes where the
+curvature check had to smooth the same span: the curvature limit forced the curve wide there
+(the message gives the curvature that following the cells would need).
+
+The check re-samples only the knot intervals whose coefficients moved (by >= 1e-7 cells) since
+the last round; the others keep their samples (a B-spline piece lies in its coefficients' hull).
 
 Arc length: the final curve is re-parametrised by arc length (Gauss-Legendre per knot interval,
 a cubic Hermite table of u(s) and one Newton step per query), see :class:`SmoothPath`.
@@ -253,7 +262,9 @@ class SmoothPath:
 
     def kappa_abs_max_between(self, s_nodes: np.ndarray) -> np.ndarray:
         """(N+1,) max |kappa| (1/m) over [s_{i-1}, s_{i+1}] for sorted nodes s_nodes (N+1,),
-        found by sampling each node interval every <= ``spacing`` (ends included)."""
+        found by sampling each node interval about every ``spacing`` (ends and knots included)
+        and locating every peak between samples by bisection on d|kappa|/du (exact to
+        rounding, also where a peak sits just past a knot's kink)."""
         s_nodes = np.asarray(s_nodes, dtype=float).ravel()
         if s_nodes.size == 1:
             return np.abs(self.evaluate(s_nodes)[3])
@@ -651,7 +662,7 @@ def _clearance_gradient(clearance, xy: np.ndarray, h: float) -> np.ndarray:
     return np.where(norm[:, None] > 0, g / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
 
 
-def _spur(xy: np.ndarray, k: int, gap: float, limit: int = 800) -> tuple[int, int]:
+def _spur(xy: np.ndarray, k: int, gap: float, limit: int = 4000) -> tuple[int, int]:
     """The sites lo < k < hi of the out-and-back spur ending at site k: going back from k and
     forward from k, the stretch where the way out and the way back stay within ``gap``."""
     a = xy[max(0, k - limit) : k + 1][::-1]  # k, k-1, ...
