@@ -107,6 +107,7 @@ _H_MAX_H0 = 30.0
 _H_MAX_RADII = 8.0
 _KAPPA_TARGET = 0.999  # aim just under kappa_max so that sampling cannot hide a violation
 _CHECK_PER_CELL = 8  # check samples per resolution of arc length
+_LOOP_RADII = 1.3  # a dead end's teardrop loop has radius 1.3 / kappa_max (slack for smoothing)
 
 
 def curvature(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
@@ -701,6 +702,72 @@ def _spur_cut(sites: _Sites, k: int, kept: np.ndarray, clearance, clear_min: flo
     return k - 1, k + 1
 
 
+def _teardrop(sites: _Sites, k: int, R: float, res: float, clearance, clear_min: float,
+              kept: np.ndarray):
+    """A teardrop loop of radius R through the key point at site k, the end of a dead end.
+
+    In the frame with K at the origin and x back along the spur's lane: the circle of radius R
+    about (R, 0) (K is its far end, passed across the lane), entered and left by arcs of radius
+    R about ((1 + sqrt 3) R, +-R), tangent to the lane at ((1 + sqrt 3) R, 0) and to the
+    circle. (lo, hi, xy (n, 2), at): the route's sites lo < j < hi give way to the loop's
+    points xy, spaced about ``res``, K being xy[at]; None when the lanes there are not one lane
+    (way in and out more than 2.5 cells apart, or bent), a kept key point is inside, or a
+    point of the loop is closer than ``clear_min`` to an obstacle."""
+    u, xy = sites.u, sites.xy
+    xe = (1.0 + math.sqrt(3.0)) * R
+    lo = int(np.searchsorted(u, u[k] - xe, side="right")) - 1
+    hi = int(np.searchsorted(u, u[k] + xe, side="left"))
+    if lo < 0 or hi > u.size - 1 or np.any((kept > lo) & (kept < hi) & (kept != k)):
+        return None
+    K = xy[k]
+    if math.dist(xy[lo], xy[hi]) > 2.5 * res:
+        return None
+    d = 0.5 * (xy[lo] + xy[hi]) - K
+    if np.hypot(*d) < 0.8 * xe:
+        return None
+    d = d / np.hypot(*d)
+    nrm = np.array([-d[1], d[0]])
+
+    def arc(cx, cy, a0, a1, n):
+        a = np.linspace(a0, a1, n)
+        return np.column_stack((cx + R * np.cos(a), cy + R * np.sin(a)))
+
+    def pieces(step):
+        n60 = max(3, int(math.ceil(R * math.pi / 3.0 / step)) + 1)
+        n150 = max(5, int(math.ceil(R * 5.0 * math.pi / 6.0 / step)) + 1)
+        d2r = math.pi / 180.0
+        return [arc(xe, R, -90 * d2r, -150 * d2r, n60),  # off the lane, turning right
+                arc(R, 0.0, 30 * d2r, 180 * d2r, n150)[1:],  # left, round to K
+                arc(R, 0.0, 180 * d2r, 330 * d2r, n150)[1:],  # and on round
+                arc(xe, -R, 150 * d2r, 90 * d2r, n60)[1:]]  # back onto the lane
+
+    def world(local):
+        return K + local[:, :1] * d + local[:, 1:] * nrm
+
+    fine = world(np.vstack(pieces(0.25 * res)))
+    if np.any(np.asarray(clearance(fine), dtype=float) < clear_min):
+        return None
+    parts = pieces(res)
+    local = np.vstack(parts)
+    at = parts[0].shape[0] + parts[1].shape[0] - 1  # the last point of the second piece: K
+    local[at] = 0.0
+    # the loop's ends are the lane's point ~ lo/hi: leave them to the route's sites
+    return lo, hi, world(local[1:-1]), at - 1
+
+
+def _replace_sites(sites: _Sites, lo: int, hi: int, new_xy: np.ndarray, k: int,
+                   new_k: int) -> _Sites:
+    """The sites with lo + 1 .. hi - 1 replaced by new_xy (the key point at site k, which
+    lies in that range, moves to new_k), re-parametrised."""
+    xy = np.vstack((sites.xy[: lo + 1], new_xy, sites.xy[hi:]))
+    shift = new_xy.shape[0] - (hi - lo - 1)
+    kp = np.where(sites.kp_site >= hi, sites.kp_site + shift, sites.kp_site)
+    kp = np.where(sites.kp_site == k, new_k, kp)
+    xy[new_k] = sites.xy[k]  # exactly K
+    return _Sites(xy=xy, u=np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T)))),
+                  kp_site=kp)
+
+
 def _leave_out(sites: _Sites, lo: int, hi: int, kept: np.ndarray) -> tuple[_Sites, np.ndarray]:
     """The sites without lo + 1 .. hi - 1, re-parametrised (a parameter stretch with no way to
     go would be a cusp), and the (m,) mask of the sites kept. ``kept`` key points' sites stay."""
@@ -870,6 +937,21 @@ def fit_path(
         lo, hi = _spur(sites.xy, k, spur_gap)
         if min(u[k] - u[lo], u[hi] - u[k]) <= 2.0 * spur_gap:
             continue
+        loop = _teardrop(sites, k, _LOOP_RADII / kappa_max, resolution, clearance,
+                         radius + soft_margin, sites.kp_site[kp_pinned])
+        if loop is not None:
+            # Room for a loop at the dead end's end: the route's tip is replaced by a teardrop
+            # through K (a half circle of radius R about K, eased onto the lane by two arcs of
+            # the same radius), and K is passed.
+            lo, hi, loop_xy, at = loop
+            sites = _replace_sites(sites, lo, hi, loop_xy, k, lo + 1 + at)
+            u = sites.u
+            warnings.append(
+                f"key point key_points[{i}] at ({kps[i, 0]:.3f}, {kps[i, 1]:.3f}) is at the end "
+                f"of a dead end: the path turns there in a loop of radius "
+                f"{_LOOP_RADII / kappa_max:.4g} m instead of turning back"
+            )
+            continue
         turned_back[i] = True
         kp_pinned[i] = False
         kp_removed_kappa[i] = np.inf
@@ -877,7 +959,7 @@ def fit_path(
                            cut_gaps, step)
         sites, _ = _leave_out(sites, lo, hi, sites.kp_site[kp_pinned])
         u = sites.u
-    if turned_back.any():
+    if sites is not fitter.sites:
         fitter = _Fitter(sites, h0)
         m = fitter.m
     # Local smoothing is steered by the data weights alone (lambda stays h0^4): h_eff = h0 w^-1/4.
@@ -1145,7 +1227,8 @@ def fit_path(
             why = (
                 f"the route turns back there (a dead end), its way in and way out closer than "
                 f"the {u_turn:.4g} m a U-turn of radius 1 / kappa_max = {1 / kappa_max:.4g} m "
-                "needs, and smoothing cannot add the loop passing it would take"
+                f"needs, and no teardrop loop of radius {_LOOP_RADII / kappa_max:.4g} m through "
+                "it fits there (smoothing alone cannot add a loop)"
                 if turned_back[i]
                 else f"passing it needs |kappa| {kp_removed_kappa[i]:.4g} 1/m > kappa_max "
                 f"{kappa_max:.4g} 1/m"

@@ -622,19 +622,28 @@ def test_random_maps_give_safe_paths_or_named_errors(seed, kappa_max):
 # regressions: dead ends next to open space, curvature-forced collisions, kinks of |kappa|
 
 
-def test_dead_end_key_point_beside_open_space_is_given_up_and_the_turn_left_is_smooth():
-    # The AWS warehouse's geometry at its 0.02 m cells: a route east with a jog, a diagonal
-    # into a 2.4 m dead end (down to K and back up on the same cells), then back west 0.3 m
-    # above the way in. The way in and out are one lane, so K is given up; the smoothing it
-    # took must not stay on the hairpin left beside it (0.3 m between the lanes, room for a
-    # half turn at 6.7 1/m): over-smoothed, that hairpin closes up and its curvature exceeds
-    # kappa_max in open space.
-    res, radius, kappa_max = 0.02, 0.3, 10.0
+def _dead_end_case(half_width):
+    """The AWS warehouse's geometry at its 0.02 m cells: a route east with a jog, a diagonal
+    into a 2.4 m dead end (down to K, 0.31 m above its end wall, and back up on the same
+    cells), then back west 0.3 m above the way in. The dead end is 2 * half_width wide beyond
+    the robot radius 0.3 m."""
     K = (1.63, -3.0)
-    clearance = boxes_and_discs(boxes=[(-5.0, -10.0, 10.0, K[1] - 0.31),
-                                       (-5.0, -10.0, 0.55, -1.2), (2.71, -10.0, 10.0, -1.2)])
+    clearance = boxes_and_discs(boxes=[
+        (-5.0, -10.0, 10.0, K[1] - 0.31), (-5.0, -10.0, K[0] - 0.3 - half_width, -1.2),
+        (K[0] + 0.3 + half_width, -10.0, 10.0, -1.2)])
     via = [(0.01, 0.01), (0.51, 0.01), (0.91, -0.07), (1.21, -0.21), (1.63, -0.63), K,
            (1.63, -0.41), (0.91, 0.31), (-0.5, 0.31)]
+    return K, clearance, via
+
+
+def test_dead_end_key_point_beside_open_space_is_given_up_and_the_turn_left_is_smooth():
+    # The way in and out of the dead end are one lane and a loop of radius 1.3 / kappa_max
+    # (0.13 m) does not fit in it (0.12 m each side), so K is given up; the smoothing must not
+    # stay on the hairpin left beside it (0.3 m between the lanes, room for a half turn at
+    # 6.7 1/m): over-smoothed, that hairpin closes up and its curvature exceeds kappa_max in
+    # open space.
+    res, radius, kappa_max = 0.02, 0.3, 10.0
+    K, clearance, via = _dead_end_case(0.12)
     grid, index = octile_route([tuple(int(math.floor(v / res)) for v in p) for p in via])
     grid = (grid + 0.5) * res
     assert np.all(clearance(grid) >= radius)
@@ -652,6 +661,29 @@ def test_dead_end_key_point_beside_open_space_is_given_up_and_the_turn_left_is_s
     np.testing.assert_allclose([x[0], y[0], x[1], y[1]], [*start, *goal], atol=1e-9)
     # the path stays out of the dead end: it turns where the lanes part
     assert np.min(xy[:, 1]) > -1.0
+
+
+def test_dead_end_key_point_with_room_for_a_loop_is_passed_in_a_teardrop():
+    # The same dead end 1.5 m wide: K is passed in a loop of radius 0.13 m about it, crossing
+    # the dead end (heading along x at K), within the curvature limit and clear of the walls.
+    res, radius, kappa_max = 0.02, 0.3, 10.0
+    K, clearance, via = _dead_end_case(0.75)
+    grid, index = octile_route([tuple(int(math.floor(v / res)) for v in p) for p in via])
+    grid = (grid + 0.5) * res
+    start, goal = via[0], via[-1]
+    result = fit_path(grid, index[[0, 5, 8]], np.array([K]), start, goal, resolution=res,
+                      kappa_max=kappa_max, clearance=clearance, radius=radius)
+    assert_path_valid(result, kappa_max, [K])
+    assert np.min(clearance(result.path.dense(0.25 * res))) >= radius
+    kp = result.key_points[0]
+    assert kp.status == "passed" and kp.deviation <= 1e-3
+    assert any("key_points[0]" in w and "loop" in w for w in result.warnings)
+    _, _, theta, _ = result.path.evaluate(np.array([kp.s]))
+    assert abs(math.cos(theta[0])) >= 0.95  # across the dead end, not along it
+    # the loop stays within the dead end's width about K
+    xy = result.path.dense(0.005)
+    deep = xy[:, 1] < -2.0
+    assert np.max(np.abs(xy[deep, 0] - K[0])) <= 0.75
 
 
 def test_turn_too_tight_for_the_space_left_by_the_map_is_curvature_infeasible():
