@@ -46,17 +46,21 @@ neighbourhood of a violation that does not yield to this for three rounds is giv
 round, key points first (PAPER.md step 4: status "removed", a warning, its deviation); the end
 heading then stays free, with a warning. A key point where the route turns back on itself (the
 end of a dead end: the way there and the way back closer than the 2 / kappa_max a U-turn needs,
-for more than twice that on both sides) is given up before the first fit: smoothing only pulls
-such lanes together and never adds the loop passing it would take, and rounds of smoothing
-around it would spread over the open space beside it and stay on the turn left behind. The
-spur's sites then leave the fit, cut where the lanes are 3 / kappa_max apart (2 / kappa_max if
-the chord between the cut's ends would pass an obstacle), so the remaining half turn needs at
-most 2/3 kappa_max. When a key point is given up later, the smoothing its curvature caused is
-undone over its spur and as far as that smoothing had spread. A violation that nothing
-explains and smoothing cannot remove raises :class:`~planner.errors.CurvatureInfeasible` with
-the place, the curvature and kappa_max. So does a collision that no repair removes where the
-curvature check had to smooth the same span: the curvature limit forced the curve wide there
-(the message gives the curvature that following the cells would need).
+for more than twice that on both sides) is passed in a teardrop loop when there is room: the
+route's tip gives way to a half circle of radius 1.3 / kappa_max about the point, eased onto the
+lane by two arcs of the same radius (every point of it at least the radius from obstacles); if
+the fit with loops fails, it is redone without them. Otherwise the point is given up before the
+first fit: smoothing only pulls such lanes together and never adds the loop passing it would
+take, and rounds of smoothing around it would spread over the open space beside it and stay on
+the turn left behind. The spur's sites then leave the fit, cut where the lanes are 3 / kappa_max
+apart (2 / kappa_max if the chord between the cut's ends would pass an obstacle), so the
+remaining half turn needs at most 2/3 kappa_max. When a key point is given up later, the
+smoothing its curvature caused is undone over its spur and as far as that smoothing had spread.
+A violation that nothing explains and smoothing cannot remove raises
+:class:`~planner.errors.CurvatureInfeasible` with the place, the curvature and kappa_max. So
+does a collision that no repair removes where the curvature check had to smooth the same span:
+the curvature limit forced the curve wide there (the message gives the curvature that following
+the cells would need).
 
 The check re-samples only the knot intervals whose coefficients moved (by >= 1e-7 cells) since
 the last round; the others keep their samples (a B-spline piece lies in its coefficients' hull).
@@ -897,7 +901,29 @@ def fit_path(
     exact point itself is closer than ``radius`` to an obstacle), PathCollision (no local repair
     keeps the curve ``radius`` off obstacles; x, y say where), CurvatureInfeasible (|kappa| >
     kappa_max cannot be removed; the message gives where and the curvature found).
+
+    A dead-end key point is first tried in a teardrop loop; if the fit with the loops fails,
+    it is fitted again with those key points given up (a loop is an offer, not a must).
     """
+    kwargs = dict(start_heading=start_heading, goal_heading=goal_heading,
+                  resolution=resolution, kappa_max=kappa_max, clearance=clearance,
+                  radius=radius, smoothing=smoothing)
+    loops: list[int] = []  # the key points the first fit passes in a loop
+    try:
+        return _fit(grid_xy, waypoint_index, key_points_xy, start_xy, goal_xy, loops=loops,
+                    **kwargs)
+    except (CurvatureInfeasible, PathCollision):
+        if not loops:
+            raise
+    return _fit(grid_xy, waypoint_index, key_points_xy, start_xy, goal_xy, loops=None,
+                **kwargs)
+
+
+def _fit(grid_xy, waypoint_index, key_points_xy, start_xy, goal_xy, *, start_heading,
+         goal_heading, resolution, kappa_max, clearance, radius, smoothing,
+         loops: list[int] | None) -> SplineFit:
+    """fit_path's body. ``loops`` None: no teardrop loops; else a list the indices of the key
+    points passed in a loop are appended to."""
     if not (resolution > 0 and math.isfinite(resolution)):
         raise InvalidInput(f"resolution must be > 0, got {resolution!r}", field="map.resolution")
     if not (kappa_max > 0):
@@ -937,9 +963,11 @@ def fit_path(
         lo, hi = _spur(sites.xy, k, spur_gap)
         if min(u[k] - u[lo], u[hi] - u[k]) <= 2.0 * spur_gap:
             continue
-        loop = _teardrop(sites, k, _LOOP_RADII / kappa_max, resolution, clearance,
-                         radius + soft_margin, sites.kp_site[kp_pinned])
+        loop = None if loops is None else _teardrop(
+            sites, k, _LOOP_RADII / kappa_max, resolution, clearance, radius + soft_margin,
+            sites.kp_site[kp_pinned])
         if loop is not None:
+            loops.append(int(i))
             # Room for a loop at the dead end's end: the route's tip is replaced by a teardrop
             # through K (a half circle of radius R about K, eased onto the lane by two arcs of
             # the same radius), and K is passed.
