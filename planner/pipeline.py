@@ -18,7 +18,13 @@ import numpy as np
 
 from planner import costmap as costmap_stage
 from planner import search, spline, timing
-from planner.errors import InvalidInput, NoPath, PointBlocked
+from planner.errors import (
+    CurvatureInfeasible,
+    InvalidInput,
+    NoPath,
+    PathCollision,
+    PointBlocked,
+)
 from planner.problem import (
     KeyPointResult,
     Plan,
@@ -128,8 +134,8 @@ def node_count(length: float, resolution: float, max_abs_dkappa: float = 0.0) ->
 
 
 def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
-                       key_xy: list[tuple[float, float]]) -> search.Route:
-    """The A* route, kept SEARCH_MARGIN_CELLS beyond the radius where the map allows.
+                       key_xy: list[tuple[float, float]], margin: float) -> search.Route:
+    """The A* route, kept ``margin`` m beyond the radius where the map allows.
 
     Around each route point the margin is lifted (a window a cell wider than the margin), so
     a point near a wall can leave the band; elsewhere the search stays out of it. Falls back
@@ -137,10 +143,10 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
     are the ones reported.
     """
     grid = problem.grid
-    margin_cells = int(np.ceil(SEARCH_MARGIN_CELLS)) + 1
+    margin_cells = int(np.ceil(margin / grid.resolution)) + 1
     ends = ((problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y))
     kwargs = {"cost": cmap.cost, "max_expansions": problem.options.max_expansions}
-    wide = cmap.distance < problem.robot.radius + SEARCH_MARGIN_CELLS * grid.resolution
+    wide = cmap.distance < problem.robot.radius + margin
     points = np.array([ends[0], *key_xy, ends[1]], dtype=float)
     for row, col in grid.world_to_cell(points):
         r0, c0 = max(row - margin_cells, 0), max(col - margin_cells, 0)
@@ -150,6 +156,19 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
         return search.route(grid, wide, ends[0], ends[1], key_xy, **kwargs)
     except (PointBlocked, NoPath):
         return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, **kwargs)
+
+
+def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
+         key_xy: list[tuple[float, float]]) -> spline.SplineFit:
+    """The spline stage on a route."""
+    return spline.fit_path(
+        found.xy, found.waypoint_index, np.asarray(key_xy, dtype=float).reshape(-1, 2),
+        (problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y),
+        start_heading=problem.start.theta, goal_heading=problem.goal.theta,
+        resolution=problem.grid.resolution, kappa_max=problem.robot.kappa_max,
+        clearance=cmap.clearance_at, radius=problem.robot.radius,
+        smoothing=problem.options.smoothing,
+    )
 
 
 def _arc_model_dkappa(problem: Problem, path: spline.SmoothPath) -> float:
@@ -190,21 +209,30 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     with timer("inflation"):
         cmap = costmap if costmap is not None else inflated_costmap(problem)
 
+    key_xy = [(p.x, p.y) for p in problem.key_points]
     with timer("search"):
-        key_xy = [(p.x, p.y) for p in problem.key_points]
-        found = _route_with_margin(problem, cmap, key_xy)
-
-    with timer("smoothing"):
-        fit = spline.fit_path(
-            found.xy, found.waypoint_index,
-            np.asarray(key_xy, dtype=float).reshape(-1, 2),
-            (problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y),
-            start_heading=problem.start.theta, goal_heading=problem.goal.theta,
-            resolution=grid.resolution, kappa_max=robot.kappa_max,
-            clearance=cmap.clearance_at, radius=robot.radius, smoothing=opts.smoothing,
+        found = _route_with_margin(problem, cmap, key_xy,
+                                   SEARCH_MARGIN_CELLS * grid.resolution)
+    try:
+        with timer("smoothing"):
+            fit = _fit(problem, cmap, found, key_xy)
+    except (CurvatureInfeasible, PathCollision) as first:
+        # A route hugging obstacles can leave a turn no room; search once more keeping a
+        # turn radius (1 / kappa_max) of clearance where the map allows, and fit that.
+        roomy_margin = max(1.0 / robot.kappa_max, 2 * SEARCH_MARGIN_CELLS * grid.resolution)
+        with timer("search"):
+            found = _route_with_margin(problem, cmap, key_xy, roomy_margin)
+        try:
+            with timer("smoothing"):
+                fit = _fit(problem, cmap, found, key_xy)
+        except (CurvatureInfeasible, PathCollision):
+            raise first from None
+        warnings.append(
+            f"the shortest route left no room to turn ({first}); planned on a route keeping "
+            f"{roomy_margin:.2f} m more clearance instead"
         )
-        warnings.extend(fit.warnings)
-        path = fit.path
+    warnings.extend(fit.warnings)
+    path = fit.path
 
     with timer("velocity"):
         n = node_count(path.length, grid.resolution, _arc_model_dkappa(problem, path))
