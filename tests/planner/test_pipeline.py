@@ -7,6 +7,7 @@ cells' squares, open-loop integration of (v, omega), and the limits themselves.
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -202,7 +203,7 @@ def test_random_plans_are_trackable(problem):
     try:
         result = plan(problem)
     except REFUSALS as exc:
-        assert " at (" in str(exc) or isinstance(exc, PointBlocked), str(exc)
+        assert re.search(r"\(-?\d+\.\d+, -?\d+\.\d+\)", str(exc)), str(exc)  # says where
         assume(False)
         return
     assert_trackable(problem, result)
