@@ -65,6 +65,26 @@ the cells would need).
 The check re-samples only the knot intervals whose coefficients moved (by >= 1e-7 cells) since
 the last round; the others keep their samples (a B-spline piece lies in its coefficients' hull).
 
+Polish (why the returned curve is a quintic): the cubic's r''' jumps at every site (for a
+smoothing spline the jump is proportional to the site's residual), so kappa(s) has a kink at
+every grid cell, and along a turn, where the residuals all point outwards, the kinks have one
+sign. The trajectory samples omega = kappa v every sample_dt; at ~1 m/s with 2 cm cells a
+sample interval spans a knot or two, the replay's trapezoid error at each kink depends on where
+the kink falls in its interval, and with the knot and sample spacings alike those errors add up
+instead of cancelling (0.016 rad and 9 cm over a 55 m plan, tolerance 5.5 cm). Once the checks
+above have passed, the cubic r is therefore replaced by the clamped quintic q on the same breaks
+minimising  integral |q - r|^2 du + hp^6 integral |q'''|^2 du,  hp = 2 cells  (a smoothing
+spline of r at the scale hp), with q = r at the start, the goal and every passed key point and
+q' = r' at both ends (the headings, clamped or not) and at key points held with a tangent. Its
+q''' is continuous, so kappa is C2 in s and the trapezoid errors of successive samples
+telescope. It moves the curve by a fraction of a millimetre on smooth stretches and rounds each
+kink off over ~hp. It is kept only if it keeps every guarantee on its own: clearance >= radius
+on the same dense sampling, the exact max |kappa| (:meth:`SmoothPath.kappa_abs_max_between`)
+<= kappa_max, the exact points within 1e-6 m; otherwise the cubic is returned as it was
+(correct, only with the sample-scale kinks). The alternative, fewer knots in the fit, would
+lose the per-cell interpolation the collision repair relies on and would only space the kinks
+out, not remove them.
+
 Arc length: the final curve is re-parametrised by arc length (Gauss-Legendre per knot interval,
 a cubic Hermite table of u(s) and one Newton step per query), see :class:`SmoothPath`.
 """
@@ -76,6 +96,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sparse
+from numba import njit
 from scipy.interpolate import BSpline, CubicHermiteSpline
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
 from scipy.spatial import cKDTree
@@ -92,10 +113,13 @@ from planner.errors import (
 __all__ = ["KeyPointFit", "SmoothPath", "SplineFit", "fit_path", "curvature"]
 
 _DEGREE = 3
+_POLISH_DEGREE = 5
+_POLISH_H_CELLS = 2.0  # the polish's smoothing length, in cells
 # Gauss-Legendre nodes on [-1, 1] for the arc-length quadrature of |r'(u)| per knot interval.
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 # fewer nodes for the partial interval of a query (its Newton step only corrects an O(h^4) guess)
 _GL4_X, _GL4_W = np.polynomial.legendre.leggauss(4)
+_GL6_X, _GL6_W = np.polynomial.legendre.leggauss(6)
 _MERGE_EPS = 1e-6  # m: consecutive route sites closer than this are one site
 _KP_TOLERANCE = 1e-3  # m: a key point counts as passed within this
 _KP_WINDOW_SITES = 3  # note 7: the adjusted span is 3 l on either side of a key point
@@ -127,20 +151,55 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
+@njit(cache=True, nogil=True)
+def _horner(P, i, tau, nus):
+    """(len(nus), n, 2) derivatives r^(nu) of the power-form pieces P (intervals, k + 1, 2) at
+    local offsets tau (n,) in intervals i (n,)."""
+    k = P.shape[1] - 1
+    out = np.zeros((nus.size, tau.size, 2))
+    for j in range(tau.size):
+        t = tau[j]
+        row = P[i[j]]
+        for a in range(nus.size):
+            nu = nus[a]
+            if nu > k:
+                continue
+            for d in range(2):
+                acc = 0.0
+                for q in range(k, nu - 1, -1):
+                    f = 1.0
+                    for z in range(q - nu + 1, q + 1):
+                        f *= z
+                    acc = acc * t + f * row[q, d]
+                out[a, j, d] = acc
+    return out
+
+
 class _Cubic:
-    """A C2 cubic r(u) (values (n, 2)) held per knot interval in local power form,
-    r(u) = sum_k P[i, k] (u - breaks[i])^k, so that evaluation is a few vectorised multiply-adds.
-    Called like :class:`scipy.interpolate.BSpline`: ``r(u, nu)`` is the nu-th derivative."""
+    """A piecewise polynomial r(u) (values (n, 2)) of the B-spline (knots, coefficients), its
+    degree k = len(knots) - len(coefficients) - 1 (3 for the fit, 5 for the polish), held per
+    knot interval in local power form r(u) = sum_q P[i, q] (u - breaks[i])^q, so that
+    evaluation is a Horner loop (compiled; the cubic's r, r', r'' vectorised). Called like
+    :class:`scipy.interpolate.BSpline`: ``r(u, nu)`` is the nu-th derivative."""
 
     def __init__(self, knots: np.ndarray, coefficients: np.ndarray):
-        spline = BSpline(knots, coefficients, _DEGREE, extrapolate=False)
+        self.degree = k = len(knots) - len(coefficients) - 1
+        spline = BSpline(knots, coefficients, k, extrapolate=False)
         self.breaks = np.unique(knots)
         left = self.breaks[:-1]
         # Taylor coefficients at each interval's left end (BSpline takes the right-hand piece)
-        self.P = np.stack([spline(left, k) / math.factorial(k) for k in range(4)], axis=1)
+        self.P = np.stack([spline(left, q) / math.factorial(q) for q in range(k + 1)], axis=1)
 
     def interval(self, u: np.ndarray) -> np.ndarray:
         return np.clip(np.searchsorted(self.breaks, u, side="right") - 1, 0, self.breaks.size - 2)
+
+    def derivatives(self, u: np.ndarray, nus) -> list[np.ndarray]:
+        """[r^(nu)(u) for nu in nus], each (n, 2), locating the intervals once."""
+        u = np.asarray(u, dtype=float).ravel()
+        i = self.interval(u)
+        tau = u - self.breaks[i]
+        out = _horner(self.P, i, tau, np.asarray(nus, dtype=np.int64))
+        return list(out)
 
     def jet(self, u: np.ndarray, i: np.ndarray | None = None):
         """r, r', r'' at u (each (n, 2)); i optionally the known interval of every u."""
@@ -148,37 +207,29 @@ class _Cubic:
         if i is None:
             i = self.interval(u)
         tau = (u - self.breaks[i])[:, None]
-        p0, p1, p2, p3 = (self.P[i, k] for k in range(4))
-        r = ((p3 * tau + p2) * tau + p1) * tau + p0
-        d1 = (3.0 * p3 * tau + 2.0 * p2) * tau + p1
-        d2 = 6.0 * p3 * tau + 2.0 * p2
+        if self.degree == 3:  # the fit's hot path, unrolled
+            p0, p1, p2, p3 = (self.P[i, k] for k in range(4))
+            r = ((p3 * tau + p2) * tau + p1) * tau + p0
+            d1 = (3.0 * p3 * tau + 2.0 * p2) * tau + p1
+            d2 = 6.0 * p3 * tau + 2.0 * p2
+            return r, d1, d2
+        r, d1, d2 = _horner(self.P, i, tau[:, 0], np.arange(3, dtype=np.int64))
         return r, d1, d2
 
     def __call__(self, u: np.ndarray, nu: int = 0) -> np.ndarray:
-        u = np.asarray(u, dtype=float).ravel()
-        i = self.interval(u)
-        tau = (u - self.breaks[i])[:, None]
-        P = self.P[i]
-        if nu == 0:
-            return ((P[:, 3] * tau + P[:, 2]) * tau + P[:, 1]) * tau + P[:, 0]
-        if nu == 1:
-            return (3.0 * P[:, 3] * tau + 2.0 * P[:, 2]) * tau + P[:, 1]
-        if nu == 2:
-            return 6.0 * P[:, 3] * tau + 2.0 * P[:, 2]
-        if nu == 3:
-            return 6.0 * P[:, 3]
-        return np.zeros((u.size, 2))
+        return self.derivatives(u, (nu,))[0]
 
 
 @dataclass(frozen=True, eq=False)
 class SmoothPath:
-    """A C2 parametric cubic path parametrised by arc length s in [0, length] (m).
+    """A parametric spline path (the fit's C2 cubic, or the polish's C4 quintic) parametrised
+    by arc length s in [0, length] (m).
 
-    Internally a clamped cubic B-spline r(u) over ``knots`` (n + 4,) with ``coefficients``
-    (n, 2) (world m); u(s) is the exact inverse of s(u) = integral |r'(u)| du (Gauss-Legendre per
-    knot interval, a Hermite table and one Newton step), so kappa = d theta / ds holds to
-    rounding. ``spacing`` (m) is the arc-length step of the internal table and of the dense
-    sampling of :meth:`kappa_abs_max_between`.
+    Internally a clamped B-spline r(u) of degree k (3 or 5) over ``knots`` (n + k + 1,) with
+    ``coefficients`` (n, 2) (world m); u(s) is the exact inverse of s(u) = integral |r'(u)| du
+    (Gauss-Legendre per knot interval, a Hermite table and one Newton step), so kappa =
+    d theta / ds holds to rounding. ``spacing`` (m) is the arc-length step of the internal table
+    and of the dense sampling of :meth:`kappa_abs_max_between`.
     """
 
     length: float
@@ -194,7 +245,8 @@ class SmoothPath:
 
     @classmethod
     def from_bspline(cls, knots: np.ndarray, coefficients: np.ndarray, spacing: float):
-        """Build the arc-length parametrisation of the cubic B-spline (knots, coefficients)."""
+        """Build the arc-length parametrisation of the clamped B-spline (knots, coefficients),
+        of degree len(knots) - len(coefficients) - 1."""
         knots = np.asarray(knots, dtype=float)
         coefficients = np.asarray(coefficients, dtype=float)
         spline = _Cubic(knots, coefficients)
@@ -254,9 +306,10 @@ class SmoothPath:
         return p[:, 0].copy(), p[:, 1].copy(), theta, curvature(d1, d2)
 
     def dkappa_ds(self, s: np.ndarray) -> np.ndarray:
-        """d kappa / ds (n,) in 1/m^2 at arc lengths s (n,); it jumps at knots (r''' does)."""
+        """d kappa / ds (n,) in 1/m^2 at arc lengths s (n,); on a cubic it jumps at
+        knots (r''' does), on the polished quintic it is continuous."""
         u = self.u_at(s)
-        d1, d2, d3 = (self._spline(u, k) for k in (1, 2, 3))
+        d1, d2, d3 = self._spline.derivatives(u, (1, 2, 3))
         speed2 = np.einsum("ij,ij->i", d1, d1)
         speed = np.sqrt(speed2)
         cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
@@ -319,7 +372,7 @@ class SmoothPath:
 
     def _abs_kappa_slope(self, u: np.ndarray) -> np.ndarray:
         """d|kappa|/du (n,) at spline parameters u (n,) (right-hand piece at a knot)."""
-        d1, d2, d3 = (self._spline(u, q) for q in (1, 2, 3))
+        d1, d2, d3 = self._spline.derivatives(u, (1, 2, 3))
         speed2 = np.einsum("ij,ij->i", d1, d1)
         cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
         cross3 = d1[:, 0] * d3[:, 1] - d1[:, 1] * d3[:, 0]
@@ -870,6 +923,87 @@ def _check_samples(t, c, breaks, step, clearance, prev: _Check | None = None,
 
 
 # ---------------------------------------------------------------------------------------------
+# The quintic polish
+
+
+def _derivative_operator(t: np.ndarray, k: int, n: int) -> sparse.csr_matrix:
+    """(n - 1, n) map from the n coefficients of a degree-k B-spline on knots t to those of its
+    derivative (degree k - 1, knots t[1:-1])."""
+    span = t[k + 1 : k + n] - t[1:n]
+    f = k / span
+    return sparse.diags([-f, f], [0, 1], shape=(n - 1, n), format="csr")
+
+
+def _polish(t: np.ndarray, c: np.ndarray, u_val: np.ndarray, u_tan: np.ndarray,
+            hp: float) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (n + 6,) and coefficients (n, 2) of the clamped quintic q(u) on the cubic's
+    breaks minimising  integral |q - r|^2 du + hp^6 integral |q'''|^2 du  (r the cubic (t, c)),
+    with q = r at u_val and q' = r' at u_tan (module docstring, "Polish")."""
+    cubic = _Cubic(t, c)
+    br = cubic.breaks
+    k = _POLISH_DEGREE
+    tq = np.concatenate((np.full(k, br[0]), br, np.full(k, br[-1])))
+    n = tq.size - k - 1
+    a, b = br[:-1], br[1:]
+    half = 0.5 * (b - a)
+    # 6 Gauss-Legendre nodes per interval integrate both terms (degree <= 10) exactly
+    nodes = ((a + half)[:, None] + half[:, None] * _GL6_X[None, :]).ravel()
+    wq = (half[:, None] * _GL6_W[None, :]).ravel()
+    origin = c[0].copy()
+    r = cubic(nodes) - origin
+    B = BSpline.design_matrix(nodes, tq, k).tocsr()
+    D1 = _derivative_operator(tq, k, n)
+    D3 = _derivative_operator(tq[2:-2], k - 2, n - 2) @ _derivative_operator(
+        tq[1:-1], k - 1, n - 1) @ D1
+    B3 = BSpline.design_matrix(nodes, tq[3:-3], k - 3).tocsr() @ D3
+    W = sparse.diags(wq)
+    A = (B.T @ W @ B + hp**6 * (B3.T @ W @ B3)).tocsr()
+    rhs = B.T @ (wq[:, None] * r)
+    # A is banded (bandwidth k): banded Cholesky, the few constraints by their Schur complement
+    ab = np.zeros((k + 1, n))
+    for d in range(k + 1):
+        ab[k - d, d:] = A.diagonal(d)
+    cb = cholesky_banded(ab, lower=False)
+    Cv = BSpline.design_matrix(u_val, tq, k).tocsr()
+    Ct = BSpline.design_matrix(u_tan, tq[1:-1], k - 1).tocsr() @ D1
+    C = sparse.vstack((Cv, Ct)).toarray()
+    g = np.vstack((cubic(u_val) - origin, cubic(u_tan, 1)))
+    x = cho_solve_banded((cb, False), rhs)
+    Y = cho_solve_banded((cb, False), C.T)
+    mu = np.linalg.solve(C @ Y, C @ x - g)
+    return tq, x - Y @ mu + origin
+
+
+def _polished_path(t, c, u_val, u_tan, hp, step, clearance, radius, kappa_max):
+    """The polished quintic as a :class:`SmoothPath` and its max |kappa| (1/m) on the check
+    sampling, or None when it would break a guarantee the cubic keeps: on the fit's check
+    sampling clearance >= radius and |kappa| <= 0.999 kappa_max (as the fit's own check; the
+    quintic's kappa is smooth, so sampling every resolution / 8 under-reads a peak by far less
+    than that margin), and the exact points (u_val) within 1e-6 m."""
+    try:
+        tq, cq = _polish(t, c, u_val, u_tan, hp)
+        if not np.all(np.isfinite(cq)):
+            return None
+        path = SmoothPath.from_bspline(tq, cq, spacing=step)
+    except (LinAlgError, ValueError, CurvatureInfeasible):
+        return None
+    exact = _Cubic(t, c)(u_val)
+    if np.max(np.hypot(*(path._spline(u_val) - exact).T)) > 1e-6:
+        return None
+    # the fit's check, on the same footing: each knot interval split evenly into pieces of
+    # <= step of its arc length, clearance >= radius and |kappa| <= 0.999 kappa_max there
+    per = np.maximum(2, np.ceil(np.diff(path._s_breaks) / step).astype(int))
+    xy, d1, d2 = path._spline.jet(_subdivide(path._breaks, per))
+    clear = np.asarray(clearance(xy), dtype=float).ravel()
+    if not np.all(clear >= radius):
+        return None
+    kmax = float(np.max(np.abs(curvature(d1, d2))))
+    if not kmax <= _KAPPA_TARGET * kappa_max:
+        return None
+    return path, kmax
+
+
+# ---------------------------------------------------------------------------------------------
 # fit_path
 
 
@@ -888,7 +1022,8 @@ def fit_path(
     radius: float,
     smoothing: float | None = None,
 ) -> SplineFit:
-    """Smooth the grid path into a C2 parametric cubic (module docstring, PAPER.md steps 2-4).
+    """Smooth the grid path into a C2 parametric cubic, then polish it into a quintic with C2
+    kappa(s) when that keeps every guarantee (module docstring, PAPER.md steps 2-4).
 
     grid_xy (k, 2): world centres (m) of the route's cells, start cell to goal cell.
     waypoint_index (n_kp + 2,): index into grid_xy of the start's, each key point's and the
@@ -1246,6 +1381,16 @@ def _fit(grid_xy, waypoint_index, key_points_xy, start_xy, goal_xy, *, start_hea
             _raise_curvature(check, int(np.argmax(np.abs(check.kappa))), kappa_max)
 
     path = SmoothPath.from_bspline(fitter.t, c, spacing=step)
+    max_abs_kappa = float(np.max(np.abs(check.kappa)))
+    pinned_u = u[[int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)]]
+    tan_u = u[[int(sites.kp_site[i]) for i in np.flatnonzero(kp_pinned)
+               if kp_dirs[i] is not None]]
+    polished = _polished_path(
+        fitter.t, c, np.concatenate(([u[0]], pinned_u, [u[-1]])),
+        np.concatenate(([u[0]], tan_u, [u[-1]])), _POLISH_H_CELLS * resolution, step,
+        clearance, radius, kappa_max)
+    if polished is not None:
+        path, max_abs_kappa = polished
     fits = []
     for i, (x, y) in enumerate(kps):
         j = int(sites.kp_site[i])
@@ -1282,7 +1427,7 @@ def _fit(grid_xy, waypoint_index, key_points_xy, start_xy, goal_xy, *, start_hea
         path=path,
         key_points=tuple(fits),
         warnings=tuple(warnings),
-        max_abs_kappa=float(np.max(np.abs(check.kappa))),
+        max_abs_kappa=max_abs_kappa,
         repairs=repairs,
         rounds=rounds,
     )
