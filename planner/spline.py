@@ -974,12 +974,13 @@ def _polish(t: np.ndarray, c: np.ndarray, u_val: np.ndarray, u_tan: np.ndarray,
     return tq, x - Y @ mu + origin
 
 
-def _polished_path(t, c, u_val, u_tan, hp, step, clearance, radius, kappa_max):
+def _polished_path(t, c, u_val, u_tan, hp, step, clearance, radius, margin, kappa_max):
     """The polished quintic as a :class:`SmoothPath` and its max |kappa| (1/m) on the check
     sampling, or None when it would break a guarantee the cubic keeps: on the fit's check
-    sampling clearance >= radius and |kappa| <= 0.999 kappa_max (as the fit's own check; the
-    quintic's kappa is smooth, so sampling every resolution / 8 under-reads a peak by far less
-    than that margin), and the exact points (u_val) within 1e-6 m."""
+    sampling clearance >= radius + margin or no less than the cubic's at the same u (and
+    >= radius), |kappa| <= 0.999 kappa_max (as the fit's own check, and 16
+    times denser around every peak above 0.9 kappa_max, so that the margin covers what
+    sampling misses), and the exact points (u_val) within 1e-6 m."""
     try:
         tq, cq = _polish(t, c, u_val, u_tan, hp)
         if not np.all(np.isfinite(cq)):
@@ -993,11 +994,30 @@ def _polished_path(t, c, u_val, u_tan, hp, step, clearance, radius, kappa_max):
     # the fit's check, on the same footing: each knot interval split evenly into pieces of
     # <= step of its arc length, clearance >= radius and |kappa| <= 0.999 kappa_max there
     per = np.maximum(2, np.ceil(np.diff(path._s_breaks) / step).astype(int))
-    xy, d1, d2 = path._spline.jet(_subdivide(path._breaks, per))
+    uu = _subdivide(path._breaks, per)
+    xy, d1, d2 = path._spline.jet(uu)
     clear = np.asarray(clearance(xy), dtype=float).ravel()
-    if not np.all(clear >= radius):
-        return None
-    kmax = float(np.max(np.abs(curvature(d1, d2))))
+    # Between samples the clearance can dip (past an obstacle's corner) by a fraction of the
+    # fit's margin: a sample within that margin must be no closer than the checked cubic at the
+    # same u (which had the fit's margin or was accepted as it is), so the quintic is nowhere
+    # less safe than the cubic it replaces.
+    tight = np.flatnonzero(clear < radius + margin)
+    if tight.size:
+        ref = np.asarray(clearance(_Cubic(t, c)(uu[tight])), dtype=float).ravel()
+        if not np.all(clear[tight] >= np.minimum(ref, radius + margin)) or not np.all(
+                clear[tight] >= radius):
+            return None
+    k = np.abs(curvature(d1, d2))
+    # a peak between samples is under-read by O(step^2): around every local maximum that comes
+    # near the limit, sample 16 times more densely (the error falls 256-fold)
+    j = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
+    j = j[k[j] > 0.9 * kappa_max]
+    if j.size:
+        frac = np.linspace(0.0, 1.0, 33)
+        ua, ub = uu[j - 1], uu[j + 1]
+        _, e1, e2 = path._spline.jet((ua[:, None] + (ub - ua)[:, None] * frac).ravel())
+        k = np.concatenate((k, np.abs(curvature(e1, e2))))
+    kmax = float(np.max(k))
     if not kmax <= _KAPPA_TARGET * kappa_max:
         return None
     return path, kmax
@@ -1388,7 +1408,7 @@ def _fit(grid_xy, waypoint_index, key_points_xy, start_xy, goal_xy, *, start_hea
     polished = _polished_path(
         fitter.t, c, np.concatenate(([u[0]], pinned_u, [u[-1]])),
         np.concatenate(([u[0]], tan_u, [u[-1]])), _POLISH_H_CELLS * resolution, step,
-        clearance, radius, kappa_max)
+        clearance, radius, soft_margin, kappa_max)
     if polished is not None:
         path, max_abs_kappa = polished
     fits = []

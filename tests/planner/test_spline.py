@@ -766,3 +766,109 @@ def test_kappa_abs_max_between_finds_peaks_just_past_a_knot(seed):
                 best = max(best, -r.fun)
         assert kmax[i] >= best * (1 - 1e-9)
         assert kmax[i] <= best * (1 + 1e-9)
+
+
+# ----------------------------------------------------------------------------------------------
+# the quintic polish: kappa(s) smooth at the sample scale
+
+
+def _degree(path: SmoothPath) -> int:
+    return len(path.knots) - len(path.coefficients) - 1
+
+
+def _staircase_arc(res=0.02, radius=3.0, sweep=1.5 * np.pi):
+    """An 8-connected cell route along three quarters of a circle (a long coherent turn: the
+    smoothing residuals all point outwards)."""
+    ang = np.linspace(0.0, sweep, 400)
+    pts = np.column_stack((radius * np.cos(ang), radius * np.sin(ang))) + 5.0
+    cells = [tuple(int(math.floor(v / res)) for v in p) for p in pts]
+    cells = [c for i, c in enumerate(cells) if i == 0 or c != cells[i - 1]]
+    grid, _ = octile_route(cells)
+    grid = (grid + 0.5) * res
+    return grid, np.array([0, len(grid) - 1])
+
+
+def _trapezoid_heading_error(path: SmoothPath, ds: float) -> float:
+    """Largest |theta(s) - (theta(0) + trapezoid integral of kappa)| over samples every ds: what
+    a replay of omega = kappa v sampled on that grid accumulates."""
+    s = np.linspace(0.0, path.length, int(path.length / ds) + 1)
+    _, _, theta, kappa = path.evaluate(s)
+    steps = 0.5 * (kappa[1:] + kappa[:-1]) * np.diff(s)
+    trap = theta[0] + np.concatenate(([0.0], np.cumsum(steps)))
+    return float(np.max(np.abs(trap - theta)))
+
+
+def test_polished_kappa_replays_by_trapezoid_on_a_long_turn(monkeypatch):
+    import planner.spline as spline
+
+    res = 0.02
+    grid, index = _staircase_arc(res)
+    kw = dict(res=res, kappa_max=2.0, grid=grid, index=index)
+    result = fit(tuple(grid[0]), tuple(grid[-1]), **kw)
+    assert _degree(result.path) == 5
+    assert_path_valid(result, 2.0)
+    # samples about one knot apart (the worst case for a kinked kappa) and a few cells apart
+    for f in (0.9, 1.0, 1.1, 1.5, 2.5):
+        assert _trapezoid_heading_error(result.path, f * res) <= 0.004
+    # the unpolished cubic, on the same route, drifts: its kinks add up along the turn
+    monkeypatch.setattr(spline, "_polished_path", lambda *a, **k: None)
+    cubic = fit(tuple(grid[0]), tuple(grid[-1]), **kw)
+    assert _degree(cubic.path) == 3
+    assert _trapezoid_heading_error(cubic.path, 1.1 * res) > 0.01
+    # and the polish moved the curve by far less than a cell
+    d = [result.path.closest(q)[0] for q in cubic.path.dense(0.5)]
+    assert max(d) <= 0.05 * res
+
+
+def test_polished_dkappa_ds_is_continuous_at_the_knots():
+    res = 0.02
+    grid, index = _staircase_arc(res, sweep=0.5 * np.pi)
+    path = fit(tuple(grid[0]), tuple(grid[-1]), res=res, kappa_max=2.0, grid=grid,
+               index=index).path
+    assert _degree(path) == 5
+    s_knots = path.s_at_u(np.unique(path.knots))[1:-1]
+    eps = 1e-6
+    left, right = path.dkappa_ds(s_knots - eps), path.dkappa_ds(s_knots + eps)
+    scale = np.max(np.abs(path.dkappa_ds(np.linspace(0.0, path.length, 2000))))
+    assert np.max(np.abs(left - right)) <= 1e-3 * scale
+
+
+def test_polish_that_would_collide_is_dropped_for_the_checked_cubic(monkeypatch):
+    import planner.spline as spline
+
+    # the repaired corner of test_corner_cut_into_an_obstacle_is_repaired, with a polish so
+    # wide (30 cells) that it would cut the corner into the box again
+    res, radius = 0.05, 0.2
+    clearance = boxes_and_discs(boxes=[(4.0, 1.0, 5.0, 2.0)])
+    y_run, x_run = 0.775, 5.225
+    pts = [(x, y_run) for x in np.arange(0.025, x_run, res)]
+    pts += [(x_run, y) for y in np.arange(y_run, 6.0, res)]
+    grid = np.array(pts)
+    index = np.array([0, len(grid) - 1])
+    kw = dict(resolution=res, kappa_max=5.0, radius=radius, smoothing=0.5)
+    monkeypatch.setattr(spline, "_POLISH_H_CELLS", 30.0)
+    wide = spline._polish  # the polish itself does cut the corner ...
+    result = fit_path(grid, index, np.zeros((0, 2)), grid[0], grid[-1], clearance=clearance, **kw)
+    cubic_t = result.path.knots
+    tq, cq = wide(cubic_t, result.path.coefficients, result.path.knots[[0, -1]],
+                  result.path.knots[[0, -1]], 30.0 * res)
+    cut = SmoothPath.from_bspline(tq, cq, spacing=res / 8)
+    assert np.min(clearance(cut.dense(0.25 * res))) < radius
+    # ... so the fit returns the checked cubic, clear of the box
+    assert _degree(result.path) == 3
+    assert np.min(clearance(result.path.dense(0.25 * res))) >= radius
+    assert_path_valid(result, 5.0)
+
+
+def test_polish_keeps_exact_points_and_headings():
+    start, goal = (0.3, 0.3), (5.0, 2.5)
+    kps = [(2.0, 1.2), (3.5, 2.2)]
+    result = fit(start, goal, kps, res=0.02, kappa_max=4.0, start_heading=0.3,
+                 goal_heading=-0.4)
+    path = result.path
+    assert _degree(path) == 5
+    x, y, theta, _ = path.evaluate(np.array([0.0, path.length]))
+    assert (x[0], y[0]) == start and (x[1], y[1]) == pytest.approx(goal, abs=1e-9)
+    assert _angle_diff(theta[0], 0.3) <= 1e-6 and _angle_diff(theta[1], -0.4) <= 1e-6
+    assert [kp.status for kp in result.key_points] == ["passed", "passed"]
+    assert_path_valid(result, 4.0, kps)
