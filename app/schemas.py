@@ -392,7 +392,7 @@ class OptionsIn(_Request):
                                        description="A* expansion budget; null: unlimited")
 
 
-def _grid_map_example() -> dict:
+def grid_map_example() -> dict:
     # 40 x 16 cells of 0.1 m: a wall from the floor to y = 1 m at x = 1.8 .. 2.2 m.
     rows = ["." * 40 for _ in range(6)] + ["." * 18 + "####" + "." * 18 for _ in range(10)]
     return {"resolution": 0.1, "origin": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "rows": rows}
@@ -400,7 +400,7 @@ def _grid_map_example() -> dict:
 
 #: A request that plans: over the wall through a key point. Used as the /docs example.
 PLAN_REQUEST_EXAMPLE: dict = {
-    "map": _grid_map_example(),
+    "map": grid_map_example(),
     "start": {"x": 0.5, "y": 0.5, "theta": None},
     "goal": {"x": 3.5, "y": 0.5, "theta": None},
     "key_points": [{"x": 2.0, "y": 1.3}],

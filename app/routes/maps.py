@@ -83,7 +83,7 @@ _POST_BODY = {
                 "schema": _inline_schema_ref(),
                 "examples": {
                     "rows": {"summary": "Inline text rows (top row first)",
-                             "value": {**schemas._grid_map_example(), "name": "wall"}},
+                             "value": {**schemas.grid_map_example(), "name": "wall"}},
                     "png": {"summary": "Inline base64 PNG",
                             "value": schemas.PngMap.model_config["json_schema_extra"][
                                 "examples"][0]},

@@ -199,17 +199,22 @@ def _angle_diff(a, b):
 # collision safety
 
 
-def test_corner_cut_into_an_obstacle_is_repaired():
+def corner_route():
+    """A route below a box that turns left around its corner and up its right side, one
+    cell's margin beyond the inflation (as A* with a cost band would). Returns (resolution,
+    radius, clearance, route cells (k, 2), waypoint index of start and goal)."""
     res, radius = 0.05, 0.2
     clearance = boxes_and_discs(boxes=[(4.0, 1.0, 5.0, 2.0)])
-    # the route runs below the box, turns left around its corner and up its right side, one
-    # cell's margin beyond the inflation (as A* with a cost band would)
     y_run, x_run = 0.775, 5.225
     pts = [(x, y_run) for x in np.arange(0.025, x_run, res)]
     pts += [(x_run, y) for y in np.arange(y_run, 6.0, res)]
     grid = np.array(pts)
+    return res, radius, clearance, grid, np.array([0, len(grid) - 1])
+
+
+def test_corner_cut_into_an_obstacle_is_repaired():
+    res, radius, clearance, grid, index = corner_route()
     assert np.all(clearance(grid) >= radius)  # A*'s precondition
-    index = np.array([0, len(grid) - 1])
     kw = dict(resolution=res, kappa_max=5.0, radius=radius, smoothing=0.5)
     # heavy smoothing alone would cut the corner into the box ...
     loose = fit_path(grid, index, np.zeros((0, 2)), grid[0], grid[-1], clearance=empty_map, **kw)
@@ -221,7 +226,7 @@ def test_corner_cut_into_an_obstacle_is_repaired():
     assert np.min(clearance(result.path.dense(0.01 * res))) >= radius - 1e-4
     assert_path_valid(result, 5.0)
     # the repair is local: far from the corner the path is as smooth as before
-    far = np.array([[1.0, y_run], [x_run, 5.0]])
+    far = np.array([[1.0, grid[0, 1]], [grid[-1, 0], 5.0]])  # on the two straight runs
     for q in far:
         assert result.path.closest(q)[0] == pytest.approx(loose.path.closest(q)[0], abs=1e-3)
 
@@ -838,13 +843,7 @@ def test_polish_that_would_collide_is_dropped_for_the_checked_cubic(monkeypatch)
 
     # the repaired corner of test_corner_cut_into_an_obstacle_is_repaired, with a polish so
     # wide (30 cells) that it would cut the corner into the box again
-    res, radius = 0.05, 0.2
-    clearance = boxes_and_discs(boxes=[(4.0, 1.0, 5.0, 2.0)])
-    y_run, x_run = 0.775, 5.225
-    pts = [(x, y_run) for x in np.arange(0.025, x_run, res)]
-    pts += [(x_run, y) for y in np.arange(y_run, 6.0, res)]
-    grid = np.array(pts)
-    index = np.array([0, len(grid) - 1])
+    res, radius, clearance, grid, index = corner_route()
     kw = dict(resolution=res, kappa_max=5.0, radius=radius, smoothing=0.5)
     monkeypatch.setattr(spline, "_POLISH_H_CELLS", 30.0)
     wide = spline._polish  # the polish itself does cut the corner ...
