@@ -21,6 +21,7 @@ RUN python -c "import tomllib; deps = tomllib.load(open('pyproject.toml', 'rb'))
 
 # The project itself (no dependency resolution: they are installed above).
 COPY README.md ./
+COPY trackplan ./trackplan
 COPY planner ./planner
 COPY control ./control
 COPY app ./app
@@ -32,7 +33,7 @@ RUN pip install --no-cache-dir --no-deps . \
 # Warm the compiled caches at build time: a tiny plan with each timing method compiles the
 # numba search (its cache files land in NUMBA_CACHE_DIR) so a new worker loads them instead
 # of compiling; CasADi solvers are built per process at start-up by the same warm-up.
-RUN python -c "from app.workers import warm; warm()" \
+RUN python -c "from trackplan.app.workers import warm; warm()" \
     && chown -R 10001:10001 "$NUMBA_CACHE_DIR" /data
 
 USER 10001:10001

@@ -1,3 +1,1 @@
 """trackplan's edge: the FastAPI service, pydantic schemas, the map store and the CLI."""
-
-__version__ = "0.1.0"

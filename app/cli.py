@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from app import __version__
+from trackplan import __version__
 
 
 def _read_request(source: str) -> object:
@@ -21,7 +21,7 @@ def _read_request(source: str) -> object:
 
 
 def _print_problem(exc: BaseException) -> int:
-    from app.errors import problem_for
+    from trackplan.app.errors import problem_for
 
     status, body = problem_for(exc)
     print(json.dumps(body, indent=2), file=sys.stderr)
@@ -29,7 +29,7 @@ def _print_problem(exc: BaseException) -> int:
 
 
 def _plot_or_explain(draw, path: str) -> None:
-    from app.plot import PlottingUnavailable
+    from trackplan.app.plot import PlottingUnavailable
 
     try:
         draw(path)
@@ -39,7 +39,7 @@ def _plot_or_explain(draw, path: str) -> None:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from app import schemas, service
+    from trackplan.app import schemas, service
 
     try:
         request = schemas.PlanRequest.model_validate(_read_request(args.request))
@@ -49,14 +49,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         return _print_problem(exc)
     print(response.model_dump_json(indent=None))
     if args.plot:
-        from app.plot import plot_plan
+        from trackplan.app.plot import plot_plan
 
         _plot_or_explain(lambda p: plot_plan(problem, plan, p), args.plot)
     return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from app import schemas, service
+    from trackplan.app import schemas, service
 
     try:
         request = schemas.SimulationRequest.model_validate(_read_request(args.request))
@@ -66,7 +66,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return _print_problem(exc)
     print(response.model_dump_json(indent=None))
     if args.plot:
-        from app.plot import plot_simulation
+        from trackplan.app.plot import plot_simulation
 
         _plot_or_explain(lambda p: plot_simulation(reference, result, p), args.plot)
     return 0
@@ -74,12 +74,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
-
-    from app.settings import get_settings
+    from trackplan.app.settings import get_settings
 
     settings = get_settings()
     uvicorn.run(
-        "app.main:create_app",
+        "trackplan.app.main:create_app",
         factory=True,
         host=args.host,
         port=args.port,

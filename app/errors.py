@@ -47,8 +47,7 @@ from http import HTTPStatus
 from typing import Any
 
 from pydantic import ValidationError
-
-from planner import errors as pe
+from trackplan.planner import errors as pe
 
 PROBLEM_BASE = "https://trackplan.dev/problems/"
 PROBLEM_MEDIA_TYPE = "application/problem+json"

@@ -45,9 +45,7 @@ from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
-
-from app import __version__
-from app.errors import (
+from trackplan.app.errors import (
     PROBLEM_MEDIA_TYPE,
     PROBLEM_TYPES,
     MapNotFound,
@@ -59,12 +57,14 @@ from app.errors import (
     problem_headers,
     problem_type,
 )
-from app.logs import configure_logging
-from app.metrics import Metrics
-from app.settings import Settings, get_settings
-from app.store import MapStore
-from app.workers import WorkerCrashed, WorkerPool
-from planner.errors import TrackplanError
+from trackplan.app.logs import configure_logging
+from trackplan.app.metrics import Metrics
+from trackplan.app.settings import Settings, get_settings
+from trackplan.app.store import MapStore
+from trackplan.app.workers import WorkerCrashed, WorkerPool
+from trackplan.planner.errors import TrackplanError
+
+from trackplan import __version__
 
 log = logging.getLogger("trackplan.http")
 
@@ -365,7 +365,7 @@ def _openapi(app: FastAPI) -> dict:
     FastAPI's default application/json 422 replaced by the problem+json one)."""
     if app.openapi_schema:
         return app.openapi_schema
-    from app.schemas import ProblemDocument
+    from trackplan.app.schemas import ProblemDocument
 
     doc = get_openapi(title=app.title, version=app.version, description=app.description,
                       routes=app.routes)
@@ -404,7 +404,7 @@ def _openapi(app: FastAPI) -> dict:
 # -- the app ----------------------------------------------------------------------------------
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The trackplan service with ``settings`` (default: :func:`app.settings.get_settings`)."""
-    from app.routes import health, maps, plans, simulations
+    from trackplan.app.routes import health, maps, plans, simulations
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)

@@ -15,9 +15,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from control.simulate import SimResult
-    from planner.problem import Plan, Problem
-    from planner.trajectory import Trajectory
+    from trackplan.control.simulate import SimResult
+    from trackplan.planner.problem import Plan, Problem
+    from trackplan.planner.trajectory import Trajectory
 
 MISSING_MATPLOTLIB = "plotting needs matplotlib: pip install 'trackplan[plot]'"
 

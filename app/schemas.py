@@ -38,16 +38,15 @@ from pydantic import (
     model_validator,
 )
 from pydantic_core import PydanticCustomError
-
-from app.errors import UNION_TAG_PREFIX, MapNotFound
-from planner.errors import InvalidInput, MapTooLarge
-from planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
-from planner.trajectory import MAX_SAMPLES as _PLANNER_MAX_SAMPLES
-from planner.trajectory import Trajectory
+from trackplan.app.errors import UNION_TAG_PREFIX, MapNotFound
+from trackplan.planner.errors import InvalidInput, MapTooLarge
+from trackplan.planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
+from trackplan.planner.trajectory import MAX_SAMPLES as _PLANNER_MAX_SAMPLES
+from trackplan.planner.trajectory import Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from planner.maps import OccupancyGrid
-    from planner.problem import Plan
+    from trackplan.planner.maps import OccupancyGrid
+    from trackplan.planner.problem import Plan
 
 #: Default map cell limit (issue 2: 25 million cells); the HTTP settings may lower it.
 DEFAULT_MAX_CELLS = 25_000_000
@@ -791,7 +790,7 @@ def to_grid(
 ) -> OccupancyGrid:
     """The ``OccupancyGrid`` of a map spec; a ``MapRef`` goes through ``resolve_map``, which
     raises :class:`app.errors.MapNotFound` for an unknown id."""
-    from planner.maps import OccupancyGrid
+    from trackplan.planner.maps import OccupancyGrid
 
     if isinstance(map_spec, MapRef):
         if resolve_map is None:
@@ -914,7 +913,7 @@ def reference_trajectory(req: SimulationRequest) -> Trajectory:
     """The trajectory a simulation tracks: the request's own, or a built-in reference."""
     if req.trajectory is not None:
         return to_trajectory(req.trajectory)
-    from control.references import builtin
+    from trackplan.control.references import builtin
 
     return builtin(req.reference)
 
@@ -925,7 +924,7 @@ def simulation_args(req: SimulationRequest, reference: Trajectory | None = None)
     With ``reference`` given, a null ``duration`` is checked against the step limit using the
     reference's duration.
     """
-    from control.simulate import Disturbance, Gains, SimRobot
+    from trackplan.control.simulate import Disturbance, Gains, SimRobot
 
     if req.duration is None and reference is not None:
         steps = reference.duration / req.dt

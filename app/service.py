@@ -12,16 +12,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+from trackplan.app import schemas
+from trackplan.planner.errors import InvalidInput
 
-import planner
-from app import schemas
-from planner.errors import InvalidInput
+from trackplan import planner
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from planner.costmap import Costmap
-    from planner.maps import OccupancyGrid
-    from planner.problem import Plan, PlanOptions, Problem, RobotLimits
-    from planner.trajectory import Trajectory
+    from trackplan.planner.costmap import Costmap
+    from trackplan.planner.maps import OccupancyGrid
+    from trackplan.planner.problem import Plan, PlanOptions, Problem, RobotLimits
+    from trackplan.planner.trajectory import Trajectory
 
 
 class MapSource(Protocol):
@@ -68,7 +68,7 @@ def simulate_request(request: schemas.SimulationRequest) -> tuple[Trajectory, An
     """Replay the request's trajectory or built-in reference; returns ``(reference,
     SimResult)``, the result thinned to ``request.output_dt`` when that is set (the metrics
     are always over every step)."""
-    from control.simulate import simulate
+    from trackplan.control.simulate import simulate
 
     reference = schemas.reference_trajectory(request)
     result = simulate(reference, **schemas.simulation_args(request, reference))
@@ -94,7 +94,7 @@ def cli_store() -> MapSource | None:
     """The map store the CLI resolves ``map_id`` with: ``app.store.MapStore`` on the
     ``TRACKPLAN_DB`` file when that file exists, else None (the CLI never creates a store)."""
     try:
-        from app.store import MapStore
+        from trackplan.app.store import MapStore
     except ImportError:
         return None
     path = Path(_db_setting())
@@ -105,7 +105,7 @@ def cli_store() -> MapSource | None:
 
 def _db_setting() -> str:
     try:
-        from app.settings import get_settings
+        from trackplan.app.settings import get_settings
 
         settings = get_settings()
     except Exception:  # settings not importable or invalid: fall back to the variable itself

@@ -34,13 +34,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-
-from app.errors import MapNotFound
+from trackplan.app.errors import MapNotFound
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from planner.costmap import Costmap
-    from planner.maps import OccupancyGrid
-    from planner.problem import PlanOptions, RobotLimits
+    from trackplan.planner.costmap import Costmap
+    from trackplan.planner.maps import OccupancyGrid
+    from trackplan.planner.problem import PlanOptions, RobotLimits
 
 BUSY_TIMEOUT_MS = 30_000
 SCHEMA_VERSION = 1
@@ -312,7 +311,7 @@ class MapStore:
 
         Raises :class:`app.errors.MapNotFound`.
         """
-        from planner.pipeline import build_costmap, costmap_key
+        from trackplan.planner.pipeline import build_costmap, costmap_key
 
         grid = self.load(map_id)
         key = (map_id, *costmap_key(robot, options))
@@ -335,7 +334,7 @@ def _grid_from_arrays(
     occupied: np.ndarray, unknown: np.ndarray, resolution: float,
     origin: tuple[float, float, float],
 ) -> OccupancyGrid:
-    from planner.maps import OccupancyGrid
+    from trackplan.planner.maps import OccupancyGrid
 
     return OccupancyGrid(occupied=occupied, unknown=unknown, resolution=resolution, origin=origin)
 

@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from app.settings import Settings
-    from app.store import MapStore
+    from trackplan.app.settings import Settings
+    from trackplan.app.store import MapStore
 
 log = logging.getLogger("trackplan.workers")
 
@@ -77,8 +77,8 @@ def _init_worker(db: str, map_cache: int, costmap_cache: int, max_cells: int, wa
     """Initializer of each worker process: its own store connection, then the warm-up."""
     # Ctrl-C reaches the whole process group; the parent decides when workers stop.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from app.logs import configure_logging
-    from app.store import MapStore
+    from trackplan.app.logs import configure_logging
+    from trackplan.app.store import MapStore
 
     configure_logging(log_level)
     _WORKER["store"] = MapStore(db, map_cache=map_cache, costmap_cache=costmap_cache)
@@ -91,9 +91,9 @@ def warm() -> float:
     """Build this process's solvers and compiled search once by planning a tiny problem with
     each timing method; returns the wall time in s. Also used at image build time so numba's
     cache files are written into the image."""
-    from planner import Pose, Problem, RobotLimits, plan
-    from planner.maps import OccupancyGrid
-    from planner.problem import PlanOptions
+    from trackplan.planner import Pose, Problem, RobotLimits, plan
+    from trackplan.planner.maps import OccupancyGrid
+    from trackplan.planner.problem import PlanOptions
 
     t0 = time.perf_counter()
     grid = OccupancyGrid.from_rows(
@@ -123,7 +123,7 @@ def _store() -> MapStore:
 
 
 def _problem_result(exc: BaseException) -> JobResult:
-    from app.errors import problem_for, problem_headers
+    from trackplan.app.errors import problem_for, problem_headers
 
     status, body = problem_for(exc)
     if status >= 500:
@@ -148,7 +148,7 @@ def report_summary(report: Any) -> dict[str, Any]:
 def plan_job(request: Any) -> JobResult:
     """Run a validated ``PlanRequest`` in this worker: 200 with the PlanResponse JSON, or the
     problem document of whatever the pipeline raised."""
-    from app import schemas, service
+    from trackplan.app import schemas, service
 
     try:
         _problem, plan = service.plan_request(
@@ -162,7 +162,7 @@ def plan_job(request: Any) -> JobResult:
 
 def simulate_job(request: Any) -> JobResult:
     """Run a validated ``SimulationRequest`` in this worker."""
-    from app import schemas, service
+    from trackplan.app import schemas, service
 
     try:
         _reference, result = service.simulate_request(request)
@@ -258,7 +258,7 @@ class WorkerPool:
         :class:`app.errors.RequestDeadline` past ``settings.request_timeout`` and
         :class:`WorkerCrashed` when a worker died twice under this job.
         """
-        from app.errors import Overloaded, RequestDeadline
+        from trackplan.app.errors import Overloaded, RequestDeadline
 
         if self.admitted >= self.limit:
             self._on_event("rejected")

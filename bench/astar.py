@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
+from trackplan.planner.search import astar
 
 from bench.baseline import astar_heapq
-from planner.search import astar
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 RADIUS = 0.3
@@ -82,8 +82,8 @@ def far_apart(free: np.ndarray) -> tuple[tuple[int, int], tuple[int, int]]:
 
 
 def ros_cases() -> list[Case]:
-    from planner.costmap import inflate_grid
-    from planner.maps import OccupancyGrid
+    from trackplan.planner.costmap import inflate_grid
+    from trackplan.planner.maps import OccupancyGrid
 
     cases = []
     for yaml in sorted((SHARED / "rosmaps").glob("*/*.yaml")):

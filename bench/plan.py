@@ -30,11 +30,10 @@ from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
-
-from planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan, timing
-from planner.examples import paper_n_shape
-from planner.maps import OccupancyGrid
-from planner.pipeline import inflated_costmap
+from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan, timing
+from trackplan.planner.examples import paper_n_shape
+from trackplan.planner.maps import OccupancyGrid
+from trackplan.planner.pipeline import inflated_costmap
 
 ROSMAPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "rosmaps"
 ROS_ROBOT = RobotLimits(radius=0.3, v_min=0.1, v_max=1.0, omega_max=1.0, a_max=0.5)

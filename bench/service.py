@@ -31,9 +31,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 from scipy import ndimage
-
-from planner.costmap import inflate
-from planner.maps import OccupancyGrid
+from trackplan.planner.costmap import inflate
+from trackplan.planner.maps import OccupancyGrid
 
 REPO = Path(__file__).resolve().parents[1]
 DEPOT = REPO.parent / "shared" / "data" / "rosmaps" / "nav2_depot"
@@ -73,7 +72,8 @@ def start_server(folder: Path, env: dict[str, str]) -> tuple[subprocess.Popen, s
     url = f"http://127.0.0.1:{port}"
     log = (folder / "server.log").open("wb")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
+        [sys.executable, "-m", "trackplan.app.cli", "serve",
+         "--host", "127.0.0.1", "--port", str(port)],
         cwd=REPO, env={**os.environ, "TRACKPLAN_DB": str(folder / "bench.db"),
                        "TRACKPLAN_LOG_LEVEL": "WARNING", **env},
         stdout=log, stderr=subprocess.STDOUT,

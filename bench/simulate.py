@@ -22,11 +22,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-
-from control.references import paper_test1, paper_test2
-from control.simulate import Disturbance, Gains, SimRobot, reference_at, simulate
-from control.tracking import control_law, saturate, tracking_error
-from control.unicycle import step
+from trackplan.control.references import paper_test1, paper_test2
+from trackplan.control.simulate import Disturbance, Gains, SimRobot, reference_at, simulate
+from trackplan.control.tracking import control_law, saturate, tracking_error
+from trackplan.control.unicycle import step
 
 TEST1_ROBOT = SimRobot(v_min=0.5, v_max=1.5, omega_max=5.0)
 TEST1_START = (-2.0, -1.0, 3.56)
@@ -59,9 +58,10 @@ def python_loop_final_error(reference, robot, gains, dt, duration, pose) -> floa
 
 
 def write_pictures(directory: Path) -> list[Path]:
-    import planner
-    from app.plot import plot_plan, plot_simulation
-    from planner.examples import paper_n_shape
+    from trackplan.app.plot import plot_plan, plot_simulation
+    from trackplan.planner.examples import paper_n_shape
+
+    from trackplan import planner
 
     directory.mkdir(parents=True, exist_ok=True)
     ref1 = paper_test1(duration=60.0)

@@ -4,7 +4,7 @@
 planner (``references.paper_test2`` plans the paper's example through ``planner.plan``).
 """
 
-from control.simulate import Disturbance, SimMetrics, SimResult, simulate
-from control.tracking import Gains, SimRobot
+from trackplan.control.simulate import Disturbance, SimMetrics, SimResult, simulate
+from trackplan.control.tracking import Gains, SimRobot
 
 __all__ = ["Disturbance", "Gains", "SimMetrics", "SimResult", "SimRobot", "simulate"]

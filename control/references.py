@@ -19,9 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from planner.errors import InvalidInput
-from planner.trajectory import Trajectory
+from trackplan.planner.errors import InvalidInput
+from trackplan.planner.trajectory import Trajectory
 
 TEST1_AMPLITUDE = 1.5  # theta_r = A atan(B sin(W t))
 TEST1_B = 3.383
@@ -82,8 +81,9 @@ def paper_test1(duration: float = TEST1_PERIOD, dt: float = 0.01) -> Trajectory:
 
 def paper_test2() -> Trajectory:
     """The N-shaped trajectory the planner makes for the paper's Section II-D example."""
-    import planner
-    from planner.examples import paper_n_shape
+    from trackplan.planner.examples import paper_n_shape
+
+    from trackplan import planner
 
     return planner.plan(paper_n_shape()).trajectory
 

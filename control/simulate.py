@@ -55,8 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-
-from control.tracking import (
+from trackplan.control.tracking import (
     Gains,
     SimRobot,
     gains_within_limits,
@@ -65,9 +64,9 @@ from control.tracking import (
     saturate_scalar,
     speed_floor,
 )
-from control.unicycle import arc_step
-from planner.errors import InvalidInput
-from planner.trajectory import Trajectory
+from trackplan.control.unicycle import arc_step
+from trackplan.planner.errors import InvalidInput
+from trackplan.planner.trajectory import Trajectory
 
 __all__ = [
     "Disturbance",

@@ -20,11 +20,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
-
-from planner.errors import InvalidInput
+from trackplan.planner.errors import InvalidInput
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from planner.trajectory import Trajectory
+    from trackplan.planner.trajectory import Trajectory
 
 
 def is_real(value) -> bool:

@@ -3,7 +3,7 @@
 Pure numpy / scipy / numba / CasADi; no HTTP, no plotting.
 """
 
-from planner.problem import (
+from trackplan.planner.problem import (
     KeyPointResult,
     Plan,
     PlanOptions,
@@ -14,15 +14,13 @@ from planner.problem import (
     RobotLimits,
     TimingReport,
 )
-from planner.trajectory import Trajectory
-
-__version__ = "0.1.0"
+from trackplan.planner.trajectory import Trajectory
 
 
 def plan(problem: Problem, *, costmap=None) -> Plan:
     """Plan a timed trajectory for ``problem`` (see :func:`planner.pipeline.plan`); callers
     that cache inflation per map pass its ``costmap``."""
-    from planner.pipeline import plan as _plan
+    from trackplan.planner.pipeline import plan as _plan
 
     return _plan(problem, costmap=costmap)
 

@@ -36,9 +36,8 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-
-from planner.errors import InvalidInput, MapError
-from planner.maps import OccupancyGrid, _check_origin, _check_resolution
+from trackplan.planner.errors import InvalidInput, MapError
+from trackplan.planner.maps import OccupancyGrid, _check_origin, _check_resolution
 
 DEFAULT_BAND = 0.5
 """m: the cost band's width beyond the radius when ``inflation_radius`` is None."""

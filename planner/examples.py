@@ -13,9 +13,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from planner.maps import OccupancyGrid
-from planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
+from trackplan.planner.maps import OccupancyGrid
+from trackplan.planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
 
 PAPER_LIMITS = RobotLimits(radius=0.0, v_min=0.1, v_max=3.0, omega_max=math.pi / 4)
 

@@ -34,8 +34,7 @@ from typing import Literal
 import numpy as np
 import yaml
 from PIL import Image, UnidentifiedImageError
-
-from planner.errors import InvalidInput, MapError, MapTooLarge
+from trackplan.planner.errors import InvalidInput, MapError, MapTooLarge
 
 DEFAULT_MAX_CELLS = 25_000_000
 """Largest grid (rows * cols) the loaders accept unless told otherwise."""

@@ -15,17 +15,16 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
-
-from planner import costmap as costmap_stage
-from planner import search, spline, timing
-from planner.errors import (
+from trackplan.planner import costmap as costmap_stage
+from trackplan.planner import search, spline, timing
+from trackplan.planner.errors import (
     CurvatureInfeasible,
     InvalidInput,
     NoPath,
     PathCollision,
     PointBlocked,
 )
-from planner.problem import (
+from trackplan.planner.problem import (
     KeyPointResult,
     Plan,
     PlanOptions,
@@ -33,7 +32,7 @@ from planner.problem import (
     Problem,
     RobotLimits,
 )
-from planner.trajectory import Trajectory, arc_positions, replay_errors, sample_times
+from trackplan.planner.trajectory import Trajectory, arc_positions, replay_errors, sample_times
 
 # Timing is solved on one of a few standard node counts so each worker process reuses a
 # handful of compiled NLP solvers instead of building one per path length.

@@ -11,12 +11,11 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-
-from planner.errors import InvalidInput
+from trackplan.planner.errors import InvalidInput
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from planner.maps import OccupancyGrid
-    from planner.trajectory import Trajectory
+    from trackplan.planner.maps import OccupancyGrid
+    from trackplan.planner.trajectory import Trajectory
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-
-from planner.errors import (
+from trackplan.planner.errors import (
     DeadlineExceeded,
     GoalBlocked,
     InvalidInput,

@@ -100,8 +100,7 @@ from numba import njit
 from scipy.interpolate import BSpline, CubicHermiteSpline
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
 from scipy.spatial import cKDTree
-
-from planner.errors import (
+from trackplan.planner.errors import (
     CurvatureInfeasible,
     GoalBlocked,
     InvalidInput,

@@ -35,10 +35,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-
-from planner.errors import InvalidInput, SolverFailed
-from planner.problem import TimingReport
-from planner.velocity import speed_limits
+from trackplan.planner.errors import InvalidInput, SolverFailed
+from trackplan.planner.problem import TimingReport
+from trackplan.planner.velocity import speed_limits
 
 # --- closed form -----------------------------------------------------------------------------
 

@@ -6,11 +6,10 @@ from typing import TYPE_CHECKING
 
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, Field
-
-from app.errors import NotReady
+from trackplan.app.errors import NotReady
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from app.main import ServiceState
+    from trackplan.app.main import ServiceState
 
 router = APIRouter(tags=["health"])
 

@@ -26,15 +26,14 @@ from fastapi import APIRouter, Path, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import TypeAdapter
 from starlette.datastructures import UploadFile
-
-from app import schemas
-from app.errors import PROBLEM_MEDIA_TYPE, MapNotFound
-from planner.errors import MapError
+from trackplan.app import schemas
+from trackplan.app.errors import PROBLEM_MEDIA_TYPE, MapNotFound
+from trackplan.planner.errors import MapError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from app.main import ServiceState
-    from app.store import MapRecord
-    from planner.maps import OccupancyGrid
+    from trackplan.app.main import ServiceState
+    from trackplan.app.store import MapRecord
+    from trackplan.planner.maps import OccupancyGrid
 
 router = APIRouter(tags=["maps"])
 
@@ -131,7 +130,7 @@ def _parse_ros_yaml(text: bytes, source: str) -> dict[str, Any]:
 
 def _ros_grid(yaml_bytes: bytes, yaml_name: str, image: bytes, image_name: str,
               max_cells: int) -> OccupancyGrid:
-    from planner.maps import OccupancyGrid
+    from trackplan.planner.maps import OccupancyGrid
 
     keys = _parse_ros_yaml(yaml_bytes, yaml_name)
     return OccupancyGrid.from_image(

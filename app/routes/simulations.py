@@ -5,12 +5,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Annotated
 
 from fastapi import APIRouter, Body, Request, Response
-
-from app import schemas, workers
-from app.routes.plans import job_response
+from trackplan.app import schemas, workers
+from trackplan.app.routes.plans import job_response
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from app.main import ServiceState
+    from trackplan.app.main import ServiceState
 
 router = APIRouter(tags=["simulations"])
 

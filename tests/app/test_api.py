@@ -18,12 +18,11 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
-
-from app import schemas
-from app.logs import JsonFormatter
-from app.main import create_app
-from app.settings import Settings, SettingsError
-from planner.maps import OccupancyGrid
+from trackplan.app import schemas
+from trackplan.app.logs import JsonFormatter
+from trackplan.app.main import create_app
+from trackplan.app.settings import Settings, SettingsError
+from trackplan.planner.maps import OccupancyGrid
 
 PROBLEM = "application/problem+json"
 MAX_CELLS = 200_000

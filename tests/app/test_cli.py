@@ -9,9 +9,10 @@ import math
 
 import numpy as np
 import pytest
+from trackplan.app import schemas
+from trackplan.app.cli import main
 
-from app import __version__, schemas
-from app.cli import main
+from trackplan import __version__
 
 BLOCKED_START = {
     "map": {"resolution": 0.1, "rows": ["..........", "..@@......", ".........."]},
@@ -36,7 +37,7 @@ def run(argv, capsys):
 @pytest.fixture
 def no_store(monkeypatch, tmp_path):
     """TRACKPLAN_DB pointing at a file that does not exist, settings re-read."""
-    from app.settings import get_settings
+    from trackplan.app.settings import get_settings
 
     monkeypatch.setenv("TRACKPLAN_DB", str(tmp_path / "absent.db"))
     get_settings.cache_clear()
@@ -135,8 +136,8 @@ def test_plan_unknown_map_id_without_store(tmp_path, capsys, no_store):
 
 
 def test_plan_by_map_id_from_the_store(tmp_path, capsys, monkeypatch):
-    from app.settings import get_settings
-    from app.store import MapStore
+    from trackplan.app.settings import get_settings
+    from trackplan.app.store import MapStore
 
     db = tmp_path / "maps.db"
     example = schemas.PLAN_REQUEST_EXAMPLE
@@ -225,8 +226,9 @@ def test_simulate_both_references_is_a_problem(tmp_path, capsys):
 def test_plan_matches_the_library_on_the_paper_n_shape(tmp_path, capsys, no_store):
     # the same problem through JSON and the CLI, and built directly: the same trajectory (to
     # the NLP's tolerance: a reused solver may be warm-started differently)
-    import planner
-    from planner.examples import paper_n_shape
+    from trackplan.planner.examples import paper_n_shape
+
+    from trackplan import planner
 
     problem = paper_n_shape()
     grid = problem.grid

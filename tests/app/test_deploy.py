@@ -14,8 +14,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-
-from app.settings import Settings
+from trackplan.app.settings import Settings
 
 REPO = Path(__file__).resolve().parents[2]
 DOCKERFILE = REPO / "Dockerfile"

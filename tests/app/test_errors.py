@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException
-
-from app import errors
-from app.errors import (
+from trackplan.app import errors
+from trackplan.app.errors import (
     PROBLEM_BASE,
     PROBLEM_TYPES,
     MapNotFound,
@@ -22,7 +21,7 @@ from app.errors import (
     problem_for,
     problem_headers,
 )
-from planner import errors as pe
+from trackplan.planner import errors as pe
 
 # (exception, slug, status, substring the detail must contain, extensions expected)
 CASES = [
@@ -178,6 +177,6 @@ def test_format_loc(loc, path):
 
 
 def test_response_build_error_is_not_a_client_error():
-    from app.schemas import ResponseBuildError
+    from trackplan.app.schemas import ResponseBuildError
 
     assert problem_for(ResponseBuildError("PlanResponse did not validate"))[0] == 500

@@ -5,12 +5,11 @@ import sys
 import numpy as np
 import pytest
 from PIL import Image
-
-from app.plot import MISSING_MATPLOTLIB, PlottingUnavailable, plot_plan, plot_simulation
-from control.references import paper_test1
-from control.simulate import SimRobot, simulate
-from planner.maps import OccupancyGrid
-from planner.problem import (
+from trackplan.app.plot import MISSING_MATPLOTLIB, PlottingUnavailable, plot_plan, plot_simulation
+from trackplan.control.references import paper_test1
+from trackplan.control.simulate import SimRobot, simulate
+from trackplan.planner.maps import OccupancyGrid
+from trackplan.planner.problem import (
     KeyPointResult,
     Plan,
     PlanReport,
@@ -20,7 +19,7 @@ from planner.problem import (
     RobotLimits,
     TimingReport,
 )
-from planner.trajectory import Trajectory
+from trackplan.planner.trajectory import Trajectory
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

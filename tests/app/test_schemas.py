@@ -14,11 +14,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 from pydantic import BaseModel, TypeAdapter, ValidationError
-
-from app import schemas
-from app.errors import MapNotFound, problem_for
-from planner.errors import InvalidInput, MapTooLarge
-from planner.problem import (
+from trackplan.app import schemas
+from trackplan.app.errors import MapNotFound, problem_for
+from trackplan.planner.errors import InvalidInput, MapTooLarge
+from trackplan.planner.problem import (
     KeyPointResult,
     Plan,
     PlanOptions,
@@ -26,7 +25,7 @@ from planner.problem import (
     Problem,
     TimingReport,
 )
-from planner.trajectory import Trajectory
+from trackplan.planner.trajectory import Trajectory
 
 # ---- the bodies of API.md, verbatim ----------------------------------------------------------
 API_PLAN_REQUEST = json.loads("""
@@ -496,7 +495,7 @@ def test_to_trajectory_zero_speed_has_zero_kappa():
 
 
 def test_simulation_args():
-    from control.simulate import Disturbance, Gains, SimRobot
+    from trackplan.control.simulate import Disturbance, Gains, SimRobot
 
     body = _sim(robot={"v_min": 0.5, "v_max": 1.5, "omega_max": 5.0, "wheel_radius": 0.1,
                        "track_width": 0.4, "wheel_speed_max": 20.0},
@@ -524,8 +523,8 @@ def test_simulation_args_step_limit_with_reference_duration():
 
 
 def test_simulation_response_and_thinning():
-    from control.references import builtin
-    from control.simulate import simulate
+    from trackplan.control.references import builtin
+    from trackplan.control.simulate import simulate
 
     req = schemas.SimulationRequest.model_validate(
         {"reference": "paper_test1", "robot": {"v_min": 0.5, "v_max": 1.5, "omega_max": 5.0},

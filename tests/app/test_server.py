@@ -17,11 +17,10 @@ from pathlib import Path
 
 import httpx
 import pytest
-
-from app import schemas
-from app.errors import Overloaded, RequestDeadline
-from app.settings import Settings
-from app.workers import WorkerCrashed, WorkerPool
+from trackplan.app import schemas
+from trackplan.app.errors import Overloaded, RequestDeadline
+from trackplan.app.settings import Settings
+from trackplan.app.workers import WorkerCrashed, WorkerPool
 
 REPO = Path(__file__).resolve().parents[2]
 START_TIMEOUT = 120.0  # s, bounded wait for /readyz (cold numba / CasADi on a busy machine)
@@ -47,7 +46,7 @@ class Server:
     def start(self) -> Server:
         self._log = self.log.open("wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port",
+            [sys.executable, "-m", "trackplan.app.cli", "serve", "--host", "127.0.0.1", "--port",
              str(self.port)],
             cwd=REPO, env=self.env, stdout=self._log, stderr=subprocess.STDOUT,
         )

@@ -16,10 +16,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from app.errors import MapNotFound
-from app.store import MapStore, pack_mask, unpack_mask
-from planner.maps import OccupancyGrid
+from trackplan.app.errors import MapNotFound
+from trackplan.app.store import MapStore, pack_mask, unpack_mask
+from trackplan.planner.maps import OccupancyGrid
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -151,8 +150,8 @@ def test_grid_cache_is_bounded(tmp_path: Path) -> None:
 
 
 def test_costmap_cache_matches_direct_inflation_and_is_keyed_by_radius(store: MapStore) -> None:
-    from planner.costmap import inflate
-    from planner.problem import PlanOptions, RobotLimits
+    from trackplan.planner.costmap import inflate
+    from trackplan.planner.problem import PlanOptions, RobotLimits
 
     opts = PlanOptions()
     grid = random_grid(5)
@@ -193,8 +192,8 @@ WRITER = textwrap.dedent(
     import sys
     import numpy as np
     sys.path.insert(0, {repo!r})
-    from app.store import MapStore
-    from planner.maps import OccupancyGrid
+    from trackplan.app.store import MapStore
+    from trackplan.planner.maps import OccupancyGrid
     store = MapStore(sys.argv[1])
     first = int(sys.argv[2])
     for seed in range(first, first + 100000):

@@ -10,9 +10,8 @@ import math
 
 import numpy as np
 import pytest
-
-from control.references import builtin, paper_test2
-from control.simulate import Disturbance, Gains, SimRobot, simulate
+from trackplan.control.references import builtin, paper_test2
+from trackplan.control.simulate import Disturbance, Gains, SimRobot, simulate
 
 TEST1_ROBOT = SimRobot(v_min=0.5, v_max=1.5, omega_max=5.0)
 # Section II-D limits; wheel radius 0.05 m as the paper's Test 2 says
@@ -116,9 +115,10 @@ def test_planner_trajectory_from_and_to_rest_tracks_itself():
     # start and stop ramps (v_r < v_min): the speed's lower bound follows v_r (API.md)
     import dataclasses
 
-    import planner
-    from planner.examples import paper_n_shape
-    from planner.problem import PlanOptions, RobotLimits
+    from trackplan.planner.examples import paper_n_shape
+    from trackplan.planner.problem import PlanOptions, RobotLimits
+
+    from trackplan import planner
 
     problem = dataclasses.replace(
         paper_n_shape(),

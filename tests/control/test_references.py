@@ -5,9 +5,8 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-
-from control.references import TEST1_PERIOD, builtin, paper_test1, paper_test2
-from planner.errors import InvalidInput
+from trackplan.control.references import TEST1_PERIOD, builtin, paper_test1, paper_test2
+from trackplan.planner.errors import InvalidInput
 
 
 def paper_omega(t, a=1.218, b=11.446):

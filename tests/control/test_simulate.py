@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control.simulate import (
+from trackplan.control.simulate import (
     SETTLING_THRESHOLD,
     Disturbance,
     Gains,
@@ -20,10 +19,10 @@ from control.simulate import (
     terrain_displacement,
     terrain_modes,
 )
-from control.tracking import control_law, saturate, tracking_error
-from control.unicycle import rollout, step, wheel_speeds
-from planner.errors import InvalidInput
-from planner.trajectory import Trajectory
+from trackplan.control.tracking import control_law, saturate, tracking_error
+from trackplan.control.unicycle import rollout, step, wheel_speeds
+from trackplan.planner.errors import InvalidInput
+from trackplan.planner.trajectory import Trajectory
 
 ROBOT = SimRobot(v_min=0.1, v_max=2.0, omega_max=2.0)
 

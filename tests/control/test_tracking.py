@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control.references import paper_test1
-from control.tracking import (
+from trackplan.control.references import paper_test1
+from trackplan.control.tracking import (
     Gains,
     SimRobot,
     control_law,
@@ -18,9 +17,9 @@ from control.tracking import (
     saturate_scalar,
     tracking_error,
 )
-from control.unicycle import wheel_speeds
-from planner.errors import InvalidInput
-from planner.trajectory import Trajectory
+from trackplan.control.unicycle import wheel_speeds
+from trackplan.planner.errors import InvalidInput
+from trackplan.planner.trajectory import Trajectory
 
 finite = st.floats(-10, 10)
 TEST1_ROBOT = SimRobot(v_min=0.5, v_max=1.5, omega_max=5.0)

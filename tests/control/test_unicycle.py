@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control.unicycle import body_velocity, rollout, step, step_rk4, wheel_speeds
+from trackplan.control.unicycle import body_velocity, rollout, step, step_rk4, wheel_speeds
 
 
 def circle(t, v, omega, theta0=0.0):

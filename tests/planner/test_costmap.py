@@ -10,10 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import distance_transform_edt
-
-from planner.costmap import DEFAULT_BAND, Costmap, inflate, inflate_grid
-from planner.errors import InvalidInput, MapError
-from planner.maps import OccupancyGrid
+from trackplan.planner.costmap import DEFAULT_BAND, Costmap, inflate, inflate_grid
+from trackplan.planner.errors import InvalidInput, MapError
+from trackplan.planner.maps import OccupancyGrid
 
 
 def squares(blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

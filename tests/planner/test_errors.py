@@ -5,8 +5,7 @@ from __future__ import annotations
 import pickle
 
 import pytest
-
-from planner import errors
+from trackplan.planner import errors
 
 CASES = [
     errors.InvalidInput("robot.v_min must be > 0", field="robot.v_min"),

@@ -13,9 +13,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
-
-from planner.errors import InvalidInput, MapError, MapTooLarge
-from planner.maps import DEFAULT_MAX_CELLS, OccupancyGrid, movingai_cell
+from trackplan.planner.errors import InvalidInput, MapError, MapTooLarge
+from trackplan.planner.maps import DEFAULT_MAX_CELLS, OccupancyGrid, movingai_cell
 
 ROS_MAPS = {
     # folder/yaml: (rows, cols, resolution, origin, header has '#' comment lines)

@@ -13,12 +13,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-
-from planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
-from planner.errors import CurvatureInfeasible, NoPath, PathCollision, PointBlocked
-from planner.examples import paper_n_shape
-from planner.maps import OccupancyGrid
-from planner.trajectory import replay_errors
+from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
+from trackplan.planner.errors import CurvatureInfeasible, NoPath, PathCollision, PointBlocked
+from trackplan.planner.examples import paper_n_shape
+from trackplan.planner.maps import OccupancyGrid
+from trackplan.planner.trajectory import replay_errors
 
 TOL = 1e-6
 
@@ -156,7 +155,7 @@ def test_plan_across_nav2_depot(shared_data):
     traj = result.trajectory
     assert np.all(np.diff(traj.t) > 0)
     assert traj.v.max() <= 1.0 + TOL and np.abs(traj.omega).max() <= 1.0 + TOL
-    from planner.costmap import inflate
+    from trackplan.planner.costmap import inflate
 
     cmap = inflate(grid.blocked(), grid.resolution, 0.0, origin=grid.origin)
     assert cmap.clearance_at(densify(traj.x, traj.y)).min() >= 0.25 - TOL

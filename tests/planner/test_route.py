@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from planner.errors import (
+from trackplan.planner.errors import (
     DeadlineExceeded,
     GoalBlocked,
     InvalidInput,
@@ -15,9 +14,9 @@ from planner.errors import (
     NoPath,
     StartBlocked,
 )
-from planner.maps import OccupancyGrid
-from planner.problem import Point
-from planner.search import Route, astar, route
+from trackplan.planner.maps import OccupancyGrid
+from trackplan.planner.problem import Point
+from trackplan.planner.search import Route, astar, route
 
 # 6 rows x 10 cols of 0.5 m, lower-left corner at (1, -2). A wall in column 5, grid rows 1-3
 # (text rows 2-4, top first). Cell (row, col) has its centre at
@@ -241,7 +240,7 @@ def test_array_points_must_be_flat_pairs_or_triples() -> None:
 
 
 def test_route_on_an_inflated_costmap_keeps_clearance() -> None:
-    from planner.costmap import inflate_grid
+    from trackplan.planner.costmap import inflate_grid
 
     # A 0.4 x 0.8 m block in the middle of a 6 x 4 m room; start and goal on either side.
     rows = ["." * 60] * 16 + ["." * 28 + "@" * 4 + "." * 28] * 8 + ["." * 60] * 16

@@ -12,15 +12,14 @@ import scipy.sparse
 import scipy.sparse.csgraph
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from planner.errors import (
+from trackplan.planner.errors import (
     DeadlineExceeded,
     GoalBlocked,
     InvalidInput,
     NoPath,
     StartBlocked,
 )
-from planner.search import BYTES_PER_CELL, SearchResult, astar
+from trackplan.planner.search import BYTES_PER_CELL, SearchResult, astar
 
 SQRT2 = math.sqrt(2.0)
 

@@ -14,15 +14,14 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
-
-from planner.errors import (
+from trackplan.planner.errors import (
     CurvatureInfeasible,
     GoalBlocked,
     InvalidInput,
     KeyPointBlocked,
     PathCollision,
 )
-from planner.spline import SmoothPath, SplineFit, fit_path
+from trackplan.planner.spline import SmoothPath, SplineFit, fit_path
 
 FREE = 1e9  # clearance of an empty map
 
@@ -804,8 +803,7 @@ def _trapezoid_heading_error(path: SmoothPath, ds: float) -> float:
 
 
 def test_polished_kappa_replays_by_trapezoid_on_a_long_turn(monkeypatch):
-    import planner.spline as spline
-
+    import trackplan.planner.spline as spline
     res = 0.02
     grid, index = _staircase_arc(res)
     kw = dict(res=res, kappa_max=2.0, grid=grid, index=index)
@@ -839,8 +837,7 @@ def test_polished_dkappa_ds_is_continuous_at_the_knots():
 
 
 def test_polish_that_would_collide_is_dropped_for_the_checked_cubic(monkeypatch):
-    import planner.spline as spline
-
+    import trackplan.planner.spline as spline
     # the repaired corner of test_corner_cut_into_an_obstacle_is_repaired, with a polish so
     # wide (30 cells) that it would cut the corner into the box again
     res, radius, clearance, grid, index = corner_route()

@@ -9,10 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
-
-from planner import timing
-from planner.errors import CurvatureInfeasible, InvalidInput, SolverFailed
-from planner.timing import (
+from trackplan.planner import timing
+from trackplan.planner.errors import CurvatureInfeasible, InvalidInput, SolverFailed
+from trackplan.planner.timing import (
     NlpResult,
     angular_accelerations,
     arc_segment_times,

@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
-from planner.errors import InvalidInput
-from planner.trajectory import (
+from trackplan.planner.errors import InvalidInput
+from trackplan.planner.trajectory import (
     MAX_SAMPLES,
     Trajectory,
     arc_positions,

@@ -7,9 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
-
-from planner.errors import CurvatureInfeasible, InvalidInput
-from planner.velocity import spatial_velocities, speed_limits
+from trackplan.planner.errors import CurvatureInfeasible, InvalidInput
+from trackplan.planner.velocity import spatial_velocities, speed_limits
 
 V_MIN, V_MAX, OMEGA_MAX = 0.1, 3.0, math.pi / 4  # the paper's Section II-D limits
 
