@@ -1,0 +1,346 @@
+"""Any-angle route: the A* route pulled taut, its corners wrapped on the widest clear circles.
+
+The octile grid route keeps 0/45/90 degree runs and staircases; a spline fitted to it keeps
+their curvature spikes, and the speed drops at every grid corner. This stage sits between the
+search and the spline fit and gives the fitter a route a person would draw:
+
+1. **Taut string** (:func:`taut_vertices`): each leg of the route (start -> key points -> goal)
+   is shortcut by line of sight, the segment between two vertices being kept when the exact
+   clearance along it (sampled every quarter cell) stays above the robot radius. The route
+   points stay fixed vertices. What is left are straight runs meeting at the corners the
+   route really has to turn at, mostly against an obstacle corner.
+2. **Corner circles** (:func:`wrap_corners`): a corner that hugs an obstacle corner O (the
+   nearest obstacle point lies on the inner side of the turn) is driven on a circle around O;
+   any other corner on a fillet circle tangent to both runs. Each circle starts at the radius
+   beyond which turning costs no speed (v_max / omega_max: there omega_max * rho >= v_max) and
+   is shrunk, corner by corner, wherever the circle or the tangent runs between circles come
+   closer than the radius to an obstacle, down to the corner's own clearance (a circle
+   through the taut vertex) and never below 1 / kappa_max. The runs between consecutive
+   circles are their common tangents in the direction of travel.
+3. The line-and-arc route is sampled about a cell apart (:func:`sample_pieces`) as the sites of
+   the smoothing spline, which then makes kappa continuous and runs the exact clearance,
+   curvature and key-point checks as before.
+
+If the circles cannot be made clear (a corner wrapped the wrong way in a cluttered spot),
+:func:`anyangle_route` returns the grid route unchanged: the fitter handles it as it always
+has. The search itself is untouched (A* stays optimal on the grid).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from trackplan.planner.search import Route
+
+Clearance = Callable[[np.ndarray], np.ndarray]
+"""(n, 2) world m -> (n,) m: distance to the nearest obstacle (the costmap's clearance_at)."""
+
+VISIBILITY_STEP_CELLS = 0.25
+"""Line-of-sight and circle checks sample the clearance this many cells apart."""
+CORNER_TOUCH_CELLS = 3.0
+"""A taut vertex hugs an obstacle when its clearance is within this many cells of the radius."""
+SHRINK = 0.5
+"""Each failed check moves a circle's radius this fraction of the way to its smallest."""
+MAX_ROUNDS = 60
+"""Rounds of check-and-shrink before the grid route is kept instead."""
+
+
+@dataclass(frozen=True)
+class Corner:
+    """A circle the route turns on. centre (2,) m; radius m (0: a route point, passed
+    exactly); turn +1 counter-clockwise (left), -1 clockwise (right)."""
+
+    centre: np.ndarray
+    radius: float
+    turn: float
+
+    @property
+    def signed(self) -> float:
+        """m: the radius signed by the turn (left positive), as the tangent formula wants."""
+        return self.turn * self.radius
+
+
+@dataclass(frozen=True)
+class Run:
+    """A straight run from ``a`` to ``b`` (2,) m, leaving corner ``after``."""
+
+    a: np.ndarray
+    b: np.ndarray
+    after: int
+
+
+@dataclass(frozen=True)
+class Arc:
+    """An arc of corner ``index``: centre (2,) m, radius m, from angle ``start`` (rad, about
+    the centre) sweeping ``sweep`` rad (signed: positive counter-clockwise)."""
+
+    index: int
+    centre: np.ndarray
+    radius: float
+    start: float
+    sweep: float
+
+
+def _left(t: np.ndarray) -> np.ndarray:
+    return np.array([-t[1], t[0]])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.hypot(v[0], v[1])), 1e-300)
+
+
+def visible(clearance: Clearance, a: np.ndarray, b: np.ndarray, need: float,
+            step: float) -> bool:
+    """True when the clearance at samples at most ``step`` m apart on segment a-b (world m)
+    is at least ``need`` m."""
+    n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / step)) + 1)
+    f = np.linspace(0.0, 1.0, n)[:, None]
+    return bool(np.all(clearance(a + f * (b - a)) >= need))
+
+
+def _farthest_visible(clearance: Clearance, pts: np.ndarray, i: int, need: float,
+                      step: float) -> int:
+    """The index of a far vertex of ``pts`` visible from vertex i: galloping then bisection
+    (visibility along a grid route is close to monotone, and every kept segment is checked,
+    so a rare non-monotone stretch only costs tautness, never clearance)."""
+    k = len(pts)
+    good, stride = i + 1, 1
+    while good + stride < k and visible(clearance, pts[i], pts[good + stride], need, step):
+        good += stride
+        stride *= 2
+    hi = min(good + stride, k)
+    if hi == k and visible(clearance, pts[i], pts[k - 1], need, step):
+        return k - 1
+    lo = good
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if visible(clearance, pts[i], pts[mid], need, step):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def taut_vertices(route_xy: np.ndarray, waypoint_index: np.ndarray, exact: np.ndarray,
+                  clearance: Clearance, radius: float,
+                  resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """The taut string of the route, leg by leg.
+
+    route_xy (k, 2) m: the grid route's cell centres; waypoint_index (n+2,): the route
+    points' indices into it; exact (n+2, 2) m: the route points themselves (they replace
+    their cells). Returns (vertices (m, 2) m, fixed (m,) bool: True at route points).
+    """
+    need = radius + 0.05 * resolution
+    step = VISIBILITY_STEP_CELLS * resolution
+    verts, fixed = [exact[0]], [True]
+    for leg in range(len(waypoint_index) - 1):
+        pts = np.array(route_xy[waypoint_index[leg]:waypoint_index[leg + 1] + 1], dtype=float)
+        if len(pts) < 2:
+            continue  # a zero-length leg: the route point is already a vertex
+        pts[0], pts[-1] = exact[leg], exact[leg + 1]
+        i = 0
+        while i < len(pts) - 1:
+            i = _farthest_visible(clearance, pts, i, need, step)
+            verts.append(pts[i])
+            fixed.append(i == len(pts) - 1)
+    return np.array(verts), np.array(fixed)
+
+
+def _turn(ta: np.ndarray, tb: np.ndarray) -> float:
+    cross = ta[0] * tb[1] - ta[1] * tb[0]
+    return 1.0 if cross > 0 else -1.0
+
+
+def _hugged_obstacle(clearance: Clearance, v: np.ndarray, ta: np.ndarray, turn: float,
+                     radius: float, resolution: float) -> np.ndarray | None:
+    """The obstacle point a corner at ``v`` turns around, or None: the nearest obstacle point
+    (down the clearance gradient) when it lies on the inner side of the turn and the corner
+    nearly touches it."""
+    h = 0.5 * resolution
+    probe = np.array([v, v + [h, 0], v - [h, 0], v + [0, h], v - [0, h]])
+    c = clearance(probe)
+    grad = np.array([c[1] - c[2], c[3] - c[4]])
+    if c[0] > radius + CORNER_TOUCH_CELLS * resolution or np.hypot(*grad) < 1e-9:
+        return None
+    obstacle = v - c[0] * _unit(grad)
+    side = (ta[0] * (obstacle - v)[1] - ta[1] * (obstacle - v)[0]) * turn
+    return obstacle if side > 0 else None
+
+
+@dataclass
+class _CornerPlan:
+    """A corner being sized: its circle is ``centre(r)`` for r in [smallest, r_now]."""
+
+    vertex: np.ndarray
+    turn: float
+    smallest: float
+    radius: float
+    obstacle: np.ndarray | None  # centre of a wrapping circle; None: a fillet
+    bisector: np.ndarray  # fillet centres lie along it, radius / cos(half turn) from vertex
+    stretch: float
+
+    def corner(self) -> Corner:
+        if self.obstacle is not None:
+            return Corner(self.obstacle, self.radius, self.turn)
+        return Corner(self.vertex + self.bisector * self.radius * self.stretch, self.radius,
+                      self.turn)
+
+
+def _corner_plans(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, radius: float,
+                  resolution: float, largest: float, smallest: float) -> list[_CornerPlan | None]:
+    """Per vertex, the circle to size (None at route points, which are passed exactly)."""
+    plans: list[_CornerPlan | None] = []
+    for i, v in enumerate(verts):
+        if fixed[i]:
+            plans.append(None)
+            continue
+        ta, tb = _unit(verts[i] - verts[i - 1]), _unit(verts[i + 1] - verts[i])
+        turn = _turn(ta, tb)
+        obstacle = _hugged_obstacle(clearance, v, ta, turn, radius, resolution)
+        half = 0.5 * math.acos(max(-1.0, min(1.0, float(ta @ tb))))
+        if obstacle is not None:
+            low = max(float(np.hypot(*(v - obstacle))), smallest)
+        else:
+            low = smallest
+        plans.append(_CornerPlan(vertex=v, turn=turn, smallest=low, radius=max(largest, low),
+                                 obstacle=obstacle, bisector=_unit(tb - ta),
+                                 stretch=1.0 / max(math.cos(half), 1e-6)))
+    return plans
+
+
+def _tangent(a: Corner, b: Corner) -> tuple[np.ndarray, np.ndarray] | None:
+    """The common tangent leaving circle a and reaching circle b in their turn directions:
+    its two touching points, or None when the circles leave no such tangent."""
+    d_vec = b.centre - a.centre
+    d = float(np.hypot(*d_vec))
+    k = b.signed - a.signed
+    if d < 1e-12 or abs(k) >= d:
+        return None
+    phi = math.atan2(d_vec[1], d_vec[0]) - math.asin(k / d)
+    left = _left(np.array([math.cos(phi), math.sin(phi)]))
+    return a.centre - a.signed * left, b.centre - b.signed * left
+
+
+def wrap_corners(corners: list[Corner]) -> tuple[list[Run | Arc] | None, int]:
+    """The runs and arcs through ``corners`` in order; (None, i) when corner i (or the run
+    after it) admits no consistent tangent or arc."""
+    touches = []
+    for i in range(len(corners) - 1):
+        pair = _tangent(corners[i], corners[i + 1])
+        if pair is None:
+            return None, i
+        touches.append(pair)
+    pieces: list[Run | Arc] = []
+    for i, c in enumerate(corners):
+        if 0 < i < len(corners) - 1 and c.radius > 0:
+            arrive, leave = touches[i - 1][1], touches[i][0]
+            a0 = math.atan2(*(arrive - c.centre)[::-1])
+            a1 = math.atan2(*(leave - c.centre)[::-1])
+            sweep = ((a1 - a0) * c.turn) % (2 * math.pi)
+            if sweep > 1.6 * math.pi:  # the circles overlap: the arc would loop around
+                return None, i
+            pieces.append(Arc(i, c.centre, c.radius, a0, c.turn * sweep))
+        if i < len(corners) - 1:
+            pieces.append(Run(touches[i][0], touches[i][1], i))
+    return pieces, -1
+
+
+def sample_pieces(pieces: list[Run | Arc], step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points at most ``step`` m apart along the pieces (each piece's end excluded), and for
+    each point the corner responsible for it (an arc's own index; a run's two ends are
+    encoded as -(after + 1), i.e. the corners ``after`` and ``after + 1``)."""
+    out, owner = [], []
+    for p in pieces:
+        if isinstance(p, Run):
+            n = max(1, int(math.ceil(float(np.hypot(*(p.b - p.a))) / step)))
+            f = np.linspace(0.0, 1.0, n + 1)[:-1, None]
+            out.append(p.a + f * (p.b - p.a))
+            owner.append(np.full(n, -(p.after + 1)))
+        else:
+            n = max(1, int(math.ceil(abs(p.sweep) * p.radius / step)))
+            ang = p.start + p.sweep * np.linspace(0.0, 1.0, n + 1)[:-1]
+            out.append(p.centre + p.radius * np.column_stack([np.cos(ang), np.sin(ang)]))
+            owner.append(np.full(n, p.index))
+    return np.concatenate(out), np.concatenate(owner)
+
+
+def _culprits(owner: np.ndarray) -> set[int]:
+    out: set[int] = set()
+    for o in np.unique(owner):
+        out |= {int(o)} if o >= 0 else {int(-o - 1), int(-o)}
+    return out
+
+
+def size_corners(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, radius: float,
+                 resolution: float, largest: float, smallest: float) -> list[Run | Arc] | None:
+    """Runs and arcs through the taut vertices, every circle as wide as the clearance allows
+    (at most ``largest``, at least ``smallest`` m), or None when no sizing is clear."""
+    plans = _corner_plans(verts, fixed, clearance, radius, resolution, largest, smallest)
+    step = VISIBILITY_STEP_CELLS * resolution
+    for _ in range(MAX_ROUNDS):
+        corners = [Corner(v, 0.0, 1.0) if p is None else p.corner()
+                   for v, p in zip(verts, plans, strict=True)]
+        pieces, bad = wrap_corners(corners)
+        if pieces is None:
+            culprits = {bad, bad + 1}
+        else:
+            xy, owner = sample_pieces(pieces, step)
+            hit = clearance(xy) < radius + 1e-3 * resolution
+            if not hit.any():
+                return pieces
+            culprits = _culprits(owner[hit])
+        shrunk = False
+        for i in culprits:
+            p = plans[i] if 0 <= i < len(plans) else None
+            if p is None or p.radius <= p.smallest:
+                continue
+            gap = p.radius - p.smallest
+            p.radius = p.smallest if gap < 1e-3 * resolution else p.smallest + SHRINK * gap
+            shrunk = True
+        if not shrunk:
+            return None
+    return None
+
+
+@dataclass(frozen=True)
+class AnyAngleRoute:
+    """The fitter's sites along the any-angle route.
+
+    xy (k, 2) m: points about a cell apart, start first, goal last. waypoint_index (n+2,):
+    the index in ``xy`` of the start, each key point and the goal. vertices (m, 2) m: the
+    taut string the circles were fitted into (for plots and tests).
+    """
+
+    xy: np.ndarray
+    waypoint_index: np.ndarray
+    vertices: np.ndarray
+
+
+def anyangle_route(found: Route, exact: np.ndarray, clearance: Clearance, *, radius: float,
+                   resolution: float, largest_turn: float,
+                   smallest_turn: float) -> AnyAngleRoute | None:
+    """The grid route ``found`` as taut runs and clear circles, sampled about a cell apart.
+
+    exact (n+2, 2) m: start, key points, goal (they stay on the route, exactly).
+    largest_turn, smallest_turn: m, the circles' radius range (v_max / omega_max: wider buys
+    no speed; 1 / kappa_max). None when no clear sizing exists (the caller keeps the grid
+    route).
+    """
+    exact = np.asarray(exact, dtype=float).reshape(-1, 2)
+    verts, fixed = taut_vertices(found.xy, found.waypoint_index, exact, clearance, radius,
+                                 resolution)
+    pieces = size_corners(verts, fixed, clearance, radius, resolution, largest_turn,
+                          smallest_turn)
+    if pieces is None:
+        return None
+    xy, _ = sample_pieces(pieces, resolution)
+    xy = np.vstack([xy, exact[-1]])
+    index = [0]
+    for p in exact[1:-1]:  # a key point starts a piece: it is one of the samples
+        j0 = index[-1]
+        index.append(j0 + int(np.argmin(np.hypot(*(xy[j0:] - p).T))))
+    index.append(len(xy) - 1)
+    return AnyAngleRoute(xy=xy, waypoint_index=np.array(index, dtype=np.int64), vertices=verts)
