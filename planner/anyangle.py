@@ -42,6 +42,8 @@ VISIBILITY_STEP_CELLS = 0.25
 """Line-of-sight and circle checks sample the clearance this many cells apart."""
 CORNER_TOUCH_CELLS = 3.0
 """A taut vertex hugs an obstacle when its clearance is within this many cells of the radius."""
+STRAIGHT = 1e-6
+"""rad: a taut vertex turning less than this is no corner."""
 SHRINK = 0.5
 """Each failed check moves a circle's radius this fraction of the way to its smallest."""
 MAX_ROUNDS = 60
@@ -133,7 +135,7 @@ def taut_vertices(route_xy: np.ndarray, waypoint_index: np.ndarray, exact: np.nd
     points' indices into it; exact (n+2, 2) m: the route points themselves (they replace
     their cells). Returns (vertices (m, 2) m, fixed (m,) bool: True at route points).
     """
-    need = radius + 0.05 * resolution
+    need = radius + 1e-3 * resolution  # the route's own cells may be exactly at the radius
     step = VISIBILITY_STEP_CELLS * resolution
     verts, fixed = [exact[0]], [True]
     for leg in range(len(waypoint_index) - 1):
@@ -146,7 +148,25 @@ def taut_vertices(route_xy: np.ndarray, waypoint_index: np.ndarray, exact: np.nd
             i = _farthest_visible(clearance, pts, i, need, step)
             verts.append(pts[i])
             fixed.append(i == len(pts) - 1)
-    return np.array(verts), np.array(fixed)
+    return _drop_straight(np.array(verts), np.array(fixed))
+
+
+def _drop_straight(verts: np.ndarray, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Without the free vertices where the string does not turn (a run along a wall at
+    exactly the radius leaves one per cell): their two segments are one straight run."""
+    keep = np.ones(len(verts), dtype=bool)
+    last = 0
+    for i in range(1, len(verts) - 1):
+        if fixed[i]:
+            last = i
+            continue
+        a, b = verts[i] - verts[last], verts[i + 1] - verts[i]
+        cross = a[0] * b[1] - a[1] * b[0]
+        if abs(cross) <= STRAIGHT * np.hypot(*a) * np.hypot(*b) and a @ b > 0:
+            keep[i] = False
+        else:
+            last = i
+    return verts[keep], fixed[keep]
 
 
 def _turn(ta: np.ndarray, tb: np.ndarray) -> float:
@@ -172,7 +192,9 @@ def _hugged_obstacle(clearance: Clearance, v: np.ndarray, ta: np.ndarray, turn: 
 
 @dataclass
 class _CornerPlan:
-    """A corner being sized: its circle is ``centre(r)`` for r in [smallest, r_now]."""
+    """A corner being sized: its circle's radius shrinks from ``radius`` towards ``smallest``;
+    ``sharp`` once even the smallest circle fails (the corner is then a plain vertex, which
+    the spline fit rounds as it would a grid corner)."""
 
     vertex: np.ndarray
     turn: float
@@ -181,34 +203,76 @@ class _CornerPlan:
     obstacle: np.ndarray | None  # centre of a wrapping circle; None: a fillet
     bisector: np.ndarray  # fillet centres lie along it, radius / cos(half turn) from vertex
     stretch: float
+    sharp: bool = False
 
     def corner(self) -> Corner:
+        if self.sharp:
+            return Corner(self.vertex, 0.0, self.turn)
         if self.obstacle is not None:
             return Corner(self.obstacle, self.radius, self.turn)
         return Corner(self.vertex + self.bisector * self.radius * self.stretch, self.radius,
                       self.turn)
 
+    def shrink(self, resolution: float) -> bool:
+        """One step smaller (or sharp at the end); False when nothing is left to give."""
+        if self.sharp:
+            return False
+        gap = self.radius - self.smallest
+        if gap <= 1e-3 * resolution:
+            self.sharp = True
+        else:
+            self.radius = self.smallest + SHRINK * gap
+        return True
+
+
+def _corner_plan(verts: np.ndarray, i: int, clearance: Clearance, radius: float,
+                 resolution: float, largest: float, smallest: float) -> _CornerPlan:
+    """The circle to size at free vertex i."""
+    v = verts[i]
+    ta, tb = _unit(v - verts[i - 1]), _unit(verts[i + 1] - v)
+    turn = _turn(ta, tb)
+    obstacle = _hugged_obstacle(clearance, v, ta, turn, radius, resolution)
+    half = 0.5 * math.acos(max(-1.0, min(1.0, float(ta @ tb))))
+    low = smallest if obstacle is None else max(float(np.hypot(*(v - obstacle))), smallest)
+    return _CornerPlan(vertex=v, turn=turn, smallest=low, radius=max(largest, low),
+                       obstacle=obstacle, bisector=_unit(tb - ta),
+                       stretch=1.0 / max(math.cos(half), 1e-6))
+
+
+def _one_per_obstacle(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance,
+                      radius: float, resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """Without the free vertices that wrap the same obstacle corner as the one before (the
+    string turns round a corner in several cell-sized steps; one circle serves them all):
+    of such a run the vertex nearest the obstacle stays."""
+    keep = np.ones(len(verts), dtype=bool)
+    prev: tuple[int, np.ndarray, float] | None = None
+    for i in range(1, len(verts) - 1):
+        if fixed[i]:
+            prev = None
+            continue
+        ta, tb = _unit(verts[i] - verts[i - 1]), _unit(verts[i + 1] - verts[i])
+        turn = _turn(ta, tb)
+        obstacle = _hugged_obstacle(clearance, verts[i], ta, turn, radius, resolution)
+        if obstacle is None:
+            prev = None
+            continue
+        d = float(np.hypot(*(verts[i] - obstacle)))
+        if prev is not None and np.hypot(*(obstacle - prev[1])) <= 1.5 * resolution:
+            drop = i if d >= prev[2] else prev[0]
+            keep[drop] = False
+            if drop == prev[0]:
+                prev = (i, obstacle, d)
+        else:
+            prev = (i, obstacle, d)
+    return verts[keep], fixed[keep]
+
 
 def _corner_plans(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, radius: float,
                   resolution: float, largest: float, smallest: float) -> list[_CornerPlan | None]:
     """Per vertex, the circle to size (None at route points, which are passed exactly)."""
-    plans: list[_CornerPlan | None] = []
-    for i, v in enumerate(verts):
-        if fixed[i]:
-            plans.append(None)
-            continue
-        ta, tb = _unit(verts[i] - verts[i - 1]), _unit(verts[i + 1] - verts[i])
-        turn = _turn(ta, tb)
-        obstacle = _hugged_obstacle(clearance, v, ta, turn, radius, resolution)
-        half = 0.5 * math.acos(max(-1.0, min(1.0, float(ta @ tb))))
-        if obstacle is not None:
-            low = max(float(np.hypot(*(v - obstacle))), smallest)
-        else:
-            low = smallest
-        plans.append(_CornerPlan(vertex=v, turn=turn, smallest=low, radius=max(largest, low),
-                                 obstacle=obstacle, bisector=_unit(tb - ta),
-                                 stretch=1.0 / max(math.cos(half), 1e-6)))
-    return plans
+    return [None if fixed[i] else
+            _corner_plan(verts, i, clearance, radius, resolution, largest, smallest)
+            for i in range(len(verts))]
 
 
 def _tangent(a: Corner, b: Corner) -> tuple[np.ndarray, np.ndarray] | None:
@@ -277,7 +341,9 @@ def _culprits(owner: np.ndarray) -> set[int]:
 def size_corners(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, radius: float,
                  resolution: float, largest: float, smallest: float) -> list[Run | Arc] | None:
     """Runs and arcs through the taut vertices, every circle as wide as the clearance allows
-    (at most ``largest``, at least ``smallest`` m), or None when no sizing is clear."""
+    (at most ``largest``, at least ``smallest`` m; a corner no circle fits stays a sharp
+    vertex), or None when even that is not clear."""
+    verts, fixed = _one_per_obstacle(verts, fixed, clearance, radius, resolution)
     plans = _corner_plans(verts, fixed, clearance, radius, resolution, largest, smallest)
     step = VISIBILITY_STEP_CELLS * resolution
     for _ in range(MAX_ROUNDS):
@@ -295,11 +361,8 @@ def size_corners(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, rad
         shrunk = False
         for i in culprits:
             p = plans[i] if 0 <= i < len(plans) else None
-            if p is None or p.radius <= p.smallest:
-                continue
-            gap = p.radius - p.smallest
-            p.radius = p.smallest if gap < 1e-3 * resolution else p.smallest + SHRINK * gap
-            shrunk = True
+            if p is not None and p.shrink(resolution):
+                shrunk = True
         if not shrunk:
             return None
     return None
