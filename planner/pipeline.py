@@ -236,20 +236,13 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     with timer("velocity"):
         n = node_count(path.length, grid.resolution, _arc_model_dkappa(problem, path))
         s_nodes = np.linspace(0.0, path.length, n + 1)
-        x, y, theta, kappa = path.evaluate(s_nodes)
-        ds = np.diff(s_nodes)
-        kappa_seg = np.diff(theta) / ds
-        kappa_abs_max = path.kappa_abs_max_between(s_nodes)
-        dkappa = path.dkappa_ds(s_nodes)
+        nodes = timing.TimingPath.from_curve(path, s_nodes)
+        limits = timing.TimingLimits.from_robot(robot, start_speed=opts.start_speed,
+                                                end_speed=opts.end_speed)
 
     with timer("timing"):
         profile, timing_report, timing_warnings = timing.assign_time(
-            s_nodes, theta, kappa_seg, kappa, dkappa, kappa_abs_max, np.diff(x), np.diff(y),
-            v_min=robot.v_min, v_max=robot.v_max, omega_max=robot.omega_max,
-            a_max=robot.a_max, alpha_max=robot.alpha_max,
-            start_speed=opts.start_speed, end_speed=opts.end_speed,
-            method=opts.timing, max_wall_time=opts.nlp_max_wall_time,
-        )
+            nodes, limits, method=opts.timing, max_wall_time=opts.nlp_max_wall_time)
         warnings.extend(timing_warnings)
 
     with timer("trajectory"):
@@ -278,8 +271,8 @@ def _sample(path: spline.SmoothPath, s_nodes: np.ndarray, profile: timing.SpeedP
             sample_dt: float) -> Trajectory:
     """Samples at ``sample_dt`` (plus the end) of the path driven with ``profile``.
 
-    omega = kappa * v (PAPER.md eq. 1) with kappa read off the path at each sample's arc
-    length, so theta is the exact integral of omega along the path.
+    omega = kappa * v (docs/paper.md, eq. (1)) with kappa read off the path at each sample's
+    arc length, so theta is the exact integral of omega along the path.
     """
     t = sample_times(float(profile.t[-1]), sample_dt)
     s, v = arc_positions(profile.t, s_nodes, profile.v, profile.a, t)

@@ -23,7 +23,8 @@ from trackplan.planner.errors import CurvatureInfeasible, InvalidInput
 KAPPA_MAX_RTOL = 1e-9
 
 
-def _check_limits(v_min: float, v_max: float, omega_max: float) -> None:
+def check_speed_limits(v_min: float, v_max: float, omega_max: float) -> None:
+    """InvalidInput naming the robot field unless 0 < v_min <= v_max and omega_max > 0."""
     for name, value in (("v_min", v_min), ("v_max", v_max), ("omega_max", omega_max)):
         if not (np.isfinite(value) and value > 0):
             raise InvalidInput(f"robot.{name} must be finite and > 0, got {value!r}",
@@ -50,7 +51,7 @@ def speed_limits(
     else omega_max / |kappa|.
     Raises CurvatureInfeasible where |kappa| > kappa_max = omega_max / v_min (eq. 2).
     """
-    _check_limits(v_min, v_max, omega_max)
+    check_speed_limits(v_min, v_max, omega_max)
     k = np.abs(np.asarray(kappa_abs, dtype=float))
     if not np.all(np.isfinite(k)):
         raise InvalidInput("curvature must be finite", field="kappa")

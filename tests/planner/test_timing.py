@@ -3,6 +3,7 @@ against an independent forward-backward loop, limits on the solution, caching, f
 
 import math
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,14 +12,19 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from trackplan.planner import timing
 from trackplan.planner.errors import CurvatureInfeasible, InvalidInput, SolverFailed
+from trackplan.planner.problem import RobotLimits
 from trackplan.planner.timing import (
     NlpResult,
+    TimingLimits,
+    TimingPath,
     angular_accelerations,
+    arc_chords,
     arc_segment_times,
     assign_time,
     closed_form_segment_times,
     forward_backward,
 )
+from trackplan.planner.velocity import speed_limits
 
 LIMITS = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}
 
@@ -26,35 +32,16 @@ LIMITS = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}
 # --- geometry: a path made of exact circular arcs between nodes ------------------------------
 
 
-def arc_chord(theta0, kappa, length):
-    """Chord (dx, dy) of an arc with start heading theta0, curvature kappa, length length:
-    |chord| = 2 sin(kappa L / 2) / kappa, along the mean heading theta0 + kappa L / 2."""
-    half = 0.5 * np.asarray(kappa) * np.asarray(length)
-    chord = np.asarray(length) * np.sinc(half / np.pi)  # np.sinc(x) = sin(pi x) / (pi x)
-    return chord * np.cos(theta0 + half), chord * np.sin(theta0 + half)
-
-
 def arc_path(kappa_of_s, length, n, theta0=0.0):
     """Timing inputs for a path of n circular-arc segments whose node curvature is
     kappa_of_s(s); segment i has the mean curvature of its two nodes."""
     s = np.linspace(0.0, length, n + 1)
-    kappa = np.asarray(kappa_of_s(s), dtype=float) * np.ones_like(s)
-    ds = np.diff(s)
-    kseg = 0.5 * (kappa[:-1] + kappa[1:])
-    theta = theta0 + np.concatenate([[0.0], np.cumsum(kseg * ds)])
-    dx, dy = arc_chord(theta[:-1], kseg, ds)
-    kabs = np.abs(kappa)
-    kabs[:-1] = np.maximum(kabs[:-1], np.abs(kseg))
-    kabs[1:] = np.maximum(kabs[1:], np.abs(kseg))
-    dkappa = np.gradient(kappa, s)
-    return {"s": s, "theta": theta, "kappa_seg": kseg, "kappa": kappa, "dkappa_ds": dkappa,
-            "kappa_abs_max": kabs, "dx": dx, "dy": dy}
+    return TimingPath.from_arcs(s, kappa_of_s(s), theta0)
 
 
-def run(path, **kwargs):
-    args = [path[k] for k in ("s", "theta", "kappa_seg", "kappa", "dkappa_ds", "kappa_abs_max",
-                              "dx", "dy")]
-    return assign_time(*args, **{**LIMITS, **kwargs})
+def run(path, *, method="nlp", max_wall_time=5.0, **limits):
+    return assign_time(path, TimingLimits(**{**LIMITS, **limits}), method=method,
+                       max_wall_time=max_wall_time)
 
 
 def wavy(s):
@@ -92,7 +79,7 @@ def test_eq8_equals_arc_length_over_speed_on_arcs(sign, turn):
     length = 0.7
     kappa = sign * turn / length
     theta0 = np.concatenate([HEADINGS, HEADINGS + 4 * math.pi])  # unwrapped headings too
-    dx, dy = arc_chord(theta0, kappa, length)
+    dx, dy = arc_chords(theta0, kappa, length)
     vbar = np.full(theta0.size, 0.37)
     k = np.full(theta0.size, kappa)
     dt = closed_form_segment_times(theta0, k, dx, dy, vbar)
@@ -103,7 +90,7 @@ def test_eq8_equals_arc_length_over_speed_on_arcs(sign, turn):
 def test_eq8_takes_the_other_branch_beyond_180_degrees(turn):
     length = 2.0
     for sign in (1.0, -1.0):
-        dx, dy = arc_chord(HEADINGS, sign * turn / length, length)
+        dx, dy = arc_chords(HEADINGS, sign * turn / length, length)
         n = HEADINGS.size
         dt = closed_form_segment_times(HEADINGS, np.full(n, sign * turn / length), dx, dy,
                                        np.full(n, 1.3))
@@ -124,7 +111,7 @@ def test_eq8_is_the_papers_formula_where_that_is_defined():
     theta0 = rng.uniform(-1.0, 1.0, 200)
     kappa = rng.uniform(-1.0, 1.0, 200)
     length = rng.uniform(0.05, 0.5, 200)
-    dx, dy = arc_chord(theta0, kappa, length)
+    dx, dy = arc_chords(theta0, kappa, length)
     v = rng.uniform(0.1, 3.0, 200)
     literal = (np.arcsin(kappa * dx + np.sin(theta0)) - theta0) / (kappa * v)
     assert_allclose(closed_form_segment_times(theta0, kappa, dx, dy, v), literal, rtol=1e-9)
@@ -133,8 +120,8 @@ def test_eq8_is_the_papers_formula_where_that_is_defined():
 def test_eq8_accepts_node_headings_of_length_n_plus_1():
     path = arc_path(wavy, 20.0, 50)
     vbar = np.full(50, 0.5)
-    dt = closed_form_segment_times(path["theta"], path["kappa_seg"], path["dx"], path["dy"], vbar)
-    assert_allclose(dt, np.diff(path["s"]) / 0.5, rtol=1e-9)
+    dt = closed_form_segment_times(path.theta, path.kappa_seg, path.dx, path.dy, vbar)
+    assert_allclose(dt, np.diff(path.s) / 0.5, rtol=1e-9)
 
 
 # --- forward-backward ------------------------------------------------------------------------
@@ -200,8 +187,8 @@ def test_nlp_matches_closed_form_without_a_max():
     assert warnings == []
     assert report.status == "Solve_Succeeded"
     assert report.points == 501
-    u = timing.speed_limits(path["kappa_abs_max"], **LIMITS)
-    dt_cf = closed_form_segment_times(path["theta"], path["kappa_seg"], path["dx"], path["dy"],
+    u = speed_limits(path.kappa_abs_max, **LIMITS)
+    dt_cf = closed_form_segment_times(path.theta, path.kappa_seg, path.dx, path.dy,
                                       0.5 * (u[:-1] + u[1:]))
     deviation = np.max(np.abs(profile.dt - dt_cf) / dt_cf)
     assert deviation <= 1e-6
@@ -214,7 +201,7 @@ def test_nlp_matches_closed_form_without_a_max():
 
 
 def check_limits(path, profile, *, a_max=None, ramp_start=None, ramp_end=None):
-    s, v = path["s"], profile.v
+    s, v = path.s, profile.v
     lb2 = np.full(s.size, LIMITS["v_min"] ** 2)
     if ramp_start is not None:
         lb2 = np.minimum(lb2, ramp_start**2 + 2 * a_max * s)
@@ -222,8 +209,8 @@ def check_limits(path, profile, *, a_max=None, ramp_start=None, ramp_end=None):
         lb2 = np.minimum(lb2, ramp_end**2 + 2 * a_max * (s[-1] - s))
     assert np.all(v**2 >= lb2 * (1 - 1e-9))
     assert np.all(v <= LIMITS["v_max"] * (1 + 1e-12))
-    assert np.all(path["kappa_abs_max"] * v <= LIMITS["omega_max"] + 1e-9)
-    assert np.all(np.abs(path["kappa"] * v) <= LIMITS["omega_max"] + 1e-9)
+    assert np.all(path.kappa_abs_max * v <= LIMITS["omega_max"] + 1e-9)
+    assert np.all(np.abs(path.kappa * v) <= LIMITS["omega_max"] + 1e-9)
     a = np.diff(v**2) / (2 * np.diff(s))
     assert_allclose(profile.a, a, rtol=1e-9, atol=1e-12)
     if a_max is not None:
@@ -237,12 +224,12 @@ def test_nlp_with_a_max_equals_forward_backward(a_max):
     path = arc_path(wavy, 40.0, 400)
     profile, report, warnings = run(path, a_max=a_max)
     assert warnings == [] and report.method == "nlp"
-    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path["kappa_abs_max"])
-    oracle = duration_of(path["s"], fb_loop(path["s"], u, a_max))
+    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    oracle = duration_of(path.s, fb_loop(path.s, u, a_max))
     assert_allclose(profile.duration, oracle, rtol=1e-4)
     assert_allclose(report.nlp_duration, profile.duration)
     # a_max is active: the spatial profile (no a_max) is faster.
-    assert profile.duration > duration_of(path["s"], u) * (1 + 1e-3)
+    assert profile.duration > duration_of(path.s, u) * (1 + 1e-3)
     check_limits(path, profile, a_max=a_max)
 
 
@@ -252,13 +239,13 @@ def test_start_and_stop_at_rest():
     profile, report, warnings = run(path, a_max=a_max, start_speed=0.0, end_speed=0.0)
     assert warnings == [] and report.method == "nlp"
     assert profile.v[0] == 0.0 and profile.v[-1] == 0.0
-    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path["kappa_abs_max"])
-    oracle = duration_of(path["s"], fb_loop(path["s"], u, a_max, 0.0, 0.0))
+    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    oracle = duration_of(path.s, fb_loop(path.s, u, a_max, 0.0, 0.0))
     assert_allclose(profile.duration, oracle, rtol=1e-4)
     check_limits(path, profile, a_max=a_max, ramp_start=0.0, ramp_end=0.0)
     # Below v_min only on the ramps: v^2 <= 2 a_max s there.
     slow = profile.v < LIMITS["v_min"] * (1 - 1e-9)
-    s = path["s"]
+    s = path.s
     assert np.all(np.minimum(s, s[-1] - s)[slow] <= LIMITS["v_min"] ** 2 / (2 * a_max) + 1e-9)
 
 
@@ -267,21 +254,21 @@ def test_fixed_end_speeds_without_rest():
     profile, report, _ = run(path, start_speed=0.4, end_speed=0.6, a_max=0.5)
     assert_allclose(profile.v[[0, -1]], [0.4, 0.6], rtol=1e-12)
     u = np.full(101, LIMITS["v_max"])
-    assert_allclose(profile.duration, duration_of(path["s"], fb_loop(path["s"], u, 0.5, 0.4,
+    assert_allclose(profile.duration, duration_of(path.s, fb_loop(path.s, u, 0.5, 0.4,
                                                                      0.6)), rtol=1e-4)
 
 
 def test_alpha_max_holds_on_the_solution():
     path = arc_path(wavy, 30.0, 300)
     base, _, _ = run(path, a_max=0.5)
-    alpha_base = np.max(np.abs(angular_accelerations(path["kappa"], path["dkappa_ds"], base.v,
+    alpha_base = np.max(np.abs(angular_accelerations(path.kappa, path.dkappa_ds, base.v,
                                                      base.a)))
     alpha_max = 0.5 * alpha_base  # binding
     profile, report, warnings = run(path, a_max=0.5, alpha_max=alpha_max)
     assert report.method == "nlp" and warnings == []
     # alpha = d(kappa v)/dt = kappa' v^2 + kappa a, at both ends of every segment (oracle
     # written out independently of the module).
-    k, dk, v, a = path["kappa"], path["dkappa_ds"], profile.v, profile.a
+    k, dk, v, a = path.kappa, path.dkappa_ds, profile.v, profile.a
     alpha = np.concatenate([dk[:-1] * v[:-1] ** 2 + k[:-1] * a, dk[1:] * v[1:] ** 2 + k[1:] * a])
     assert np.max(np.abs(alpha)) <= alpha_max * (1 + 1e-6)
     assert profile.duration > base.duration
@@ -292,10 +279,10 @@ def test_alpha_max_holds_on_the_solution():
 def test_closed_form_method_with_a_max_uses_forward_backward_and_eq8():
     path = arc_path(wavy, 30.0, 300)
     profile, report, _ = run(path, a_max=0.1, method="closed_form", start_speed=0.0)
-    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path["kappa_abs_max"])
-    v = fb_loop(path["s"], u, 0.1, 0.0)
+    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    v = fb_loop(path.s, u, 0.1, 0.0)
     assert_allclose(profile.v, v, rtol=1e-9, atol=1e-12)
-    assert_allclose(profile.duration, duration_of(path["s"], v), rtol=1e-9)
+    assert_allclose(profile.duration, duration_of(path.s, v), rtol=1e-9)
     assert report.method == "closed_form" and report.nlp_duration is None
     assert_allclose(report.closed_form_duration, profile.duration, rtol=1e-12)
     check_limits(path, profile, a_max=0.1, ramp_start=0.0)
@@ -322,17 +309,15 @@ def test_random_paths_nlp_against_oracles(seed, n, a_max, v_min, v_max):
 
     path = arc_path(kappa, float(rng.uniform(5, 40)), n)
     limits = {"v_min": v_min, "v_max": v_max, "omega_max": omega_max}
-    args = [path[k] for k in ("s", "theta", "kappa_seg", "kappa", "dkappa_ds", "kappa_abs_max",
-                              "dx", "dy")]
-    profile, report, warnings = assign_time(*args, **limits, a_max=a_max)
+    profile, report, warnings = assign_time(path, TimingLimits(**limits, a_max=a_max))
     assert warnings == []
-    u = np.minimum(v_max, omega_max / path["kappa_abs_max"])
+    u = np.minimum(v_max, omega_max / path.kappa_abs_max)
     if a_max is None:
         assert report.max_relative_dt_deviation <= 1e-6
-    oracle = fb_loop(path["s"], u, a_max if a_max is not None else 1e300)
-    assert_allclose(profile.duration, duration_of(path["s"], oracle), rtol=1e-4)
+    oracle = fb_loop(path.s, u, a_max if a_max is not None else 1e300)
+    assert_allclose(profile.duration, duration_of(path.s, oracle), rtol=1e-4)
     assert np.all(profile.v >= v_min * (1 - 1e-9)) and np.all(profile.v <= v_max * (1 + 1e-12))
-    assert np.all(path["kappa_abs_max"] * profile.v <= omega_max + 1e-9)
+    assert np.all(path.kappa_abs_max * profile.v <= omega_max + 1e-9)
     if a_max is not None:
         assert np.all(np.abs(profile.a) <= a_max * (1 + 1e-6))
 
@@ -358,16 +343,16 @@ def test_fallback_on_wall_time_gives_a_warning():
     assert report.status == "Maximum_WallTime_Exceeded"
     assert report.method == profile.method == "forward_backward"
     assert len(warnings) == 1 and "Maximum_WallTime_Exceeded" in warnings[0]
-    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path["kappa_abs_max"])
-    assert_allclose(profile.v, fb_loop(path["s"], u, 0.2), rtol=1e-9)
+    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    assert_allclose(profile.v, fb_loop(path.s, u, 0.2), rtol=1e-9)
 
 
 def test_fallback_on_failure_gives_a_warning(monkeypatch):
-    def failing(s, u, lb, **kwargs):
-        return NlpResult(v=np.full(s.size, np.nan), status="Restoration_Failed", success=False,
-                         iterations=7, solve_time=0.0)
+    def failing(path, limits, bounds, **kwargs):
+        return NlpResult(v=np.full(path.s.size, np.nan), status="Restoration_Failed",
+                         success=False, iterations=7, solve_time=0.0)
 
-    monkeypatch.setattr(timing, "solve_nlp", failing)
+    monkeypatch.setattr(timing.nlp, "solve_nlp", failing)
     path = arc_path(wavy, 10.0, 50)
     profile, report, warnings = run(path, a_max=0.3, start_speed=0.0)
     assert report.status == "Restoration_Failed" and report.method == "forward_backward"
@@ -435,12 +420,81 @@ def test_curvature_above_kappa_max_names_s():
 
 def test_bad_arrays_name_the_input():
     path = arc_path(wavy, 10.0, 50)
-    bad = dict(path, s=path["s"][::-1].copy())
     with pytest.raises(InvalidInput, match="arc length") as err:
-        run(bad)
+        run(replace(path, s=path.s[::-1].copy()))
     assert err.value.field == "s"
     with pytest.raises(InvalidInput, match="dx") as err:
-        run(dict(path, dx=path["dx"][:-1]))
+        run(replace(path, dx=path.dx[:-1]))
     assert err.value.field == "dx"
     with pytest.raises(InvalidInput, match="options.timing"):
         run(path, method="magic")
+
+
+# --- the stage's inputs ----------------------------------------------------------------------
+
+
+def test_arc_chords_of_known_arcs():
+    # A quarter circle of radius 2 from heading 0 ends at (2, 2); a half circle at (0, 4);
+    # a straight segment is its own chord.
+    r = 2.0
+    dx, dy = arc_chords(np.zeros(3), np.array([1 / r, 1 / r, 0.0]),
+                        np.array([math.pi * r / 2, math.pi * r, 1.5]))
+    assert_allclose(dx, [r, 0.0, 1.5], atol=1e-12)
+    assert_allclose(dy, [r, 2 * r, 0.0], atol=1e-12)
+
+
+class Circle:
+    """A circle of radius r, counter-clockwise from (r, 0), by arc length (an ArcLengthCurve)."""
+
+    def __init__(self, r):
+        self.r = r
+
+    def evaluate(self, s):
+        phi = np.asarray(s) / self.r
+        return (self.r * np.cos(phi), self.r * np.sin(phi), phi + math.pi / 2,
+                np.full(phi.shape, 1 / self.r))
+
+    def dkappa_ds(self, s):
+        return np.zeros(np.shape(s))
+
+    def kappa_abs_max_between(self, s_nodes):
+        return np.full(np.shape(s_nodes), 1 / self.r)
+
+
+def test_timing_path_from_a_curve_times_the_circle():
+    r = 0.5
+    s = np.linspace(0.0, 2 * math.pi * r, 201)
+    path = TimingPath.from_curve(Circle(r), s)
+    assert path.n == 200
+    assert_allclose(path.kappa_seg, 1 / r, rtol=1e-9)
+    assert not path.s.flags.writeable
+    for method in ("closed_form", "nlp"):
+        profile, _, _ = run(path, method=method)
+        assert_allclose(profile.duration, 2 * math.pi / LIMITS["omega_max"], rtol=1e-6)
+
+
+def test_timing_path_needs_two_nodes():
+    with pytest.raises(InvalidInput, match="2 timing nodes") as err:
+        TimingPath(s=[0.0], theta=[0.0], kappa=[0.0], dkappa_ds=[0.0], kappa_abs_max=[0.0],
+                   dx=[], dy=[])
+    assert err.value.field == "s"
+
+
+@pytest.mark.parametrize(("limits", "field"), [
+    ({"v_min": 0.0}, "robot.v_min"),
+    ({"a_max": -1.0}, "robot.a_max"),
+    ({"alpha_max": float("nan")}, "robot.alpha_max"),
+    ({"start_speed": -0.1}, "options.start_speed"),
+    ({"end_speed": float("inf")}, "options.end_speed"),
+])
+def test_bad_limits_name_the_field(limits, field):
+    with pytest.raises(InvalidInput, match=field.replace(".", r"\.")) as err:
+        TimingLimits(**{**LIMITS, **limits})
+    assert err.value.field == field
+
+
+def test_timing_limits_from_robot():
+    robot = RobotLimits(radius=0.3, v_min=0.2, v_max=1.5, omega_max=1.0, a_max=0.4)
+    limits = TimingLimits.from_robot(robot, start_speed=0.0)
+    assert limits == TimingLimits(v_min=0.2, v_max=1.5, omega_max=1.0, a_max=0.4,
+                                  start_speed=0.0)

@@ -1,0 +1,86 @@
+"""Time along the path: the paper's closed form (docs/paper.md, eq. (8)) and the CasADi NLP.
+
+The stage takes a :class:`TimingPath` (the path at N + 1 nodes) and one :class:`TimingLimits`
+and returns a :class:`SpeedProfile` with a report (:func:`assign_time`). Its rooms:
+
+- ``path.py``: :class:`TimingPath`, the geometric path at the nodes (s, theta, kappa and its
+  bound around each node, dkappa/ds, chords);
+- ``limits.py``: :class:`TimingLimits`, the speed, turn-rate and acceleration limits and the
+  boundary speeds;
+- ``closed_form.py``: segment times by eq. (8) and by arc length over speed;
+- ``profile.py``: node speeds and what follows from them (segment times, accelerations), the
+  forward-backward profile, :class:`SpeedProfile`;
+- ``constraints.py``: the node speed bounds and the check of a solution against every limit;
+- ``nlp.py``: the NLP in CasADi / IPOPT and its per-process solver cache;
+- ``assign.py``: :func:`assign_time`, which runs them in order.
+
+Discretisation (shared by both methods, so they can be compared exactly):
+
+- the path is given at N + 1 nodes with arc length ``s`` (strictly increasing); segment i
+  joins node i and i + 1, ``ds_i = s[i+1] - s[i]``;
+- speeds live at the nodes, ``b_i = v_i^2``; between nodes the acceleration is constant,
+  ``a_i = (b_{i+1} - b_i) / (2 ds_i)``, so the segment time is ``dt_i = 2 ds_i / (v_i + v_{i+1})``;
+- node speed upper bound ``u_i`` from :func:`trackplan.planner.velocity.speed_limits` of the
+  largest |kappa| around node i (docs/paper.md, step 5).
+
+With only v and a_max limits active, :func:`forward_backward` is the NLP's exact optimum (the
+pointwise largest feasible b, and the time decreases in every b_i): it is the independent
+oracle in the tests, the NLP's warm start, and the fallback when IPOPT fails.
+"""
+
+from trackplan.planner.timing.assign import assign_time
+from trackplan.planner.timing.closed_form import (
+    arc_chords,
+    arc_segment_times,
+    closed_form_segment_times,
+)
+from trackplan.planner.timing.constraints import (
+    CONSTRAINT_RTOL,
+    SpeedBounds,
+    constraint_violations,
+    speed_bounds,
+)
+from trackplan.planner.timing.limits import TimingLimits
+from trackplan.planner.timing.nlp import (
+    IPOPT_OPTIONS,
+    SOLVER_CACHE_SIZE,
+    NlpResult,
+    clear_solver_cache,
+    solve_nlp,
+    solver_builds,
+)
+from trackplan.planner.timing.path import ArcLengthCurve, TimingPath
+from trackplan.planner.timing.profile import (
+    SpeedProfile,
+    angular_accelerations,
+    forward_backward,
+    node_segment_times,
+    segment_accelerations,
+    speed_lower_bounds,
+)
+
+__all__ = [
+    "CONSTRAINT_RTOL",
+    "IPOPT_OPTIONS",
+    "SOLVER_CACHE_SIZE",
+    "ArcLengthCurve",
+    "NlpResult",
+    "SpeedBounds",
+    "SpeedProfile",
+    "TimingLimits",
+    "TimingPath",
+    "angular_accelerations",
+    "arc_chords",
+    "arc_segment_times",
+    "assign_time",
+    "clear_solver_cache",
+    "closed_form_segment_times",
+    "constraint_violations",
+    "forward_backward",
+    "node_segment_times",
+    "segment_accelerations",
+    "solve_nlp",
+    "solver_builds",
+    "speed_bounds",
+    "speed_lower_bounds",
+]

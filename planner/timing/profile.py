@@ -1,0 +1,135 @@
+"""Speeds at the nodes and what follows from them: segment times, accelerations, and the
+forward-backward profile, the time-optimal speeds under speed and acceleration limits.
+
+Between nodes the acceleration is constant, ``a_i = (b_{i+1} - b_i) / (2 ds_i)`` with
+``b_i = v_i^2``, so the segment time is ``dt_i = 2 ds_i / (v_i + v_{i+1})``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def node_segment_times(ds: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """dt_i = 2 ds_i / (v_i + v_{i+1}), s (np.ndarray (N,)): the exact time of segment i at the
+    constant acceleration a_i between node speeds v (np.ndarray (N+1,), m/s)."""
+    v = np.asarray(v, dtype=float)
+    return 2.0 * np.asarray(ds, dtype=float) / (v[:-1] + v[1:])
+
+
+def segment_accelerations(ds: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """a_i = (v_{i+1}^2 - v_i^2) / (2 ds_i), m/s^2 (np.ndarray (N,))."""
+    b = np.square(np.asarray(v, dtype=float))
+    return np.diff(b) / (2.0 * np.asarray(ds, dtype=float))
+
+
+def angular_accelerations(
+    kappa: np.ndarray, dkappa_ds: np.ndarray, v: np.ndarray, a: np.ndarray
+) -> np.ndarray:
+    """alpha = d omega / dt = dkappa/ds v^2 + kappa a at both ends of every segment, rad/s^2.
+
+    kappa, dkappa_ds, v: np.ndarray (N+1,) at the nodes (1/m, 1/m^2, m/s); a: np.ndarray (N,)
+    the segments' constant accelerations (m/s^2). Returns np.ndarray (N, 2): column 0 at node i
+    with a_i, column 1 at node i+1 with a_i (a jumps at the nodes, so both one-sided values
+    count). This is what the NLP bounds with alpha_max.
+    """
+    kappa = np.asarray(kappa, dtype=float)
+    dk = np.asarray(dkappa_ds, dtype=float)
+    b = np.square(np.asarray(v, dtype=float))
+    a = np.asarray(a, dtype=float)
+    return np.stack([dk[:-1] * b[:-1] + kappa[:-1] * a, dk[1:] * b[1:] + kappa[1:] * a], axis=1)
+
+
+
+def forward_backward(
+    s: np.ndarray,
+    u: np.ndarray,
+    *,
+    a_max: float | None,
+    v_start: float | None = None,
+    v_end: float | None = None,
+) -> np.ndarray:
+    """The time-optimal speeds under v <= u and |d(v^2)/ds| <= 2 a_max (forward-backward pass).
+
+    s: np.ndarray (N+1,), m, node arc lengths; u: np.ndarray (N+1,), m/s, node speed limits.
+    a_max: m/s^2, or None (no acceleration limit: v = u except at fixed ends).
+    v_start, v_end: m/s or None; a given end speed replaces u at that node.
+    Returns v: np.ndarray (N+1,), m/s. It is the pointwise largest profile meeting the limits,
+    hence the exact optimum of the NLP when only v and a_max constraints are active. A fixed
+    end speed that the limits do not allow shows as v[0] < v_start (or v[-1] < v_end).
+
+    b_i = min_{j <= i} (b_j + 2 a_max (s_i - s_j)) is a cumulative minimum of b - 2 a_max s,
+    so both passes are vectorized.
+    """
+    s = np.asarray(s, dtype=float)
+    b = np.square(np.asarray(u, dtype=float))
+    if v_start is not None:
+        b[0] = v_start**2
+    if v_end is not None:
+        b[-1] = v_end**2
+    if a_max is None:
+        return np.sqrt(b)
+    two_a_s = 2.0 * a_max * s
+    b = two_a_s + np.minimum.accumulate(b - two_a_s)  # forward: acceleration limit
+    b = np.minimum.accumulate((b + two_a_s)[::-1])[::-1] - two_a_s  # backward: braking
+    return np.sqrt(np.maximum(b, 0.0))
+
+
+def speed_lower_bounds(
+    s: np.ndarray,
+    v_min: float,
+    *,
+    a_max: float | None,
+    v_start: float | None = None,
+    v_end: float | None = None,
+) -> np.ndarray:
+    """Lower speed bound per node, m/s (np.ndarray (N+1,)): v_min, except on the ramps from a
+    start speed below v_min (or to an end speed below it), where the speed may dip only as far
+    as a_max forces: lb_i^2 = min(v_min^2, v_start^2 + 2 a_max (s_i - s_0), likewise from the
+    end)."""
+    s = np.asarray(s, dtype=float)
+    lb2 = np.full(s.size, v_min**2)
+    if a_max is not None:
+        if v_start is not None:
+            lb2 = np.minimum(lb2, v_start**2 + 2.0 * a_max * (s - s[0]))
+        if v_end is not None:
+            lb2 = np.minimum(lb2, v_end**2 + 2.0 * a_max * (s[-1] - s))
+    return np.sqrt(lb2)
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedProfile:
+    """Speeds and times at the path's nodes.
+
+    v: np.ndarray (N+1,), m/s, node speeds. t: np.ndarray (N+1,), s, node times, t[0] = 0.
+    dt: np.ndarray (N,), s, segment times. a: np.ndarray (N,), m/s^2, constant acceleration
+    on each segment, (v_{i+1}^2 - v_i^2) / (2 ds_i).
+    method: "nlp", "closed_form" or "forward_backward" (the NLP's fallback).
+    status: IPOPT's return_status, or "closed_form". iterations: IPOPT iterations (0 without
+    NLP). solve_time: s, wall time of the method's own computation.
+    """
+
+    v: np.ndarray
+    t: np.ndarray
+    dt: np.ndarray
+    a: np.ndarray
+    method: str
+    status: str
+    iterations: int
+    solve_time: float
+
+    @classmethod
+    def from_speeds(cls, ds: np.ndarray, v: np.ndarray, dt: np.ndarray, *, method: str,
+                    status: str, iterations: int, solve_time: float) -> SpeedProfile:
+        """The profile of node speeds v (N+1,) m/s with segment times dt (N,) s on segments
+        ds (N,) m: node times are the running sum of dt, accelerations follow from v."""
+        t = np.concatenate([[0.0], np.cumsum(dt)])
+        return cls(v=v, t=t, dt=dt, a=segment_accelerations(ds, v), method=method,
+                   status=status, iterations=iterations, solve_time=solve_time)
+
+    @property
+    def duration(self) -> float:
+        """Total time, s."""
+        return float(self.t[-1])
