@@ -1,5 +1,5 @@
 """``python -m bench plan``: whole plans stage by stage, and the timing NLP beside the closed
-form (issue 3, section 7).
+form.
 
 Stage part (:func:`stage_table`): the paper's N-shaped example and a plan across each ROS map
 in ``../shared/data/rosmaps`` (radius 0.3 m, three key points, a_max = 0.5 m/s^2, start and
@@ -34,6 +34,7 @@ from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, pl
 from trackplan.planner.examples import paper_n_shape
 from trackplan.planner.maps import OccupancyGrid
 from trackplan.planner.pipeline import inflated_costmap
+from trackplan.planner.velocity import speed_limits
 
 ROSMAPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "rosmaps"
 ROS_ROBOT = RobotLimits(radius=0.3, v_min=0.1, v_max=1.0, omega_max=1.0, a_max=0.5)
@@ -48,28 +49,17 @@ LIMITS = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}
 A_MAX = 0.5
 
 
-def bench_path(n: int, phase: float) -> dict[str, np.ndarray]:
-    """assign_time's inputs for n circular-arc segments SPACING apart."""
+def bench_path(n: int, phase: float) -> timing.TimingPath:
+    """assign_time's path: n circular-arc segments SPACING apart, starting at heading phase."""
     s = np.linspace(0.0, n * SPACING, n + 1)
     kappa = 2.0 * np.sin(s / 2.5 + phase) + 0.3 * np.sin(s / 0.7)
-    ds = np.diff(s)
-    kseg = 0.5 * (kappa[:-1] + kappa[1:])
-    theta = np.concatenate([[phase], phase + np.cumsum(kseg * ds)])
-    half = 0.5 * kseg * ds
-    chord = ds * np.sinc(half / np.pi)
-    kabs = np.abs(kappa)
-    kabs[:-1] = np.maximum(kabs[:-1], np.abs(kseg))
-    kabs[1:] = np.maximum(kabs[1:], np.abs(kseg))
-    return {"s": s, "theta": theta, "kappa_seg": kseg, "kappa": kappa,
-            "dkappa_ds": np.gradient(kappa, s), "kappa_abs_max": kabs,
-            "dx": chord * np.cos(theta[:-1] + half), "dy": chord * np.sin(theta[:-1] + half)}
+    return timing.TimingPath.from_arcs(s, kappa, theta0=phase)
 
 
-def _assign(path: dict[str, np.ndarray], **kwargs):
-    args = [path[k] for k in ("s", "theta", "kappa_seg", "kappa", "dkappa_ds", "kappa_abs_max",
-                              "dx", "dy")]
+def _assign(path: timing.TimingPath, *, method: str = "nlp", **limits):
     t0 = time.perf_counter()
-    profile, report, warnings = timing.assign_time(*args, **LIMITS, **kwargs)
+    profile, report, warnings = timing.assign_time(
+        path, timing.TimingLimits(**LIMITS, **limits), method=method)
     return profile, report, warnings, time.perf_counter() - t0
 
 
@@ -89,11 +79,11 @@ def _case(n: int, runs: int, rng: np.random.Generator, **kwargs) -> dict[str, fl
         statuses.add(report.status)
         if kwargs.get("method", "nlp") == "nlp":
             dev = max(dev, report.max_relative_dt_deviation)
-            u = timing.speed_limits(path["kappa_abs_max"], **LIMITS)
-            fb = timing.forward_backward(path["s"], u, a_max=kwargs.get("a_max"),
+            u = speed_limits(path.kappa_abs_max, **LIMITS)
+            fb = timing.forward_backward(path.s, u, a_max=kwargs.get("a_max"),
                                          v_start=kwargs.get("start_speed"),
                                          v_end=kwargs.get("end_speed"))
-            oracle = float(np.sum(timing.node_segment_times(np.diff(path["s"]), fb)))
+            oracle = float(np.sum(timing.node_segment_times(path.ds, fb)))
             fb_err = max(fb_err, abs(profile.duration / oracle - 1.0))
     return {"solve": statistics.median(solve), "stage": statistics.median(stage),
             "iters": statistics.median(iters), "build": build, "dev": dev, "fb": fb_err,

@@ -68,7 +68,8 @@ class RobotLimits:
 
     @property
     def kappa_max(self) -> float:
-        """Largest curvature the robot can drive, 1/m: omega_max / v_min (PAPER.md eq. 2)."""
+        """Largest curvature the robot can drive, 1/m: omega_max / v_min (docs/paper.md,
+        eq. (2))."""
         return self.omega_max / self.v_min
 
     @property
@@ -81,7 +82,7 @@ class RobotLimits:
 class PlanOptions:
     """How to plan.
 
-    timing: "nlp" (CasADi) or "closed_form" (PAPER.md eq. 8).
+    timing: "nlp" (CasADi) or "closed_form" (docs/paper.md, eq. (8)).
     sample_dt: s, spacing of the returned samples.
     start_speed, end_speed: m/s or None (free in [v_min, v_max]); 0 means from / to rest,
         which needs a_max.

@@ -22,7 +22,7 @@ class Trajectory:
     x, y: np.ndarray (n,), m, world position.
     theta: np.ndarray (n,), rad, heading, continuous (unwrapped).
     v: np.ndarray (n,), m/s, forward speed.
-    omega: np.ndarray (n,), rad/s, turn rate (= kappa * v, PAPER.md eq. 1).
+    omega: np.ndarray (n,), rad/s, turn rate (= kappa * v, docs/paper.md, eq. (1)).
     kappa: np.ndarray (n,), 1/m, signed curvature (left turn positive).
     s: np.ndarray (n,), m, arc length from the start.
     """
@@ -127,7 +127,7 @@ def arc_positions(
 
 
 def open_loop_replay(traj: Trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Integrate the trajectory's own (v, omega) from its first pose (PAPER.md note 10).
+    """Integrate the trajectory's own (v, omega) from its first pose (docs/paper.md, note 10).
 
     Each sample interval is driven as an exact circular arc with the interval's mean v and
     omega. Returns (x, y, theta), each (n,): what an ideal unicycle fed these commands does.

@@ -1,15 +1,15 @@
-"""The spatial velocity assignment: PAPER.md step 5, with the fixes of its notes 1 and 3.
+"""The spatial velocity assignment: docs/paper.md, step 5, with the fixes of its notes 1 and 3.
 
 Every point of the path gets the (v, omega) an ideal unicycle would use there, from the
 curvature alone (no time yet):
 
 - |kappa| <= kappa_min = omega_max / v_max: v = v_max, omega = kappa * v_max (note 3: the paper
-  prints omega = kappa_min * v_max = omega_max, which contradicts eq. 1);
+  prints omega = kappa_min * v_max = omega_max, which contradicts eq. (1));
 - kappa_min < |kappa| <= kappa_max = omega_max / v_min: v = omega_max / |kappa|,
   omega = sign(kappa) * omega_max.
 
-Curvature is signed, left turns positive (note 1), so omega = kappa * v (eq. 1) in both cases
-and v is continuous in kappa. Curvature above kappa_max (eq. 2) is the spline stage's job to
+Curvature is signed, left turns positive (note 1), so omega = kappa * v (eq. (1)) in both cases
+and v is continuous in kappa. Curvature above kappa_max (eq. (2)) is the spline stage's job to
 prevent; meeting it here is a caller error, :class:`CurvatureInfeasible`.
 """
 
@@ -49,7 +49,7 @@ def speed_limits(
         error message.
     Returns u: np.ndarray (n,), m/s, in [v_min, v_max]: v_max where |kappa| <= kappa_min,
     else omega_max / |kappa|.
-    Raises CurvatureInfeasible where |kappa| > kappa_max = omega_max / v_min (eq. 2).
+    Raises CurvatureInfeasible where |kappa| > kappa_max = omega_max / v_min (eq. (2)).
     """
     check_speed_limits(v_min, v_max, omega_max)
     k = np.abs(np.asarray(kappa_abs, dtype=float))
@@ -83,7 +83,7 @@ def spatial_velocities(
     kappa: np.ndarray (n,), 1/m, signed curvature (left turn positive).
     s: optional np.ndarray (n,), m, arc length, only for the error message.
     Returns (v, omega): np.ndarray (n,) each; v m/s in [v_min, v_max], omega = kappa * v rad/s
-    (eq. 1), so |omega| <= omega_max.
+    (eq. (1)), so |omega| <= omega_max.
     Raises CurvatureInfeasible where |kappa| > kappa_max.
     """
     k = np.asarray(kappa, dtype=float)

@@ -106,7 +106,7 @@ def assign_time(
     status), else SolverFailed. max_wall_time: s, IPOPT's limit.
 
     The report always carries ``closed_form_duration`` (the closed-form method's profile timed
-    by eq. 8). For "nlp", ``max_relative_dt_deviation`` = max_i |dt_i - dt_cf_i| / dt_cf_i
+    by eq. (8)). For "nlp", ``max_relative_dt_deviation`` = max_i |dt_i - dt_cf_i| / dt_cf_i
     between the returned profile's segment times and that closed form's; it is <= 1e-6 when
     neither a_max nor alpha_max is set (and with a_max alone too, the NLP optimum then being
     the forward-backward profile), and legitimately larger with alpha_max.

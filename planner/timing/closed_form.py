@@ -38,7 +38,7 @@ def closed_form_segment_times(
     vbar: np.ndarray (N,), m/s > 0, the speed the segment is driven at; omega = kappa_seg * vbar.
     Returns dt: np.ndarray (N,), s.
 
-    Eq. (8) is derived from x alone (eq. 7), so in world axes it fails where the heading passes
+    Eq. (8) is derived from x alone (eq. (7)), so in world axes it fails where the heading passes
     +-pi/2 on the segment (the arcsin argument leaves [-1, 1], or arcsin returns the wrong
     branch): docs/paper.md, note 5. It is therefore evaluated in each segment's chord frame (x along
     the chord, dx' = |chord|, theta' = theta - atan2(dy, dx)). A circular arc is symmetric

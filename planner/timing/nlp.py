@@ -134,8 +134,8 @@ def _build_solver(n: int, accel: bool, alpha: bool, start_fixed: bool, end_fixed
     g = ca.vertcat(*rows) if rows else ca.SX(0, 1)
     nlp = {"x": b, "p": ca.vertcat(*params), "f": f, "g": g}
     # No parametric sensitivities: d f / d b_start is infinite at rest, and nobody uses them.
-    opts = {"print_time": False, "calc_lam_p": False,
-            "ipopt": {**IPOPT_OPTIONS, "max_wall_time": max_wall_time}}
+    opts: dict[str, Any] = {"print_time": False, "calc_lam_p": False,
+                             "ipopt": {**IPOPT_OPTIONS, "max_wall_time": max_wall_time}}
     return ca.nlpsol(f"timing_{n}", "ipopt", nlp, opts)
 
 

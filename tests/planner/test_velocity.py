@@ -1,4 +1,4 @@
-"""The spatial velocity assignment (PAPER.md step 5, notes 1-3) against its defining rules."""
+"""The spatial velocity assignment (docs/paper.md, step 5, notes 1-3) against its defining rules."""
 
 import math
 
