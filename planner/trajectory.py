@@ -126,6 +126,20 @@ def arc_positions(
     return np.clip(s, s_nodes[i], s_nodes[i + 1]), np.clip(v, 0.0, None)
 
 
+def arc_chords(theta0: np.ndarray, turn: np.ndarray,
+               length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Chords (dx, dy), m, of circular arcs that start at heading theta0 (n,) rad and turn by
+    ``turn`` (n,) rad over arc length ``length`` (n,) m (arrays broadcast).
+
+    |chord| = L sin(turn / 2) / (turn / 2) (L for a straight segment), along the mean heading
+    theta0 + turn / 2.
+    """
+    half = 0.5 * np.asarray(turn, dtype=float)
+    chord = np.asarray(length, dtype=float) * np.sinc(half / np.pi)  # sinc(x) = sin(pi x)/(pi x)
+    mean_heading = np.asarray(theta0, dtype=float) + half
+    return chord * np.cos(mean_heading), chord * np.sin(mean_heading)
+
+
 def open_loop_replay(traj: Trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Integrate the trajectory's own (v, omega) from its first pose (docs/paper.md, note 10).
 
@@ -137,11 +151,9 @@ def open_loop_replay(traj: Trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarr
     w = 0.5 * (traj.omega[1:] + traj.omega[:-1])
     dtheta = w * dt
     theta = traj.theta[0] + np.concatenate([[0.0], np.cumsum(dtheta)])
-    # Chord of an arc: length v dt sinc(dtheta/2), direction theta_i + dtheta/2.
-    chord = v * dt * np.sinc(dtheta / (2 * np.pi))
-    mid = theta[:-1] + 0.5 * dtheta
-    x = traj.x[0] + np.concatenate([[0.0], np.cumsum(chord * np.cos(mid))])
-    y = traj.y[0] + np.concatenate([[0.0], np.cumsum(chord * np.sin(mid))])
+    dx, dy = arc_chords(theta[:-1], dtheta, v * dt)
+    x = traj.x[0] + np.concatenate([[0.0], np.cumsum(dx)])
+    y = traj.y[0] + np.concatenate([[0.0], np.cumsum(dy)])
     return x, y, theta
 
 

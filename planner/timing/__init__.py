@@ -29,11 +29,7 @@ oracle in the tests, the NLP's warm start, and the fallback when IPOPT fails.
 """
 
 from trackplan.planner.timing.assign import assign_time
-from trackplan.planner.timing.closed_form import (
-    arc_chords,
-    arc_segment_times,
-    closed_form_segment_times,
-)
+from trackplan.planner.timing.closed_form import arc_segment_times, closed_form_segment_times
 from trackplan.planner.timing.constraints import (
     CONSTRAINT_RTOL,
     SpeedBounds,
@@ -70,7 +66,6 @@ __all__ = [
     "TimingLimits",
     "TimingPath",
     "angular_accelerations",
-    "arc_chords",
     "arc_segment_times",
     "assign_time",
     "clear_solver_cache",

@@ -82,16 +82,3 @@ def arc_segment_times(ds: np.ndarray, vbar: np.ndarray) -> np.ndarray:
     eq. (8) is this for a circular arc (docs/paper.md, note 5)."""
     return np.asarray(ds, dtype=float) / np.asarray(vbar, dtype=float)
 
-
-def arc_chords(theta0: np.ndarray, kappa: np.ndarray,
-               length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Chords (dx, dy), m, each (N,), of circular arcs with start headings theta0 (N,) rad,
-    signed curvatures kappa (N,) 1/m and arc lengths length (N,) m (arrays broadcast).
-
-    |chord| = 2 sin(kappa L / 2) / kappa (L at kappa = 0), along the mean heading
-    theta0 + kappa L / 2: the inverse of eq. (8) on an arc.
-    """
-    half = 0.5 * np.asarray(kappa, dtype=float) * np.asarray(length, dtype=float)
-    chord = np.asarray(length, dtype=float) * np.sinc(half / np.pi)  # sinc(x) = sin(pi x)/(pi x)
-    mean_heading = np.asarray(theta0, dtype=float) + half
-    return chord * np.cos(mean_heading), chord * np.sin(mean_heading)

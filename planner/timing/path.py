@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 from trackplan.planner.errors import InvalidInput
-from trackplan.planner.timing.closed_form import arc_chords
+from trackplan.planner.trajectory import arc_chords
 
 
 class ArcLengthCurve(Protocol):
@@ -100,7 +100,7 @@ class TimingPath:
         ds = np.diff(s)
         kseg = 0.5 * (kappa[:-1] + kappa[1:])
         theta = theta0 + np.concatenate([[0.0], np.cumsum(kseg * ds)])
-        dx, dy = arc_chords(theta[:-1], kseg, ds)
+        dx, dy = arc_chords(theta[:-1], kseg * ds, ds)
         kabs = np.abs(kappa)
         kabs[:-1] = np.maximum(kabs[:-1], np.abs(kseg))
         kabs[1:] = np.maximum(kabs[1:], np.abs(kseg))

@@ -18,12 +18,12 @@ from trackplan.planner.timing import (
     TimingLimits,
     TimingPath,
     angular_accelerations,
-    arc_chords,
     arc_segment_times,
     assign_time,
     closed_form_segment_times,
     forward_backward,
 )
+from trackplan.planner.trajectory import arc_chords
 from trackplan.planner.velocity import speed_limits
 
 LIMITS = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}
@@ -79,7 +79,7 @@ def test_eq8_equals_arc_length_over_speed_on_arcs(sign, turn):
     length = 0.7
     kappa = sign * turn / length
     theta0 = np.concatenate([HEADINGS, HEADINGS + 4 * math.pi])  # unwrapped headings too
-    dx, dy = arc_chords(theta0, kappa, length)
+    dx, dy = arc_chords(theta0, kappa * length, length)
     vbar = np.full(theta0.size, 0.37)
     k = np.full(theta0.size, kappa)
     dt = closed_form_segment_times(theta0, k, dx, dy, vbar)
@@ -90,7 +90,7 @@ def test_eq8_equals_arc_length_over_speed_on_arcs(sign, turn):
 def test_eq8_takes_the_other_branch_beyond_180_degrees(turn):
     length = 2.0
     for sign in (1.0, -1.0):
-        dx, dy = arc_chords(HEADINGS, sign * turn / length, length)
+        dx, dy = arc_chords(HEADINGS, sign * turn, length)
         n = HEADINGS.size
         dt = closed_form_segment_times(HEADINGS, np.full(n, sign * turn / length), dx, dy,
                                        np.full(n, 1.3))
@@ -111,7 +111,7 @@ def test_eq8_is_the_papers_formula_where_that_is_defined():
     theta0 = rng.uniform(-1.0, 1.0, 200)
     kappa = rng.uniform(-1.0, 1.0, 200)
     length = rng.uniform(0.05, 0.5, 200)
-    dx, dy = arc_chords(theta0, kappa, length)
+    dx, dy = arc_chords(theta0, kappa * length, length)
     v = rng.uniform(0.1, 3.0, 200)
     literal = (np.arcsin(kappa * dx + np.sin(theta0)) - theta0) / (kappa * v)
     assert_allclose(closed_form_segment_times(theta0, kappa, dx, dy, v), literal, rtol=1e-9)
@@ -431,16 +431,6 @@ def test_bad_arrays_name_the_input():
 
 
 # --- the stage's inputs ----------------------------------------------------------------------
-
-
-def test_arc_chords_of_known_arcs():
-    # A quarter circle of radius 2 from heading 0 ends at (2, 2); a half circle at (0, 4);
-    # a straight segment is its own chord.
-    r = 2.0
-    dx, dy = arc_chords(np.zeros(3), np.array([1 / r, 1 / r, 0.0]),
-                        np.array([math.pi * r / 2, math.pi * r, 1.5]))
-    assert_allclose(dx, [r, 0.0, 1.5], atol=1e-12)
-    assert_allclose(dy, [r, 2 * r, 0.0], atol=1e-12)
 
 
 class Circle:

@@ -10,6 +10,7 @@ from trackplan.planner.errors import InvalidInput
 from trackplan.planner.trajectory import (
     MAX_SAMPLES,
     Trajectory,
+    arc_chords,
     arc_positions,
     open_loop_replay,
     replay_errors,
@@ -92,3 +93,15 @@ def test_trajectory_validation_names_the_field():
     assert len(base) == base.t.size
     with pytest.raises(ValueError):
         base.x[0] = 1.0  # arrays are read-only
+
+
+def test_arc_chords_of_known_arcs():
+    # A quarter circle of radius 2 from heading 0 ends at (2, 2); a half circle at (0, 4);
+    # a straight segment is its own chord; a left quarter turn from heading pi/2 ends at
+    # (-2, 2).
+    r = 2.0
+    dx, dy = arc_chords(np.array([0.0, 0.0, 0.0, math.pi / 2]),
+                        np.array([math.pi / 2, math.pi, 0.0, math.pi / 2]),
+                        np.array([math.pi * r / 2, math.pi * r, 1.5, math.pi * r / 2]))
+    np.testing.assert_allclose(dx, [r, 0.0, 1.5, -r], atol=1e-12)
+    np.testing.assert_allclose(dy, [r, 2 * r, 0.0, r], atol=1e-12)
