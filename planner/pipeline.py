@@ -176,7 +176,8 @@ def _arc_model_dkappa(problem: Problem, path: spline.SmoothPath) -> float:
     That check holds when only speed and turn-rate limits act (no a_max, no alpha_max); with
     either set the two timings legitimately differ and nodes need only the base spacing.
     """
-    if problem.robot.a_max is not None or problem.robot.alpha_max is not None:
+    if (problem.robot.a_max is not None or problem.robot.alpha_max is not None
+            or problem.robot.jerk_max is not None):
         return 0.0
     res = problem.grid.resolution
     probe = np.linspace(0.0, path.length, max(2, int(path.length / res) * 4))
@@ -237,8 +238,9 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         n = node_count(path.length, grid.resolution, _arc_model_dkappa(problem, path))
         s_nodes = np.linspace(0.0, path.length, n + 1)
         nodes = timing.TimingPath.from_curve(path, s_nodes)
-        limits = timing.TimingLimits.from_robot(robot, start_speed=opts.start_speed,
-                                                end_speed=opts.end_speed)
+        start_speed, end_speed = opts.boundary_speeds(robot)
+        limits = timing.TimingLimits.from_robot(robot, start_speed=start_speed,
+                                                end_speed=end_speed)
 
     with timer("timing"):
         profile, timing_report, timing_warnings = timing.assign_time(
@@ -262,6 +264,8 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         timing=timing_report,
         stage_times=timer.finish(),
         warnings=tuple(warnings),
+        limits=limits.as_dict(),
+        peaks=timing.profile_peaks(nodes, limits, profile),
     )
     return Plan(trajectory=trajectory, grid_path=found.xy, smoothed=smoothed,
                 key_points=key_points, report=report)

@@ -34,6 +34,8 @@ from trackplan.planner.timing.constraints import (
     CONSTRAINT_RTOL,
     SpeedBounds,
     constraint_violations,
+    point_speed_limits,
+    segment_box_factors,
     speed_bounds,
 )
 from trackplan.planner.timing.limits import TimingLimits
@@ -45,22 +47,35 @@ from trackplan.planner.timing.nlp import (
     solve_nlp,
     solver_builds,
 )
-from trackplan.planner.timing.path import ArcLengthCurve, TimingPath
+from trackplan.planner.timing.path import (
+    INTERIOR_FRACTIONS,
+    POINTS_PER_SEGMENT,
+    ArcLengthCurve,
+    TimingPath,
+    constraint_fractions,
+)
 from trackplan.planner.timing.profile import (
     SpeedProfile,
     angular_accelerations,
     forward_backward,
     node_segment_times,
+    point_angular_accelerations,
+    profile_peaks,
     segment_accelerations,
+    segment_jerks,
     speed_lower_bounds,
 )
+from trackplan.planner.timing.reach import PairRows, pair_rows, reachable_profile
 
 __all__ = [
     "CONSTRAINT_RTOL",
     "IPOPT_OPTIONS",
     "SOLVER_CACHE_SIZE",
+    "INTERIOR_FRACTIONS",
+    "POINTS_PER_SEGMENT",
     "ArcLengthCurve",
     "NlpResult",
+    "PairRows",
     "SpeedBounds",
     "SpeedProfile",
     "TimingLimits",
@@ -70,10 +85,18 @@ __all__ = [
     "assign_time",
     "clear_solver_cache",
     "closed_form_segment_times",
+    "constraint_fractions",
     "constraint_violations",
+    "point_speed_limits",
+    "segment_box_factors",
     "forward_backward",
     "node_segment_times",
+    "pair_rows",
+    "point_angular_accelerations",
+    "profile_peaks",
+    "reachable_profile",
     "segment_accelerations",
+    "segment_jerks",
     "solve_nlp",
     "solver_builds",
     "speed_bounds",

@@ -9,10 +9,22 @@ from trackplan.planner.errors import InvalidInput, SolverFailed
 from trackplan.planner.problem import TimingReport
 from trackplan.planner.timing import nlp
 from trackplan.planner.timing.closed_form import closed_form_segment_times
-from trackplan.planner.timing.constraints import SpeedBounds, constraint_violations, speed_bounds
+from trackplan.planner.timing.constraints import (
+    SpeedBounds,
+    constraint_violations,
+    speed_bounds,
+)
 from trackplan.planner.timing.limits import TimingLimits
 from trackplan.planner.timing.path import TimingPath
-from trackplan.planner.timing.profile import SpeedProfile, forward_backward, node_segment_times
+from trackplan.planner.timing.profile import (
+    SpeedProfile,
+    forward_backward,
+    node_segment_times,
+    point_angular_accelerations,
+    segment_accelerations,
+    segment_jerks,
+)
+from trackplan.planner.timing.reach import pair_rows, reachable_profile
 
 METHODS = ("nlp", "closed_form")
 
@@ -67,27 +79,96 @@ def _check_reachable(s: np.ndarray, v_fb: np.ndarray, limits: TimingLimits) -> N
             f"{a_max} m/s^2 (at most {v_fb[-1]:.6g} m/s)", field="options.end_speed")
 
 
-def _nlp_speeds(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, v_fb: np.ndarray,
-                max_wall_time: float) -> tuple[np.ndarray, str, nlp.NlpResult, list[str]]:
-    """(v, method used, the solve, warnings): the NLP's speeds, or the forward-backward
-    fallback v_fb when the solve fails and v_fb meets every constraint; else SolverFailed."""
-    result = nlp.solve_nlp(path, limits, bounds, v_warm=v_fb, max_wall_time=max_wall_time)
+def _alpha_error(path: TimingPath, limits: TimingLimits, node: int) -> InvalidInput:
+    """The named error where no speed profile meets alpha_max from ``node`` on."""
+    s = path.s[node]
+    near = np.abs(path.s_pts - s) <= 2.0 * float(np.max(path.ds))
+    dk = float(np.max(np.abs(path.dkappa_pts[near]))) if np.any(near) else 0.0
+    at_v_min = dk * limits.v_min**2
+    why = (f"|dkappa/ds| = {dk:.4g} 1/m^2 there needs |alpha| >= {at_v_min:.4g} rad/s^2 "
+           f"even at v_min = {limits.v_min} m/s" if at_v_min > limits.alpha_max
+           else "the turn rate cannot change fast enough between the speed limits there")
+    return InvalidInput(
+        f"robot.alpha_max = {limits.alpha_max} rad/s^2 cannot hold near s = {s:.4f} m: {why}",
+        field="robot.alpha_max")
+
+
+def warm_start(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
+               v_fb: np.ndarray) -> np.ndarray:
+    """Node speeds (N+1,) m/s that meet every limit but jerk: the forward-backward profile
+    v_fb without alpha_max (there it is the exact optimum), else the reachability pass.
+    Raises InvalidInput naming robot.alpha_max (and where) when alpha_max cannot hold."""
+    if limits.alpha_max is None:
+        return v_fb
+    lb2, ub2 = nlp.squared_bounds(bounds, limits)
+    rows = pair_rows(path.ds, limits.a_max, limits.alpha_max, path.lam, path.kappa_pts,
+                     path.dkappa_pts)
+    b, fail = reachable_profile(rows, lb2, ub2)
+    if fail >= 0:
+        raise _alpha_error(path, limits, fail)
+    return np.sqrt(b)
+
+
+def jerk_scaled(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
+                v: np.ndarray) -> np.ndarray | None:
+    """v scaled down until the jerk limit holds (b -> c b scales a by c and the jerk by
+    c^1.5), or None when that takes a speed below its lower bound."""
+    if limits.jerk_max is None or path.n < 2:
+        return v
+    jerk = np.max(np.abs(segment_jerks(node_segment_times(path.ds, v),
+                                       segment_accelerations(path.ds, v))))
+    if jerk <= limits.jerk_max:
+        return v
+    scaled = v * (limits.jerk_max / jerk) ** (1.0 / 3.0) * (1.0 - 1e-9)
+    if np.any(scaled < bounds.lower * (1 - 1e-9)):
+        return None
+    return scaled
+
+
+def _nlp_speeds(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
+                v_warm: np.ndarray, max_wall_time: float
+                ) -> tuple[np.ndarray, str, nlp.NlpResult, list[str]]:
+    """(v, method used, the solve, warnings): the NLP's speeds, or the warm start (scaled
+    under a jerk limit) as the fallback when the solve fails and it meets every constraint;
+    else SolverFailed."""
+    result = nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, max_wall_time=max_wall_time)
     broken = constraint_violations(path, limits, bounds, result.v) if result.success else []
     if result.success and not broken:
         return result.v, "nlp", result, []
-    fb_broken = constraint_violations(path, limits, bounds, v_fb)
+    fallback = jerk_scaled(path, limits, bounds, v_warm)
+    fb_broken = (constraint_violations(path, limits, bounds, fallback) if fallback is not None
+                 else ["jerk above jerk_max even with every speed scaled down to v_min"])
     why = f"IPOPT status {result.status}" + (
         f", solution breaks: {broken[0]}" if broken else "")
     if fb_broken:
+        field = next((f"robot.{name}" for name in ("alpha_max", "jerk_max")
+                      if name in fb_broken[0]), None)
         raise SolverFailed(
-            f"the timing NLP failed ({why}) and the forward-backward fallback breaks a "
-            f"constraint: {fb_broken[0]}", status=result.status,
-            field="robot.alpha_max" if "alpha_max" in fb_broken[0] else None)
+            f"the timing NLP failed ({why}) and the fallback profile breaks a "
+            f"constraint: {fb_broken[0]}", status=result.status, field=field)
+    used = "reachability" if limits.alpha_max is not None else "forward_backward"
     warning = (
         f"timing NLP did not solve ({why} after {result.iterations} iterations, "
-        f"{result.solve_time:.3f} s); using the forward-backward profile, which meets "
+        f"{result.solve_time:.3f} s); using the {used.replace('_', '-')} profile, which meets "
         "every constraint")
-    return v_fb, "forward_backward", result, [warning]
+    return fallback, used, result, [warning]
+
+
+def _unenforced_warnings(path: TimingPath, limits: TimingLimits, v: np.ndarray) -> list[str]:
+    """What the closed form (v, omega, wheels and a_max only) leaves to chance, by name."""
+    out = []
+    a = segment_accelerations(path.ds, v)
+    if limits.alpha_max is not None:
+        alpha = float(np.max(np.abs(point_angular_accelerations(path, v, a))))
+        out.append(f"options.timing = closed_form does not enforce robot.alpha_max = "
+                   f"{limits.alpha_max} rad/s^2 (this plan reaches |alpha| = {alpha:.4g} "
+                   "rad/s^2); use options.timing = nlp")
+    if limits.jerk_max is not None and path.n > 1:
+        jerk = float(np.max(np.abs(segment_jerks(node_segment_times(path.ds, v), a))))
+        out.append(f"options.timing = closed_form does not enforce robot.jerk_max = "
+                   f"{limits.jerk_max} m/s^3 (this plan reaches {jerk:.4g} m/s^3); use "
+                   "options.timing = nlp")
+    return out
 
 
 def assign_time(
@@ -99,17 +180,21 @@ def assign_time(
 ) -> tuple[SpeedProfile, TimingReport, list[str]]:
     """Give the path's nodes speeds and times (docs/paper.md, steps 5 and 6, and the NLP).
 
-    method "closed_form": the spatial speeds u (step 5), or with a_max or fixed end speeds the
-    forward-backward profile under u (the paper never enforces a_max, note 6), each segment
-    timed by eq. (8) at its mean speed. method "nlp": IPOPT; if it fails or times out, the
-    forward-backward profile when it meets every constraint (with a warning naming the solver
-    status), else SolverFailed. max_wall_time: s, IPOPT's limit.
+    method "closed_form": the spatial speeds u (step 5, made exact between the nodes, see
+    :mod:`.constraints`), or with a_max or fixed end speeds the forward-backward profile under
+    u (the paper never enforces a_max, note 6), each segment timed by eq. (8) at its mean
+    speed; it warns by name about an alpha_max or jerk_max it does not enforce. method "nlp":
+    IPOPT, warm-started from the forward-backward profile (without alpha_max, where that is
+    the optimum) or the reachability pass (:mod:`.reach`); if it fails or times out, that warm
+    start when it meets every constraint (with a warning naming the solver status), else
+    SolverFailed. max_wall_time: s, IPOPT's limit.
 
     The report always carries ``closed_form_duration`` (the closed-form method's profile timed
-    by eq. (8)). For "nlp", ``max_relative_dt_deviation`` = max_i |dt_i - dt_cf_i| / dt_cf_i
-    between the returned profile's segment times and that closed form's; it is <= 1e-6 when
-    neither a_max nor alpha_max is set (and with a_max alone too, the NLP optimum then being
-    the forward-backward profile), and legitimately larger with alpha_max.
+    by eq. (8)), ``nlp_duration`` (None only if the NLP failed) and
+    ``max_relative_dt_deviation`` = max_i |dt_i - dt_cf_i| / dt_cf_i between the NLP's segment
+    times and the closed form's; it is <= 1e-6 when neither a_max nor alpha_max is set (and
+    with a_max alone too, the NLP optimum then being the forward-backward profile), and
+    legitimately larger with alpha_max or jerk_max.
     Returns (profile, report, warnings).
     """
     _check_options(method, max_wall_time)
@@ -126,6 +211,19 @@ def assign_time(
     cf_time = time.perf_counter() - t0
     closed_form_duration = float(np.sum(dt_cf))
 
+    t0 = time.perf_counter()
+    try:
+        v_warm = warm_start(path, limits, bounds, v_fb)
+        warm_time = time.perf_counter() - t0
+        v, used, result, warnings = _nlp_speeds(path, limits, bounds, v_warm, max_wall_time)
+    except (SolverFailed, InvalidInput):
+        if method == "nlp":
+            raise
+        # the closed form does not need the NLP's limits to hold: report no NLP duration
+        v, used, result, warnings, warm_time = v_fb, "none", None, [], 0.0
+    dt = node_segment_times(path.ds, v)
+    nlp_duration = float(np.sum(dt)) if used == "nlp" else None
+    deviation = float(np.max(np.abs(dt - dt_cf) / dt_cf)) if used == "nlp" else None
     if method == "closed_form":
         profile = SpeedProfile.from_speeds(path.ds, v_fb, dt_cf, method="closed_form",
                                            status="closed_form", iterations=0,
@@ -133,19 +231,18 @@ def assign_time(
         report = TimingReport(
             method="closed_form", status="closed_form", iterations=0, points=path.n + 1,
             solve_time=cf_time, closed_form_duration=closed_form_duration,
-            nlp_duration=None, max_relative_dt_deviation=None,
+            nlp_duration=nlp_duration, max_relative_dt_deviation=deviation,
         )
-        return profile, report, []
+        return profile, report, _unenforced_warnings(path, limits, v_fb)
 
-    v, used, result, warnings = _nlp_speeds(path, limits, bounds, v_fb, max_wall_time)
-    dt = node_segment_times(path.ds, v)
+    assert result is not None
+    solve_time = result.solve_time + warm_time
     profile = SpeedProfile.from_speeds(path.ds, v, dt, method=used, status=result.status,
-                                       iterations=result.iterations,
-                                       solve_time=result.solve_time)
+                                       iterations=result.iterations, solve_time=solve_time)
     report = TimingReport(
         method=used, status=result.status, iterations=result.iterations, points=path.n + 1,
-        solve_time=result.solve_time, closed_form_duration=closed_form_duration,
-        nlp_duration=float(np.sum(dt)) if used == "nlp" else None,
+        solve_time=solve_time, closed_form_duration=closed_form_duration,
+        nlp_duration=nlp_duration,
         max_relative_dt_deviation=float(np.max(np.abs(dt - dt_cf) / dt_cf)),
     )
     return profile, report, warnings

@@ -1,8 +1,19 @@
 """The timing problem's constraints: speed bounds at the nodes, and the check of a solution.
 
+Between the nodes b = v^2 is linear in s, so the speed limit (v_max, omega_max / |kappa| and the
+wheel limit, docs/paper.md step 5) must hold for the interpolated b at every constraint point
+of the segment, not only at its nodes. The node bounds do this with a box per segment: with
+U_j^2 the squared limit at the segment's constraint points and c(lam) the chord between its two
+end values, every b under the corner v_min^2 + t (U_end^2 - v_min^2) keeps its chord under
+U_j^2 for t = min_j (U_j^2 - v_min^2) / (c(lam_j) - v_min^2) (at most 1). This loses only the
+chord's sag below a smoothly changing limit (second order in ds), where the former bound of the
+largest |kappa| of both neighbouring segments lost first order, and it keeps the node bounds a
+box, so the forward-backward profile stays the exact optimum under speed and a_max limits.
+
 A profile of node speeds v (N+1,) is feasible when lb <= v <= u at every node, the fixed end
-speeds hold, |a_i| <= a_max on every segment and |alpha| <= alpha_max at both ends of every
-segment (alpha = dkappa/ds v^2 + kappa a = d omega / dt, linear in b = v^2).
+speeds hold, |a_i| <= a_max on every segment, |alpha| <= alpha_max at every constraint point
+(alpha = dkappa/ds b + kappa a = d omega / dt, linear in b) and the jerk between segments
+stays under jerk_max.
 """
 
 from __future__ import annotations
@@ -10,11 +21,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from trackplan.planner.errors import InvalidInput
 from trackplan.planner.timing.limits import TimingLimits
 from trackplan.planner.timing.path import TimingPath
 from trackplan.planner.timing.profile import (
-    angular_accelerations,
+    node_segment_times,
+    point_angular_accelerations,
     segment_accelerations,
+    segment_jerks,
     speed_lower_bounds,
 )
 from trackplan.planner.velocity import speed_limits
@@ -25,30 +39,72 @@ CONSTRAINT_RTOL = 1e-6
 
 @dataclass(frozen=True, eq=False)
 class SpeedBounds:
-    """Node speed bounds, m/s, each np.ndarray (N+1,).
+    """Node speed bounds, m/s, each np.ndarray (N+1,), and the limit at the constraint points.
 
-    upper: u_i, v_max or omega_max / kappa_abs_max_i (docs/paper.md, step 5).
+    upper: u_i, the box bound that keeps the speed limit between the nodes (module doc).
     lower: lb_i, v_min, relaxed only on the ramps from / to an end speed below v_min.
+    points: np.ndarray (N, Q), m/s, the speed limit at each segment's constraint points.
     """
 
     upper: np.ndarray
     lower: np.ndarray
+    points: np.ndarray
+
+
+def point_speed_limits(path: TimingPath, limits: TimingLimits) -> np.ndarray:
+    """(N, Q) m/s, the speed limit at the constraint points (v_max, omega_max / |kappa|, the
+    wheels). Raises CurvatureInfeasible where |kappa| > kappa_max, and InvalidInput naming
+    robot.wheel_speed_max where the wheels cannot turn fast enough for v_min."""
+    k = np.abs(path.kappa_pts)
+    u = speed_limits(k.ravel(), limits.v_min, limits.v_max, limits.omega_max,
+                     s=path.s_pts.ravel()).reshape(k.shape)
+    if not limits.wheels:
+        return u
+    wheel = limits.speed_limit(k)
+    slow = wheel < limits.v_min * (1 - 1e-12)
+    if np.any(slow):
+        i = np.unravel_index(int(np.argmin(wheel)), wheel.shape)
+        raise InvalidInput(
+            f"robot.wheel_speed_max = {limits.wheel_speed_max} rad/s cannot hold at "
+            f"v_min = {limits.v_min} m/s at s = {path.s_pts[i]:.4f} m (|kappa| = {k[i]:.4g} "
+            f"1/m needs {limits.wheel_speeds(limits.v_min, k[i]):.4g} rad/s on the outer "
+            "wheel)", field="robot.wheel_speed_max")
+    return np.minimum(u, wheel)
+
+
+def segment_box_factors(lam: np.ndarray, u2: np.ndarray, floor2: float) -> np.ndarray:
+    """(N,) t in [0, 1] per segment: the largest factor with chord <= u2 at every point of the
+    segment for the corner floor2 + t (u2_end - floor2) (module doc). lam, u2: (N, Q) fractions
+    and squared limits (m^2/s^2), floor2: v_min^2."""
+    chord = (1.0 - lam) * u2[:, :1] + lam * u2[:, -1:]
+    excess = chord - floor2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(excess > 0, (u2 - floor2) / excess, np.inf)
+    return np.clip(np.min(ratio, axis=1), 0.0, 1.0)
 
 
 def speed_bounds(path: TimingPath, limits: TimingLimits) -> SpeedBounds:
-    """The bounds at the path's nodes. Raises CurvatureInfeasible where |kappa| > kappa_max."""
-    upper = speed_limits(path.kappa_abs_max, limits.v_min, limits.v_max, limits.omega_max,
-                         s=path.s)
+    """The bounds at the path's nodes (module doc). Raises CurvatureInfeasible where
+    |kappa| > kappa_max at a constraint point."""
+    points = point_speed_limits(path, limits)
+    u2 = np.square(points)
+    floor2 = limits.v_min**2
+    t = segment_box_factors(path.lam, u2, floor2)
+    left = floor2 + t * (u2[:, 0] - floor2)  # node i, as segment i allows it
+    right = floor2 + t * (u2[:, -1] - floor2)  # node i + 1, as segment i allows it
+    upper2 = np.empty(path.n + 1)
+    upper2[0], upper2[-1] = left[0], right[-1]
+    upper2[1:-1] = np.minimum(right[:-1], left[1:])
     lower = speed_lower_bounds(path.s, limits.v_min, a_max=limits.a_max,
                                v_start=limits.start_speed, v_end=limits.end_speed)
-    return SpeedBounds(upper=upper, lower=lower)
+    return SpeedBounds(upper=np.sqrt(np.maximum(upper2, floor2)), lower=lower, points=points)
 
 
 def _first_place(mask: np.ndarray, what: str, s: np.ndarray) -> list[str]:
     """[message at the first s where mask holds, with the count], or [] when it holds nowhere."""
     if not np.any(mask):
         return []
-    i = int(np.argmax(mask))
+    i = np.unravel_index(int(np.argmax(mask)), mask.shape)
     return [f"{what} at s = {s[i]:.4f} m ({int(np.count_nonzero(mask))} place(s))"]
 
 
@@ -63,6 +119,12 @@ def _end_speed_errors(v: np.ndarray, limits: TimingLimits, rtol: float) -> list[
     return out
 
 
+def point_speeds_squared(path: TimingPath, v: np.ndarray) -> np.ndarray:
+    """(N, Q) m^2/s^2, b = v^2 interpolated linearly to the constraint points."""
+    b = np.square(np.asarray(v, dtype=float))
+    return (1.0 - path.lam) * b[:-1, None] + path.lam * b[1:, None]
+
+
 def constraint_violations(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
                           v: np.ndarray, *, rtol: float = CONSTRAINT_RTOL) -> list[str]:
     """Every constraint that the node speeds v (N+1,) m/s break, as messages naming the limit
@@ -70,6 +132,9 @@ def constraint_violations(path: TimingPath, limits: TimingLimits, bounds: SpeedB
     s = path.s
     v = np.asarray(v, dtype=float)
     out = _first_place(v > bounds.upper * (1 + rtol), "speed above the v_max / omega_max limit", s)
+    b_pts = point_speeds_squared(path, v)
+    out += _first_place(b_pts > np.square(bounds.points) * (1 + 2 * rtol),
+                        "speed above the v_max / omega_max limit between nodes", path.s_pts)
     out += _first_place(v < bounds.lower * (1 - rtol), "speed below v_min", s)
     out += _end_speed_errors(v, limits, rtol)
     a = segment_accelerations(path.ds, v)
@@ -77,7 +142,11 @@ def constraint_violations(path: TimingPath, limits: TimingLimits, bounds: SpeedB
         out += _first_place(np.abs(a) > limits.a_max * (1 + rtol),
                             f"|a| above a_max = {limits.a_max} m/s^2", s[:-1])
     if limits.alpha_max is not None:
-        alpha = np.max(np.abs(angular_accelerations(path.kappa, path.dkappa_ds, v, a)), axis=1)
+        alpha = np.abs(point_angular_accelerations(path, v, a))
         out += _first_place(alpha > limits.alpha_max * (1 + rtol),
-                            f"|alpha| above alpha_max = {limits.alpha_max} rad/s^2", s[:-1])
+                            f"|alpha| above alpha_max = {limits.alpha_max} rad/s^2", path.s_pts)
+    if limits.jerk_max is not None and path.n > 1:
+        jerk = np.abs(segment_jerks(node_segment_times(path.ds, v), a))
+        out += _first_place(jerk > limits.jerk_max * (1 + rtol),
+                            f"jerk above jerk_max = {limits.jerk_max} m/s^3", s[1:-1])
     return out

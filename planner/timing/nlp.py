@@ -23,7 +23,8 @@ import numpy as np
 from trackplan.planner.timing.constraints import SpeedBounds
 from trackplan.planner.timing.limits import TimingLimits
 from trackplan.planner.timing.path import TimingPath
-from trackplan.planner.timing.profile import forward_backward
+from trackplan.planner.timing.profile import forward_backward, node_segment_times
+from trackplan.planner.timing.reach import pair_rows
 
 # IPOPT settings. tol 1e-10 puts the interior solution within ~1e-9 relative of active bounds,
 # well inside the 1e-6 segment-time agreement with the closed form. bound_relax_factor 0: by
@@ -51,6 +52,40 @@ IPOPT_OPTIONS: dict[str, object] = {
     "honor_original_bounds": "yes",
     "bound_relax_factor": 0.0,
 }
+
+# Per active constraint set, what differs from IPOPT_OPTIONS (measured with python -m bench
+# plan). "plain" (speed and a_max only): the forward-backward warm start is the optimum, and
+# IPOPT confirms it in 2-5 iterations. With alpha (or jerk) rows the warm start is not the
+# optimum and sits on many constraints at once, where an interior-point method crawls: a
+# start pushed into the interior (no warm-start pushes, mu_init 0.01) takes about a third
+# fewer iterations than the one kept on the bounds, and 1e-7 (scaled: relative to the
+# duration and to each limit) is well inside the 1e-6 constraint check and the durations'
+# 1e-4 agreement with the reachability oracle.
+_INTERIOR_START: dict[str, object] = {
+    "warm_start_init_point": "no",
+    "mu_init": 1e-2,
+    "tol": 1e-7,
+    "constr_viol_tol": 1e-8,
+    "acceptable_tol": 1e-6,
+    "acceptable_iter": 2,
+}
+MODE_OPTIONS: dict[str, dict[str, object]] = {
+    "plain": {},
+    "alpha": dict(_INTERIOR_START),
+    "jerk": dict(_INTERIOR_START),
+}
+
+
+def ipopt_options(alpha: bool, jerk: bool) -> dict[str, object]:
+    """IPOPT's options for a solver with (or without) alpha rows and jerk rows."""
+    mode = "jerk" if jerk else "alpha" if alpha else "plain"
+    return {**IPOPT_OPTIONS, **MODE_OPTIONS[mode]}
+
+
+# Alpha rows per segment a solver carries: the fewest of these that hold every row some
+# feasible profile could break (see alpha_rows_needed); IPOPT's cost per iteration grows with
+# the rows, and on straight runs and gentle curves most constraint points cannot bind.
+ALPHA_SLOT_COUNTS = (1, 2, 4, 8)
 
 # Most solvers kept per process (each holds its CasADi graph and IPOPT state).
 SOLVER_CACHE_SIZE = 32
@@ -97,47 +132,56 @@ def clear_solver_cache() -> None:
         _SOLVERS.clear()
 
 
-def _build_solver(n: int, accel: bool, alpha: bool, start_fixed: bool, end_fixed: bool,
-                  max_wall_time: float) -> ca.Function:
-    """The NLP over N = n segments as a CasADi nlpsol, parametric in the path.
+def _build_solver(n: int, q: int, accel: bool, alpha: bool, jerk: bool, start_fixed: bool,
+                  end_fixed: bool, max_wall_time: float) -> ca.Function:
+    """The NLP over N = n segments with q alpha rows each, as a CasADi nlpsol,
+    parametric in the path.
 
-    x = b (N+1,); p = [ds (N), b_start, b_end] plus, with alpha, [kappa (N+1), dkappa_ds (N+1)].
-    Every bound (u^2, v_min^2 and the ramps, fixed end speeds, a_max, alpha_max) is an
-    lbx / ubx / lbg / ubg number of the call, so one solver serves every path with N segments.
-    g rows: [a_i = (b_{i+1} - b_i) / (2 ds_i) (N) if accel] + [alpha at node i (N), alpha at
-    node i+1 (N), both with a_i, if alpha].
-    A fixed end speed enters the objective as the parameter b_start (b_end), not as the (fixed)
-    variable: at rest, b = 0, d sqrt(b) / db is infinite, and IPOPT evaluates the gradient of
-    fixed variables too.
+    Scaled so IPOPT's tolerances are relative: x = b / b_ref (b_ref = v_max^2, x in [0, 1]),
+    the objective is the total time over t_ref (the warm start's duration), every row is a
+    limit's fraction in [-1, 1]. p = [ds (N), b_ends (2), b_ref, t_ref] plus, with alpha,
+    [p0 (N q), p1 (N q)] (alpha = p0 b_i + p1 b_{i+1} at each point, already over alpha_max),
+    plus 1 / a_max with accel and 1 / jerk_max with jerk.
+    g rows: [a_i / a_max (N) if accel] + [alpha / alpha_max (N q) if alpha] +
+    [(a_{i+1} - a_i) / (jerk_max (dt_i + dt_{i+1}) / 2) (N - 1) if jerk].
+    A fixed end speed enters the objective (and the segment times of the jerk rows) as the
+    parameter b_start (b_end), not as the (fixed) variable: at rest, b = 0, d sqrt(b) / db is
+    infinite, and IPOPT evaluates the gradient of fixed variables too.
     """
-    b = ca.SX.sym("b", n + 1)
+    x = ca.SX.sym("x", n + 1)
     ds = ca.SX.sym("ds", n)
     b_ends = ca.SX.sym("b_ends", 2)
-    params = [ds, b_ends]
+    b_ref = ca.SX.sym("b_ref")
+    t_ref = ca.SX.sym("t_ref")
+    params = [ds, b_ends, b_ref, t_ref]
+    b = b_ref * x
     b_obj = ca.vertcat(b_ends[0] if start_fixed else b[0], b[1:n], b_ends[1] if end_fixed else b[n])
     root = ca.sqrt(b_obj)
     # Total time, exact for constant acceleration between nodes.
-    f = ca.sum1(2.0 * ds / (root[:-1] + root[1:]))
-    # Rows in physical units (a in m/s^2, alpha in rad/s^2), not 2 a ds: IPOPT relaxes every
-    # bound by bound_relax_factor * max(1, |bound|) absolute, which is then small relative to
-    # the limit.
+    dt = 2.0 * ds / (root[:-1] + root[1:])
+    f = ca.sum1(dt) / t_ref
     a = (b[1:] - b[:-1]) / (2.0 * ds)
     rows = []
     if accel:
-        rows.append(a)
+        inv_a = ca.SX.sym("inv_a")
+        params.append(inv_a)
+        rows.append(a * inv_a)
     if alpha:
-        kappa = ca.SX.sym("kappa", n + 1)
-        dkappa = ca.SX.sym("dkappa", n + 1)
-        params += [kappa, dkappa]
-        rows.append(dkappa[:-1] * b[:-1] + kappa[:-1] * a)
-        rows.append(dkappa[1:] * b[1:] + kappa[1:] * a)
+        p0 = ca.SX.sym("p0", n, q)
+        p1 = ca.SX.sym("p1", n, q)
+        params += [ca.vec(p0), ca.vec(p1)]
+        rows.append(ca.vec(p0 * ca.repmat(b[:-1], 1, q) + p1 * ca.repmat(b[1:], 1, q)))
+    if jerk:
+        inv_j = ca.SX.sym("inv_j")
+        params.append(inv_j)
+        rows.append((a[1:] - a[:-1]) * inv_j / (0.5 * (dt[:-1] + dt[1:])))
     g = ca.vertcat(*rows) if rows else ca.SX(0, 1)
-    nlp = {"x": b, "p": ca.vertcat(*params), "f": f, "g": g}
+    nlp = {"x": x, "p": ca.vertcat(*params), "f": f, "g": g}
     # No parametric sensitivities: d f / d b_start is infinite at rest, and nobody uses them.
     opts: dict[str, Any] = {"print_time": False, "calc_lam_p": False,
-                             "ipopt": {**IPOPT_OPTIONS, "max_wall_time": max_wall_time}}
+                             "ipopt": {**ipopt_options(alpha, jerk),
+                                       "max_wall_time": max_wall_time}}
     return ca.nlpsol(f"timing_{n}", "ipopt", nlp, opts)
-
 
 
 def _solver(key: tuple) -> ca.Function:
@@ -166,7 +210,7 @@ class NlpResult:
     solve_time: float
 
 
-def _squared_bounds(bounds: SpeedBounds, limits: TimingLimits) -> tuple[np.ndarray, np.ndarray]:
+def squared_bounds(bounds: SpeedBounds, limits: TimingLimits) -> tuple[np.ndarray, np.ndarray]:
     """(lbx, ubx), each (N+1,) m^2/s^2: the bounds on b = v^2, fixed end speeds pinned."""
     ub2 = np.square(bounds.upper)
     lb2 = np.minimum(np.square(bounds.lower), ub2)
@@ -177,24 +221,65 @@ def _squared_bounds(bounds: SpeedBounds, limits: TimingLimits) -> tuple[np.ndarr
     return lb2, ub2
 
 
+def alpha_rows_needed(p0: np.ndarray, p1: np.ndarray, lb2: np.ndarray,
+                      ub2: np.ndarray) -> np.ndarray:
+    """(N, Q) bool: the alpha rows |p0 b_i + p1 b_{i+1}| <= 1 that some b in the node box
+    [lb2, ub2] (N+1,) can break. The others hold for every feasible profile, so dropping them
+    keeps the NLP exact (a linear function's largest |value| on a box is at a corner)."""
+    corners = [p0 * x[:-1, None] + p1 * y[1:, None] for x in (lb2, ub2) for y in (lb2, ub2)]
+    return np.max(np.abs(corners), axis=0) > 1.0
+
+
+def alpha_slots(needed: np.ndarray) -> tuple[int, np.ndarray]:
+    """(R, order): the fewest rows per segment from ALPHA_SLOT_COUNTS that hold every needed
+    row (N, Q) bool, and order (N, R) the points to carry (needed ones first)."""
+    most = int(np.max(np.count_nonzero(needed, axis=1))) if needed.size else 0
+    r = next((c for c in ALPHA_SLOT_COUNTS if c >= most), needed.shape[1])
+    r = min(r, needed.shape[1])
+    order = np.argsort(~needed, axis=1, kind="stable")[:, :r]
+    return r, order
+
+
 def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
-                      ub2: np.ndarray, v_warm: np.ndarray) -> dict[str, np.ndarray]:
+                      ub2: np.ndarray, b_warm: np.ndarray) -> dict[str, np.ndarray]:
     """The numbers of one call of the solver built by :func:`_build_solver`."""
     n = path.n
-    params = [path.ds, [lb2[0], lb2[-1]]]
+    b_ref = limits.v_max**2
+    x0 = np.clip(b_warm, lb2, ub2)
+    t_ref = float(np.sum(node_segment_times(path.ds, np.sqrt(x0)))) if np.all(
+        x0[:-1] + x0[1:] > 0) else float(np.sum(path.ds)) / limits.v_max
+    params = [path.ds, [lb2[0], lb2[-1]], [b_ref], [max(t_ref, 1e-9)]]
     lbg, ubg = [], []
     if limits.a_max is not None:
-        lbg.append(np.full(n, -limits.a_max))
-        ubg.append(np.full(n, limits.a_max))
+        params.append([1.0 / limits.a_max])
+        lbg.append(np.full(n, -1.0))
+        ubg.append(np.full(n, 1.0))
     if limits.alpha_max is not None:
-        params += [path.kappa, path.dkappa_ds]
-        lbg.append(np.full(2 * n, -limits.alpha_max))
-        ubg.append(np.full(2 * n, limits.alpha_max))
-    x0 = np.clip(np.square(v_warm), lb2, ub2)
-    args = {"x0": x0, "p": np.concatenate(params), "lbx": lb2, "ubx": ub2}
+        rows = pair_rows(path.ds, None, 1.0, path.lam, path.kappa_pts, path.dkappa_pts)
+        # pair_rows gives +row, -row per point; the NLP takes each point once, over alpha_max,
+        # and only the rows some feasible profile could break (unused slots are zero rows)
+        p0 = rows.c0[:, 0::2] / limits.alpha_max
+        p1 = rows.c1[:, 0::2] / limits.alpha_max
+        needed = alpha_rows_needed(p0, p1, lb2, ub2)
+        _, order = alpha_slots(needed)
+        keep = np.take_along_axis(needed, order, axis=1)
+        p0 = np.where(keep, np.take_along_axis(p0, order, axis=1), 0.0)
+        p1 = np.where(keep, np.take_along_axis(p1, order, axis=1), 0.0)
+        params += [p0.ravel(order="F"), p1.ravel(order="F")]
+        alpha_slot_count = p0.shape[1]
+        lbg.append(np.full(p0.size, -1.0))
+        ubg.append(np.full(p0.size, 1.0))
+    if limits.jerk_max is not None:
+        params.append([1.0 / limits.jerk_max])
+        lbg.append(np.full(n - 1, -1.0))
+        ubg.append(np.full(n - 1, 1.0))
+    args: dict[str, Any] = {"x0": x0 / b_ref, "p": np.concatenate([np.ravel(p) for p in params]),
+            "lbx": lb2 / b_ref, "ubx": ub2 / b_ref}
     if lbg:
         args["lbg"] = np.concatenate(lbg)
         args["ubg"] = np.concatenate(ubg)
+    if limits.alpha_max is not None:
+        args["alpha_slots"] = alpha_slot_count
     return args
 
 
@@ -206,20 +291,22 @@ def solve_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, *,
     v_warm: warm start (N+1,) m/s (default: the forward-backward profile). max_wall_time: s,
     IPOPT's limit. Does not raise on solver failure: check ``success``.
     """
-    lb2, ub2 = _squared_bounds(bounds, limits)
+    lb2, ub2 = squared_bounds(bounds, limits)
     if v_warm is None:
         v_warm = forward_backward(path.s, bounds.upper, a_max=limits.a_max,
                                   v_start=limits.start_speed, v_end=limits.end_speed)
-    args = _solver_arguments(path, limits, lb2, ub2, v_warm)
-    key = (path.n, limits.a_max is not None, limits.alpha_max is not None,
-           limits.start_speed is not None, limits.end_speed is not None, float(max_wall_time))
+    args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm))
+    q = args.pop("alpha_slots", 0)
+    key = (path.n, int(q), limits.a_max is not None, limits.alpha_max is not None,
+           limits.jerk_max is not None and path.n > 1, limits.start_speed is not None,
+           limits.end_speed is not None, float(max_wall_time))
     with _SOLVER_LOCK:
         solver = _solver(key)
         t0 = time.perf_counter()
         out = solver(**args)
         solve_time = time.perf_counter() - t0
         stats = solver.stats()
-    b = np.clip(np.asarray(out["x"], dtype=float).ravel(), lb2, ub2)
+    b = np.clip(np.asarray(out["x"], dtype=float).ravel() * limits.v_max**2, lb2, ub2)
     return NlpResult(
         v=np.sqrt(b),
         status=str(stats.get("return_status", "unknown")),

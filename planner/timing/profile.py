@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from trackplan.planner.problem import Peaks
 
 
 def node_segment_times(ds: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -40,6 +41,23 @@ def angular_accelerations(
     b = np.square(np.asarray(v, dtype=float))
     a = np.asarray(a, dtype=float)
     return np.stack([dk[:-1] * b[:-1] + kappa[:-1] * a, dk[1:] * b[1:] + kappa[1:] * a], axis=1)
+
+
+def point_angular_accelerations(path, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """alpha = dkappa/ds b + kappa a_i (rad/s^2, np.ndarray (N, Q)) at every constraint point
+    of ``path`` (a TimingPath), with b = v^2 interpolated linearly from the node speeds v
+    (N+1,) m/s and the segments' constant accelerations a (N,) m/s^2."""
+    b = np.square(np.asarray(v, dtype=float))
+    b_pts = (1.0 - path.lam) * b[:-1, None] + path.lam * b[1:, None]
+    return path.dkappa_pts * b_pts + path.kappa_pts * np.asarray(a, dtype=float)[:, None]
+
+
+def segment_jerks(dt: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """(a_{i+1} - a_i) / ((dt_i + dt_{i+1}) / 2), m/s^3 (np.ndarray (N-1,)): the change of the
+    constant segment accelerations a (N,) m/s^2 over the time between the segments' midpoints
+    (segment times dt (N,) s)."""
+    dt = np.asarray(dt, dtype=float)
+    return np.diff(np.asarray(a, dtype=float)) / (0.5 * (dt[:-1] + dt[1:]))
 
 
 
@@ -133,3 +151,19 @@ class SpeedProfile:
     def duration(self) -> float:
         """Total time, s."""
         return float(self.t[-1])
+
+
+def profile_peaks(path, limits, profile: SpeedProfile) -> Peaks:
+    """The largest |a| (m/s^2), |alpha| (rad/s^2, at every constraint point), jerk (m/s^3,
+    :func:`segment_jerks`) and wheel speed (rad/s, at every constraint point, None without the
+    wheel fields) of ``profile`` on ``path`` (a TimingPath) under ``limits`` (TimingLimits)."""
+    a = profile.a
+    alpha = point_angular_accelerations(path, profile.v, a)
+    jerk = segment_jerks(profile.dt, a) if a.size > 1 else np.zeros(1)
+    wheel = None
+    if limits.wheels:
+        b = np.square(profile.v)
+        b_pts = (1.0 - path.lam) * b[:-1, None] + path.lam * b[1:, None]
+        wheel = float(np.max(limits.wheel_speeds(np.sqrt(b_pts), path.kappa_pts)))
+    return Peaks(a=float(np.max(np.abs(a))), alpha=float(np.max(np.abs(alpha))),
+                 jerk=float(np.max(np.abs(jerk))), wheel_speed=wheel)

@@ -63,6 +63,49 @@ def fb_loop(s, u, a_max, v_start=None, v_end=None):
     return np.sqrt(b)
 
 
+def box_u(path, v_min=None, v_max=None, omega_max=None):
+    """The node speed bounds that keep omega <= omega_max between the nodes, written out as
+    loops (oracle): per segment, the largest t in [0, 1] such that the chord of b from the
+    corner v_min^2 + t (U^2 - v_min^2) at both ends stays under U^2 at every constraint
+    point, U = min(v_max, omega_max / |kappa|)."""
+    v_min = LIMITS["v_min"] if v_min is None else v_min
+    v_max = LIMITS["v_max"] if v_max is None else v_max
+    omega_max = LIMITS["omega_max"] if omega_max is None else omega_max
+
+    def u2(k):
+        return min(v_max, omega_max / abs(k)) ** 2 if k != 0 else v_max**2
+
+    n = path.n
+    up = [math.inf] * (n + 1)
+    f2 = v_min**2
+    for i in range(n):
+        lam, k = path.lam[i], path.kappa_pts[i]
+        end0, end1 = u2(k[0]), u2(k[-1])
+        t = 1.0
+        for j in range(lam.size):
+            chord = (1 - lam[j]) * end0 + lam[j] * end1
+            if chord > f2:
+                t = min(t, max(0.0, (u2(k[j]) - f2) / (chord - f2)))
+        up[i] = min(up[i], f2 + t * (end0 - f2))
+        up[i + 1] = min(up[i + 1], f2 + t * (end1 - f2))
+    return np.sqrt(up)
+
+
+def omega_between_nodes(path, v):
+    """max |kappa| v at every constraint point, b = v^2 linear between the nodes, rad/s."""
+    b = v**2
+    b_pts = (1 - path.lam) * b[:-1, None] + path.lam * b[1:, None]
+    return float(np.max(np.abs(path.kappa_pts) * np.sqrt(b_pts)))
+
+
+def alpha_at_points(path, v):
+    """alpha = dkappa/ds b + kappa a at every constraint point (oracle, written out)."""
+    b = v**2
+    a = np.diff(b) / (2 * path.ds)
+    b_pts = (1 - path.lam) * b[:-1, None] + path.lam * b[1:, None]
+    return path.dkappa_pts * b_pts + path.kappa_pts * a[:, None]
+
+
 def duration_of(s, v):
     return float(np.sum(2 * np.diff(s) / (v[:-1] + v[1:])))
 
@@ -187,7 +230,7 @@ def test_nlp_matches_closed_form_without_a_max():
     assert warnings == []
     assert report.status == "Solve_Succeeded"
     assert report.points == 501
-    u = speed_limits(path.kappa_abs_max, **LIMITS)
+    u = box_u(path)
     dt_cf = closed_form_segment_times(path.theta, path.kappa_seg, path.dx, path.dy,
                                       0.5 * (u[:-1] + u[1:]))
     deviation = np.max(np.abs(profile.dt - dt_cf) / dt_cf)
@@ -209,7 +252,7 @@ def check_limits(path, profile, *, a_max=None, ramp_start=None, ramp_end=None):
         lb2 = np.minimum(lb2, ramp_end**2 + 2 * a_max * (s[-1] - s))
     assert np.all(v**2 >= lb2 * (1 - 1e-9))
     assert np.all(v <= LIMITS["v_max"] * (1 + 1e-12))
-    assert np.all(path.kappa_abs_max * v <= LIMITS["omega_max"] + 1e-9)
+    assert omega_between_nodes(path, v) <= LIMITS["omega_max"] * (1 + 1e-9)
     assert np.all(np.abs(path.kappa * v) <= LIMITS["omega_max"] + 1e-9)
     a = np.diff(v**2) / (2 * np.diff(s))
     assert_allclose(profile.a, a, rtol=1e-9, atol=1e-12)
@@ -224,7 +267,7 @@ def test_nlp_with_a_max_equals_forward_backward(a_max):
     path = arc_path(wavy, 40.0, 400)
     profile, report, warnings = run(path, a_max=a_max)
     assert warnings == [] and report.method == "nlp"
-    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    u = box_u(path)
     oracle = duration_of(path.s, fb_loop(path.s, u, a_max))
     assert_allclose(profile.duration, oracle, rtol=1e-4)
     assert_allclose(report.nlp_duration, profile.duration)
@@ -239,7 +282,7 @@ def test_start_and_stop_at_rest():
     profile, report, warnings = run(path, a_max=a_max, start_speed=0.0, end_speed=0.0)
     assert warnings == [] and report.method == "nlp"
     assert profile.v[0] == 0.0 and profile.v[-1] == 0.0
-    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    u = box_u(path)
     oracle = duration_of(path.s, fb_loop(path.s, u, a_max, 0.0, 0.0))
     assert_allclose(profile.duration, oracle, rtol=1e-4)
     check_limits(path, profile, a_max=a_max, ramp_start=0.0, ramp_end=0.0)
@@ -279,11 +322,14 @@ def test_alpha_max_holds_on_the_solution():
 def test_closed_form_method_with_a_max_uses_forward_backward_and_eq8():
     path = arc_path(wavy, 30.0, 300)
     profile, report, _ = run(path, a_max=0.1, method="closed_form", start_speed=0.0)
-    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    u = box_u(path)
     v = fb_loop(path.s, u, 0.1, 0.0)
     assert_allclose(profile.v, v, rtol=1e-9, atol=1e-12)
     assert_allclose(profile.duration, duration_of(path.s, v), rtol=1e-9)
-    assert report.method == "closed_form" and report.nlp_duration is None
+    # Both durations and their comparison are reported whichever method ran.
+    assert report.method == "closed_form"
+    assert_allclose(report.nlp_duration, profile.duration, rtol=1e-6)
+    assert report.max_relative_dt_deviation <= 1e-6
     assert_allclose(report.closed_form_duration, profile.duration, rtol=1e-12)
     check_limits(path, profile, a_max=0.1, ramp_start=0.0)
 
@@ -311,13 +357,13 @@ def test_random_paths_nlp_against_oracles(seed, n, a_max, v_min, v_max):
     limits = {"v_min": v_min, "v_max": v_max, "omega_max": omega_max}
     profile, report, warnings = assign_time(path, TimingLimits(**limits, a_max=a_max))
     assert warnings == []
-    u = np.minimum(v_max, omega_max / path.kappa_abs_max)
+    u = box_u(path, v_min, v_max, omega_max)
     if a_max is None:
         assert report.max_relative_dt_deviation <= 1e-6
     oracle = fb_loop(path.s, u, a_max if a_max is not None else 1e300)
     assert_allclose(profile.duration, duration_of(path.s, oracle), rtol=1e-4)
     assert np.all(profile.v >= v_min * (1 - 1e-9)) and np.all(profile.v <= v_max * (1 + 1e-12))
-    assert np.all(path.kappa_abs_max * profile.v <= omega_max + 1e-9)
+    assert omega_between_nodes(path, profile.v) <= omega_max * (1 + 1e-9)
     if a_max is not None:
         assert np.all(np.abs(profile.a) <= a_max * (1 + 1e-6))
 
@@ -343,7 +389,7 @@ def test_fallback_on_wall_time_gives_a_warning():
     assert report.status == "Maximum_WallTime_Exceeded"
     assert report.method == profile.method == "forward_backward"
     assert len(warnings) == 1 and "Maximum_WallTime_Exceeded" in warnings[0]
-    u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    u = box_u(path)
     assert_allclose(profile.v, fb_loop(path.s, u, 0.2), rtol=1e-9)
 
 
@@ -360,19 +406,31 @@ def test_fallback_on_failure_gives_a_warning(monkeypatch):
     check_limits(path, profile, a_max=0.3, ramp_start=0.0)
 
 
-def test_wall_time_with_an_invalid_fallback_raises_solver_failed():
+def test_wall_time_with_alpha_falls_back_to_the_reachability_profile():
+    path = arc_path(wavy, 40.0, 400)
+    profile, report, warnings = run(path, a_max=0.2, alpha_max=0.05, max_wall_time=1e-9)
+    assert report.status == "Maximum_WallTime_Exceeded"
+    assert report.method == profile.method == "reachability"
+    assert len(warnings) == 1 and "Maximum_WallTime_Exceeded" in warnings[0]
+    alpha = alpha_at_points(path, profile.v)
+    assert np.max(np.abs(alpha)) <= 0.05 * (1 + 1e-6)
+
+
+def test_jerk_fallback_that_cannot_hold_raises_solver_failed():
+    # The fallback under a jerk limit is the warm start scaled down; from rest with a jerk
+    # limit this small even v_min breaks it.
     path = arc_path(wavy, 40.0, 400)
     with pytest.raises(SolverFailed, match="Maximum_WallTime_Exceeded") as err:
-        run(path, a_max=0.2, alpha_max=0.05, max_wall_time=1e-9)
+        run(path, a_max=0.2, jerk_max=1e-6, max_wall_time=1e-9)
     assert err.value.status == "Maximum_WallTime_Exceeded"
+    assert err.value.field == "robot.jerk_max"
 
 
-def test_infeasible_alpha_limit_raises_solver_failed():
+def test_infeasible_alpha_limit_names_the_place():
     # alpha = kappa' v^2 >= kappa' v_min^2 on a clothoid: no speed meets a tiny alpha_max.
     path = arc_path(lambda s: 0.2 * s, 3.0, 60)
-    with pytest.raises(SolverFailed, match="alpha_max") as err:
+    with pytest.raises(InvalidInput, match=r"alpha_max.*s = [0-9.]+ m.*v_min") as err:
         run(path, a_max=1.0, alpha_max=1e-4)
-    assert err.value.status != "Solve_Succeeded"
     assert err.value.field == "robot.alpha_max"
 
 
@@ -465,8 +523,7 @@ def test_timing_path_from_a_curve_times_the_circle():
 
 def test_timing_path_needs_two_nodes():
     with pytest.raises(InvalidInput, match="2 timing nodes") as err:
-        TimingPath(s=[0.0], theta=[0.0], kappa=[0.0], dkappa_ds=[0.0], kappa_abs_max=[0.0],
-                   dx=[], dy=[])
+        TimingPath(s=[0.0], theta=[0.0], kappa=[0.0], dkappa_ds=[0.0], dx=[], dy=[])
     assert err.value.field == "s"
 
 
@@ -484,7 +541,11 @@ def test_bad_limits_name_the_field(limits, field):
 
 
 def test_timing_limits_from_robot():
-    robot = RobotLimits(radius=0.3, v_min=0.2, v_max=1.5, omega_max=1.0, a_max=0.4)
+    robot = RobotLimits(radius=0.3, v_min=0.2, v_max=1.5, omega_max=1.0, a_max=0.4,
+                        alpha_max=None, jerk_max=2.0)
     limits = TimingLimits.from_robot(robot, start_speed=0.0)
     assert limits == TimingLimits(v_min=0.2, v_max=1.5, omega_max=1.0, a_max=0.4,
-                                  start_speed=0.0)
+                                  start_speed=0.0, jerk_max=2.0)
+    # omitted acceleration limits take the documented defaults; None is the paper's model
+    default = TimingLimits.from_robot(RobotLimits())
+    assert (default.a_max, default.alpha_max) == (0.5, 1.0)

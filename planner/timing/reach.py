@@ -1,0 +1,158 @@
+"""Reachability over b = v^2, as TOPP-RA computes it: backward controllable sets, then a
+forward greedy pass, in compiled code.
+
+Every constraint of the timing problem couples at most two neighbouring nodes and is linear in
+their b: ``c0 b_i + c1 b_{i+1} <= d`` per row of segment i (a_max, alpha_max at each constraint
+point), besides the node box ``lb2_i <= b_i <= ub2_i``. The controllable set K_i (the b_i from
+which the rest of the path can still be driven) is an interval: K_N is node N's box, and K_i
+is node i's box cut by the projection of segment i's rows onto b_i with b_{i+1} in K_{i+1}.
+The projection is exact Fourier-Motzkin elimination of b_{i+1}: every pair of an upper and a
+lower bound on b_{i+1} gives one bound on b_i (|upper| x |lower| products, no LP). The forward
+pass then takes, from b_0 = max K_0, the largest b_{i+1} in K_{i+1} that segment i's rows allow.
+
+The result is feasible by construction and near time-optimal (exactly optimal under speed and
+a_max limits alone, where it is the forward-backward profile); it is the NLP's warm start with
+alpha_max, its fallback, and a test oracle. An empty K_i names where the limits cannot hold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+# Rows with |c1| below this (relative to the row's largest coefficient) bound b_i alone.
+_FLAT = 1e-12
+# Relative slack of the interval tests, against rounding in the eliminated pairs.
+_SLACK = 1e-12
+
+
+@numba.njit(cache=True)
+def _project(c0, c1, d, lo_next, hi_next, lo, hi):  # pragma: no cover - compiled
+    """[lo, hi] of b_i cut by rows c0 b_i + c1 b_{i+1} <= d with b_{i+1} in [lo_next, hi_next]
+    (Fourier-Motzkin elimination of b_{i+1}); lo > hi when empty."""
+    m = c0.size
+    # the interval of b_{i+1} enters as two rows with c0 = 0
+    for j in range(-2, m):
+        if j == -2:
+            a0, a1, dj = 0.0, 1.0, hi_next
+        elif j == -1:
+            a0, a1, dj = 0.0, -1.0, -lo_next
+        else:
+            a0, a1, dj = c0[j], c1[j], d[j]
+        scale = max(abs(a0), abs(a1))
+        if scale == 0.0:
+            continue
+        if abs(a1) <= _FLAT * scale:
+            if a0 > 0:
+                hi = min(hi, dj / a0)
+            elif a0 < 0:
+                lo = max(lo, dj / a0)
+            continue
+        if a1 < 0:
+            continue
+        # a1 > 0: b_{i+1} <= (dj - a0 b_i) / a1; pair it with every lower bound on b_{i+1}
+        for k in range(-2, m):
+            if k == -2:
+                continue
+            if k == -1:
+                e0, e1, dk = 0.0, -1.0, -lo_next
+            else:
+                e0, e1, dk = c0[k], c1[k], d[k]
+            if not e1 < -_FLAT * max(abs(e0), abs(e1)):
+                continue
+            # (-e1) * row j + a1 * row k eliminates b_{i+1}: g b_i <= h
+            g = -e1 * a0 + a1 * e0
+            h = -e1 * dj + a1 * dk
+            tol = _SLACK * (abs(e1 * dj) + abs(a1 * dk) + 1e-300)
+            if g > 0:
+                hi = min(hi, (h + tol) / g)
+            elif g < 0:
+                lo = max(lo, (h + tol) / g)
+            elif h < -tol:
+                return 1.0, 0.0
+    return lo, hi
+
+
+@numba.njit(cache=True)
+def _step(c0, c1, d, x, lo_next, hi_next):  # pragma: no cover - compiled
+    """The largest b_{i+1} in [lo_next, hi_next] the rows allow at b_i = x (clipped into
+    [lo_next, the rows' lower bound] if rounding leaves no room)."""
+    hi = hi_next
+    lo = lo_next
+    for j in range(c0.size):
+        scale = max(abs(c0[j]), abs(c1[j]))
+        if scale == 0.0 or abs(c1[j]) <= _FLAT * scale:
+            continue
+        bound = (d[j] - c0[j] * x) / c1[j]
+        if c1[j] > 0:
+            hi = min(hi, bound)
+        else:
+            lo = max(lo, bound)
+    return max(hi, lo) if hi < lo else hi
+
+
+@numba.njit(cache=True)
+def _reach(c0, c1, d, lb2, ub2):  # pragma: no cover - compiled
+    """(b (N+1,), failing node or -1): backward controllable sets, forward greedy pass."""
+    n = c0.shape[0]
+    klo = np.empty(n + 1)
+    khi = np.empty(n + 1)
+    klo[n], khi[n] = lb2[n], ub2[n]
+    for i in range(n - 1, -1, -1):
+        lo, hi = _project(c0[i], c1[i], d[i], klo[i + 1], khi[i + 1], lb2[i], ub2[i])
+        if lo > hi * (1.0 + 1e-9) + 1e-12:
+            return np.zeros(n + 1), i
+        klo[i], khi[i] = lo, max(lo, hi)
+    b = np.empty(n + 1)
+    b[0] = khi[0]
+    for i in range(n):
+        b[i + 1] = _step(c0[i], c1[i], d[i], b[i], klo[i + 1], khi[i + 1])
+    return b, -1
+
+
+@dataclass(frozen=True)
+class PairRows:
+    """Rows ``c0 b_i + c1 b_{i+1} <= d`` of every segment: c0, c1, d np.ndarray (N, R)."""
+
+    c0: np.ndarray
+    c1: np.ndarray
+    d: np.ndarray
+
+
+def pair_rows(ds: np.ndarray, a_max: float | None, alpha_max: float | None,
+              lam: np.ndarray | None = None, kappa_pts: np.ndarray | None = None,
+              dkappa_pts: np.ndarray | None = None) -> PairRows:
+    """The a_max rows (|b_{i+1} - b_i| <= 2 a_max ds_i) and, with alpha_max, two rows per
+    constraint point (|dkappa/ds ((1 - lam) b_i + lam b_{i+1}) + kappa a_i| <= alpha_max,
+    a_i = (b_{i+1} - b_i) / (2 ds_i)). ds (N,) m; lam, kappa_pts, dkappa_pts (N, Q)."""
+    ds = np.asarray(ds, dtype=float)
+    c0, c1, d = [], [], []
+    if a_max is not None:
+        inv = 1.0 / (2.0 * ds)
+        c0 += [-inv, inv]
+        c1 += [inv, -inv]
+        d += [np.full(ds.size, a_max)] * 2
+    if alpha_max is not None:
+        assert lam is not None and kappa_pts is not None and dkappa_pts is not None
+        k_term = kappa_pts / (2.0 * ds[:, None])
+        p0 = dkappa_pts * (1.0 - lam) - k_term
+        p1 = dkappa_pts * lam + k_term
+        for q in range(lam.shape[1]):
+            c0 += [p0[:, q], -p0[:, q]]
+            c1 += [p1[:, q], -p1[:, q]]
+            d += [np.full(ds.size, alpha_max)] * 2
+    if not c0:
+        empty = np.zeros((ds.size, 0))
+        return PairRows(empty, empty, empty)
+    return PairRows(np.column_stack(c0), np.column_stack(c1), np.column_stack(d))
+
+
+def reachable_profile(rows: PairRows, lb2: np.ndarray, ub2: np.ndarray) -> tuple[np.ndarray, int]:
+    """(b (N+1,) m^2/s^2, -1) the greedy profile under the node box [lb2, ub2] (N+1,) and the
+    segment rows; or (zeros, i) when no profile exists from node i on (K_i is empty)."""
+    b, fail = _reach(np.ascontiguousarray(rows.c0), np.ascontiguousarray(rows.c1),
+                     np.ascontiguousarray(rows.d), np.asarray(lb2, dtype=float),
+                     np.asarray(ub2, dtype=float))
+    return np.clip(b, lb2, ub2), int(fail)
