@@ -16,7 +16,8 @@ import numpy as np
 from trackplan.planner.maps import OccupancyGrid
 from trackplan.planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
 
-PAPER_LIMITS = RobotLimits(radius=0.0, v_min=0.1, v_max=3.0, omega_max=math.pi / 4)
+PAPER_LIMITS = RobotLimits(radius=0.0, v_min=0.1, v_max=3.0, omega_max=math.pi / 4,
+                           a_max=None, alpha_max=None)
 
 
 def paper_n_shape(*, options: PlanOptions | None = None) -> Problem:

@@ -184,6 +184,32 @@ def _arc_model_dkappa(problem: Problem, path: spline.SmoothPath) -> float:
     return float(np.max(np.abs(path.dkappa_ds(probe))))
 
 
+def node_density(path: spline.SmoothPath, robot: RobotLimits,
+                 resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """(s (m,) m, W (m,) s): the cumulative weight of the timing nodes along the path, the
+    integral of 1 / v_max + 1 / u(s) with u the spatial speed limit (docs/paper.md, step 5).
+
+    Between nodes b = v^2 is linear, so where the limit dips (tight turns, where the robot is
+    slow) the nodes must be close to follow it, while on straight runs they may be far apart.
+    Equal steps of W put nodes evenly in time where u binds and evenly in length on straights
+    (half the time-optimal spacing there: the 1 / v_max term)."""
+    s = np.linspace(0.0, path.length, max(3, int(path.length / resolution) * 4 + 1))
+    k = np.abs(path.evaluate(s)[3])
+    with np.errstate(divide="ignore"):
+        u = np.clip(np.minimum(robot.v_max, robot.omega_max / k), robot.v_min, robot.v_max)
+    w = 1.0 / robot.v_max + 1.0 / u
+    steps = 0.5 * (w[1:] + w[:-1]) * np.diff(s)
+    return s, np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def timing_nodes(s: np.ndarray, weight: np.ndarray, n: int) -> np.ndarray:
+    """(n + 1,) arc lengths, m, of n timing segments with equal steps of the cumulative
+    weight (s, weight from :func:`node_density`)."""
+    nodes = np.interp(np.linspace(0.0, weight[-1], n + 1), weight, s)
+    nodes[0], nodes[-1] = s[0], s[-1]
+    return nodes
+
+
 def _check_distinct_ends(problem: Problem) -> None:
     dist = np.hypot(problem.goal.x - problem.start.x, problem.goal.y - problem.start.y)
     if not problem.key_points and dist < 1e-3:
@@ -235,8 +261,12 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     path = fit.path
 
     with timer("velocity"):
-        n = node_count(path.length, grid.resolution, _arc_model_dkappa(problem, path))
-        s_nodes = np.linspace(0.0, path.length, n + 1)
+        s_dense, weight = node_density(path, robot, grid.resolution)
+        # the widest step (on straights, weight 2 / v_max per m) must stay within the spacing
+        # node_count allows: count the path as the length the weights make it
+        n = node_count(0.5 * robot.v_max * float(weight[-1]), grid.resolution,
+                       _arc_model_dkappa(problem, path))
+        s_nodes = timing_nodes(s_dense, weight, n)
         nodes = timing.TimingPath.from_curve(path, s_nodes)
         start_speed, end_speed = opts.boundary_speeds(robot)
         limits = timing.TimingLimits.from_robot(robot, start_speed=start_speed,

@@ -51,25 +51,53 @@ class SpeedBounds:
     points: np.ndarray
 
 
+def sag_corrected(s: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """f (N, Q) at the constraint points s (N, Q), lowered by the sag a chord can have under
+    it: on each stretch between consecutive points (h apart) a linear function that meets f
+    at both ends exceeds it inside by up to h^2 / 8 max f''; f'' is estimated by the second
+    divided difference at the stretch's two ends (only where positive), and each point takes
+    the larger correction of its two stretches. What remains is third order in h."""
+    n, q = f.shape
+    idx = np.arange(n)[:, None] * (q - 1) + np.arange(q)[None, :]
+    fs = np.concatenate([f[:, :-1].ravel(), [f[-1, -1]]])
+    ss = np.concatenate([s[:, :-1].ravel(), [s[-1, -1]]])
+    keep = np.concatenate([[True], np.diff(ss) > 1e-12 * max(1.0, abs(ss[-1]))])
+    us, uf = ss[keep], fs[keep]
+    corr = np.zeros(us.size)
+    if us.size >= 3:
+        slope = np.diff(uf) / np.diff(us)
+        second = np.zeros(us.size)
+        second[1:-1] = 2.0 * np.diff(slope) / (us[2:] - us[:-2])
+        curv = np.maximum(np.maximum(second[:-1], second[1:]), 0.0)  # per stretch
+        sag = curv * np.diff(us) ** 2 / 8.0
+        corr[:-1] = np.maximum(corr[:-1], sag)
+        corr[1:] = np.maximum(corr[1:], sag)
+    pos = np.cumsum(keep) - 1
+    return (fs - corr[pos])[idx]
+
+
 def point_speed_limits(path: TimingPath, limits: TimingLimits) -> np.ndarray:
     """(N, Q) m/s, the speed limit at the constraint points (v_max, omega_max / |kappa|, the
-    wheels). Raises CurvatureInfeasible where |kappa| > kappa_max, and InvalidInput naming
-    robot.wheel_speed_max where the wheels cannot turn fast enough for v_min."""
+    wheels), lowered by the sag a linear b can have between the points (:func:`sag_corrected`,
+    never below v_min). Raises CurvatureInfeasible where |kappa| > kappa_max, and
+    InvalidInput naming robot.wheel_speed_max where the wheels cannot turn fast enough for
+    v_min."""
     k = np.abs(path.kappa_pts)
     u = speed_limits(k.ravel(), limits.v_min, limits.v_max, limits.omega_max,
                      s=path.s_pts.ravel()).reshape(k.shape)
-    if not limits.wheels:
-        return u
-    wheel = limits.speed_limit(k)
-    slow = wheel < limits.v_min * (1 - 1e-12)
-    if np.any(slow):
-        i = np.unravel_index(int(np.argmin(wheel)), wheel.shape)
-        raise InvalidInput(
-            f"robot.wheel_speed_max = {limits.wheel_speed_max} rad/s cannot hold at "
-            f"v_min = {limits.v_min} m/s at s = {path.s_pts[i]:.4f} m (|kappa| = {k[i]:.4g} "
-            f"1/m needs {limits.wheel_speeds(limits.v_min, k[i]):.4g} rad/s on the outer "
-            "wheel)", field="robot.wheel_speed_max")
-    return np.minimum(u, wheel)
+    if limits.wheels:
+        wheel = limits.speed_limit(k)
+        slow = wheel < limits.v_min * (1 - 1e-12)
+        if np.any(slow):
+            i = np.unravel_index(int(np.argmin(wheel)), wheel.shape)
+            raise InvalidInput(
+                f"robot.wheel_speed_max = {limits.wheel_speed_max} rad/s cannot hold at "
+                f"v_min = {limits.v_min} m/s at s = {path.s_pts[i]:.4f} m (|kappa| = "
+                f"{k[i]:.4g} 1/m needs {limits.wheel_speeds(limits.v_min, k[i]):.4g} rad/s "
+                "on the outer wheel)", field="robot.wheel_speed_max")
+        u = np.minimum(u, wheel)
+    u2 = sag_corrected(path.s_pts, np.square(u))
+    return np.sqrt(np.maximum(u2, limits.v_min**2))
 
 
 def segment_box_factors(lam: np.ndarray, u2: np.ndarray, floor2: float) -> np.ndarray:

@@ -39,6 +39,11 @@ class ArcLengthCurve(Protocol):
         """d kappa / ds (n,), 1/m^2, at arc lengths s (n,)."""
         ...
 
+    def kappa_abs_max_between(self, s_nodes: np.ndarray) -> np.ndarray:
+        """(n,) 1/m, the largest |kappa| over [s_{i-1}, s_{i+1}] around each of the sorted
+        arc lengths s_nodes (n,)."""
+        ...
+
 
 def _node_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     """``value`` as a finite, read-only float copy of ``shape``; InvalidInput naming it."""
@@ -81,6 +86,32 @@ def constraint_fractions(curve: ArcLengthCurve, s_nodes: np.ndarray) -> np.ndarr
     return np.sort(np.concatenate([base, peaks], axis=1), axis=1)
 
 
+def neighbour_max(k: np.ndarray) -> np.ndarray:
+    """(N, Q): at each point of k (N, Q) the largest of it and its neighbours along the path
+    (within the segment, and across the node into the next / previous segment)."""
+    flat = np.concatenate([k[:, :-1].ravel(), [k[-1, -1]]])  # every point once, in order
+    wide = flat.copy()
+    wide[1:] = np.maximum(wide[1:], flat[:-1])
+    wide[:-1] = np.maximum(wide[:-1], flat[1:])
+    n, q = k.shape
+    idx = np.arange(n)[:, None] * (q - 1) + np.arange(q)[None, :]
+    return wide[idx]
+
+
+def _kappa_bounds(curve: ArcLengthCurve, s_nodes: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """(N, Q) 1/m: the curve's largest |kappa| between every constraint point and its
+    neighbours (kappa_abs_max_between on all points in order, repeated ones merged)."""
+    ds = np.diff(s_nodes)
+    s = s_nodes[:-1, None] + ds[:, None] * lam
+    s[:, -1] = s_nodes[1:]
+    flat = np.concatenate([s[:, :-1].ravel(), [s_nodes[-1]]])
+    uniq, inverse = np.unique(flat, return_inverse=True)
+    bound = np.asarray(curve.kappa_abs_max_between(uniq), dtype=float)[inverse]
+    n, q = lam.shape
+    idx = np.arange(n)[:, None] * (q - 1) + np.arange(q)[None, :]
+    return bound[idx]
+
+
 @dataclass(frozen=True, eq=False)
 class TimingPath:
     """A path at its timing nodes and constraint points (validated and frozen).
@@ -95,6 +126,12 @@ class TimingPath:
         two ends alone, Q = 2).
     kappa_pts, dkappa_pts: np.ndarray (N, Q), 1/m and 1/m^2, kappa and dkappa/ds there (at the
         ends they equal the node values; default: the node values).
+    kappa_abs_pts: np.ndarray (N, Q), 1/m, the largest |kappa| between each constraint point
+        and its neighbours in the segment (the point before and after; at the ends, the
+        neighbouring segment's too): a speed limit from it at every point keeps the linear b
+        under the limit all along the segment, not only at the points (default: the largest
+        |kappa_pts| of the point and its neighbours, exact where kappa is linear between
+        points).
 
     Derived: ``n`` (N), ``ds`` (N,) m, ``kappa_seg`` (N,) 1/m (the curvature of the arc each
     segment is timed as by eq. (8), (theta_{i+1} - theta_i) / ds_i) and ``kappa_abs_max``
@@ -110,6 +147,7 @@ class TimingPath:
     lam: np.ndarray | None = field(default=None, repr=False)
     kappa_pts: np.ndarray | None = field(default=None, repr=False)
     dkappa_pts: np.ndarray | None = field(default=None, repr=False)
+    kappa_abs_pts: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         s = np.asarray(self.s, dtype=float)
@@ -147,6 +185,10 @@ class TimingPath:
         object.__setattr__(self, "lam", lam)
         for name in ("kappa_pts", "dkappa_pts"):
             object.__setattr__(self, name, _node_array(name, getattr(self, name), shape))
+        if self.kappa_abs_pts is None:
+            object.__setattr__(self, "kappa_abs_pts", neighbour_max(np.abs(self.kappa_pts)))
+        object.__setattr__(self, "kappa_abs_pts",
+                           _node_array("kappa_abs_pts", self.kappa_abs_pts, shape))
 
     @classmethod
     def from_curve(cls, curve: ArcLengthCurve, s_nodes: np.ndarray) -> TimingPath:
@@ -163,7 +205,8 @@ class TimingPath:
         return cls(s=s_nodes, theta=theta, kappa=kappa, dkappa_ds=dkappa,
                    dx=np.diff(x), dy=np.diff(y), lam=lam,
                    kappa_pts=np.column_stack([kappa[:-1], k_in, kappa[1:]]),
-                   dkappa_pts=np.column_stack([dkappa[:-1], dk_in, dkappa[1:]]))
+                   dkappa_pts=np.column_stack([dkappa[:-1], dk_in, dkappa[1:]]),
+                   kappa_abs_pts=_kappa_bounds(curve, s_nodes, lam))
 
     @classmethod
     def from_arcs(cls, s: np.ndarray, kappa: np.ndarray, theta0: float = 0.0) -> TimingPath:
