@@ -35,6 +35,9 @@ from trackplan.planner.velocity import speed_limits
 
 # Relative tolerance of the constraint check on an NLP or fallback solution.
 CONSTRAINT_RTOL = 1e-6
+# Factor on the estimated sag (see sag_corrected): the second divided difference can
+# under-read f'' where it changes fast (near a sharp peak of |kappa|).
+SAG_SAFETY = 4.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,7 +72,7 @@ def sag_corrected(s: np.ndarray, f: np.ndarray) -> np.ndarray:
         second = np.zeros(us.size)
         second[1:-1] = 2.0 * np.diff(slope) / (us[2:] - us[:-2])
         curv = np.maximum(np.maximum(second[:-1], second[1:]), 0.0)  # per stretch
-        sag = curv * np.diff(us) ** 2 / 8.0
+        sag = SAG_SAFETY * curv * np.diff(us) ** 2 / 8.0
         corr[:-1] = np.maximum(corr[:-1], sag)
         corr[1:] = np.maximum(corr[1:], sag)
     pos = np.cumsum(keep) - 1

@@ -38,7 +38,8 @@ def small_plan(yaw=0.0):
                       s=np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y))))))
     problem = Problem(grid=grid, start=Pose(1.2, -0.3), goal=Pose(x[-1], y[-1]),
                       key_points=(Point(2.0, 0.1), Point(3.0, 0.0)),
-                      robot=RobotLimits(v_min=0.1, v_max=1.0, omega_max=0.785))
+                      robot=RobotLimits(v_min=0.1, v_max=1.0, omega_max=0.785, a_max=None,
+                                        alpha_max=None))
     timing = TimingReport("nlp", "Solve_Succeeded", 10, 100, 0.01, 3.1, 3.0, 0.02)
     report = PlanReport(length=float(traj.s[-1]), duration=3.0, max_abs_kappa=1.0,
                         kappa_max=7.85, timing=timing, stage_times={"total": 0.1},

@@ -122,7 +122,8 @@ def test_planner_trajectory_from_and_to_rest_tracks_itself():
 
     problem = dataclasses.replace(
         paper_n_shape(),
-        robot=RobotLimits(v_min=0.1, v_max=3.0, omega_max=math.pi / 4, a_max=1.5),
+        robot=RobotLimits(v_min=0.1, v_max=3.0, omega_max=math.pi / 4, a_max=1.5,
+                          alpha_max=None),
         options=PlanOptions(start_speed=0.0, end_speed=0.0),
     )
     ref = planner.plan(problem).trajectory

@@ -50,7 +50,8 @@ def assert_trackable(problem: Problem, result) -> None:
     traj, robot = result.trajectory, problem.robot
     assert np.all(np.diff(traj.t) > 0)
     assert traj.t[0] == 0.0
-    ramps = problem.options.start_speed is not None or problem.options.end_speed is not None
+    start_speed, end_speed = problem.options.boundary_speeds(problem.robot)
+    ramps = start_speed is not None or end_speed is not None
     if not ramps:
         assert traj.v.min() >= robot.v_min - TOL
     assert traj.v.max() <= robot.v_max + TOL
@@ -114,7 +115,8 @@ def test_straight_corridor_time_is_length_over_v_max():
     rows = ["#" * 40] + ["#" + "." * 38 + "#"] * 5 + ["#" * 40]
     grid = OccupancyGrid.from_rows(rows, resolution=0.1)
     problem = Problem(grid=grid, start=Pose(0.35, 0.35), goal=Pose(3.65, 0.35),
-                      robot=RobotLimits(radius=0.1, v_min=0.1, v_max=1.0, omega_max=1.0))
+                      robot=RobotLimits(radius=0.1, v_min=0.1, v_max=1.0, omega_max=1.0,
+                                        a_max=None, alpha_max=None))
     result = plan(problem)
     assert_trackable(problem, result)
     assert result.report.length == pytest.approx(3.3, abs=1e-6)
@@ -125,7 +127,8 @@ def test_acceleration_limit_and_rest_to_rest():
     problem = paper_n_shape(options=PlanOptions(start_speed=0.0, end_speed=0.0))
     problem = Problem(grid=problem.grid, start=problem.start, goal=problem.goal,
                       key_points=problem.key_points,
-                      robot=RobotLimits(v_min=0.1, v_max=3.0, omega_max=math.pi / 4, a_max=0.5),
+                      robot=RobotLimits(v_min=0.1, v_max=3.0, omega_max=math.pi / 4, a_max=0.5,
+                                        alpha_max=None),
                       options=problem.options)
     result = plan(problem)
     assert_trackable(problem, result)
@@ -180,7 +183,8 @@ def random_problems(draw):
     a_max = draw(st.sampled_from([None, 0.5, 2.0]))
     robot = RobotLimits(radius=draw(st.sampled_from([0.0, 0.1, 0.15])), v_min=0.1,
                         v_max=draw(st.sampled_from([0.5, 1.0, 2.0])),
-                        omega_max=draw(st.sampled_from([0.5, 1.0, 3.0])), a_max=a_max)
+                        omega_max=draw(st.sampled_from([0.5, 1.0, 3.0])), a_max=a_max,
+                        alpha_max=None)
     # Replay from samples measures the integrator's error as much as the trajectory's: it
     # shrinks like sample_dt^2, while the 0.1 % tolerance shrinks with the path. Random paths
     # are short (often under 1 m) and turn hard at full speed, so they are sampled at 0.005 s; the
@@ -224,7 +228,8 @@ def test_random_open_maps_almost_always_plan():
         xy = grid.cell_to_world(free[rng.choice(len(free), size=4, replace=False)])
         problem = Problem(grid=grid, start=Pose(*xy[0]), goal=Pose(*xy[1]),
                           key_points=tuple(Point(*p) for p in xy[2:]),
-                          robot=RobotLimits(radius=0.1, v_min=0.1, v_max=1.0, omega_max=1.0),
+                          robot=RobotLimits(radius=0.1, v_min=0.1, v_max=1.0, omega_max=1.0,
+                                            a_max=None, alpha_max=None),
                           options=PlanOptions(sample_dt=0.005))
         try:
             result = plan(problem)

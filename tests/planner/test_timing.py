@@ -23,6 +23,7 @@ from trackplan.planner.timing import (
     closed_form_segment_times,
     forward_backward,
 )
+from trackplan.planner.timing.constraints import SAG_SAFETY
 from trackplan.planner.trajectory import arc_chords
 from trackplan.planner.velocity import speed_limits
 
@@ -65,9 +66,11 @@ def fb_loop(s, u, a_max, v_start=None, v_end=None):
 
 def box_u(path, v_min=None, v_max=None, omega_max=None):
     """The node speed bounds that keep omega <= omega_max between the nodes, written out as
-    loops (oracle): per segment, the largest t in [0, 1] such that the chord of b from the
-    corner v_min^2 + t (U^2 - v_min^2) at both ends stays under U^2 at every constraint
-    point, U = min(v_max, omega_max / |kappa|)."""
+    loops (oracle). At every constraint point U^2 = min(v_max, omega_max / |kappa|)^2 less
+    the sag a chord can have on its two stretches, SAG_SAFETY h^2 / 8 times the positive second divided
+    difference of U^2 at the stretch's ends (floored at v_min^2); per segment, the largest t
+    in [0, 1] such that the chord from the corner v_min^2 + t (U^2 - v_min^2) at both ends
+    stays under U^2 at every point."""
     v_min = LIMITS["v_min"] if v_min is None else v_min
     v_max = LIMITS["v_max"] if v_max is None else v_max
     omega_max = LIMITS["omega_max"] if omega_max is None else omega_max
@@ -75,17 +78,40 @@ def box_u(path, v_min=None, v_max=None, omega_max=None):
     def u2(k):
         return min(v_max, omega_max / abs(k)) ** 2 if k != 0 else v_max**2
 
-    n = path.n
+    n, q = path.lam.shape
+    pts = []  # (s, U^2) of every point once, in order
+    for i in range(n):
+        for j in range(q if i == n - 1 else q - 1):
+            s = path.s[i] + path.lam[i, j] * (path.s[i + 1] - path.s[i])
+            if not pts or s > pts[-1][0] + 1e-12:
+                pts.append((s, u2(path.kappa_pts[i, j])))
+    second = [0.0] * len(pts)
+    for m in range(1, len(pts) - 1):
+        (sa, fa), (sb, fb), (sc, fc) = pts[m - 1], pts[m], pts[m + 1]
+        second[m] = 2 * ((fc - fb) / (sc - sb) - (fb - fa) / (sb - sa)) / (sc - sa)
+    corr = [0.0] * len(pts)
+    for m in range(len(pts) - 1):
+        sag = SAG_SAFETY * max(second[m], second[m + 1], 0.0) * (pts[m + 1][0] - pts[m][0]) ** 2 / 8
+        corr[m] = max(corr[m], sag)
+        corr[m + 1] = max(corr[m + 1], sag)
+    sorted_s = [p[0] for p in pts]
+
+    def limit(i, j):
+        s = path.s[i] + path.lam[i, j] * (path.s[i + 1] - path.s[i])
+        m = int(np.argmin(np.abs(np.array(sorted_s) - s)))
+        return max(u2(path.kappa_pts[i, j]) - corr[m], v_min**2)
+
     up = [math.inf] * (n + 1)
     f2 = v_min**2
     for i in range(n):
-        lam, k = path.lam[i], path.kappa_pts[i]
-        end0, end1 = u2(k[0]), u2(k[-1])
+        lam = path.lam[i]
+        lim = [limit(i, j) for j in range(q)]
+        end0, end1 = lim[0], lim[-1]
         t = 1.0
-        for j in range(lam.size):
+        for j in range(q):
             chord = (1 - lam[j]) * end0 + lam[j] * end1
             if chord > f2:
-                t = min(t, max(0.0, (u2(k[j]) - f2) / (chord - f2)))
+                t = min(t, max(0.0, (lim[j] - f2) / (chord - f2)))
         up[i] = min(up[i], f2 + t * (end0 - f2))
         up[i + 1] = min(up[i + 1], f2 + t * (end1 - f2))
     return np.sqrt(up)
