@@ -1,4 +1,4 @@
-"""The spline stage (PAPER.md steps 2-4) against geometric oracles.
+"""The spline stage (docs/paper.md, steps 2-4) against geometric oracles.
 
 Grid paths are built here the way A* builds them on an empty 8-connected grid (diagonal steps,
 then straight ones), and obstacles are exact boxes and discs, so every clearance is exact.
@@ -21,7 +21,7 @@ from trackplan.planner.errors import (
     KeyPointBlocked,
     PathCollision,
 )
-from trackplan.planner.spline import SmoothPath, SplineFit, fit_path
+from trackplan.planner.spline import SmoothPath, SplineFit, fit_path, polish
 
 FREE = 1e9  # clearance of an empty map
 
@@ -803,7 +803,6 @@ def _trapezoid_heading_error(path: SmoothPath, ds: float) -> float:
 
 
 def test_polished_kappa_replays_by_trapezoid_on_a_long_turn(monkeypatch):
-    import trackplan.planner.spline as spline
     res = 0.02
     grid, index = _staircase_arc(res)
     kw = dict(res=res, kappa_max=2.0, grid=grid, index=index)
@@ -814,7 +813,7 @@ def test_polished_kappa_replays_by_trapezoid_on_a_long_turn(monkeypatch):
     for f in (0.9, 1.0, 1.1, 1.5, 2.5):
         assert _trapezoid_heading_error(result.path, f * res) <= 0.004
     # the unpolished cubic, on the same route, drifts: its kinks add up along the turn
-    monkeypatch.setattr(spline, "_polished_path", lambda *a, **k: None)
+    monkeypatch.setattr(polish, "polished_path", lambda *a, **k: None)
     cubic = fit(tuple(grid[0]), tuple(grid[-1]), **kw)
     assert _degree(cubic.path) == 3
     assert _trapezoid_heading_error(cubic.path, 1.1 * res) > 0.01
@@ -837,13 +836,12 @@ def test_polished_dkappa_ds_is_continuous_at_the_knots():
 
 
 def test_polish_that_would_collide_is_dropped_for_the_checked_cubic(monkeypatch):
-    import trackplan.planner.spline as spline
     # the repaired corner of test_corner_cut_into_an_obstacle_is_repaired, with a polish so
     # wide (30 cells) that it would cut the corner into the box again
     res, radius, clearance, grid, index = corner_route()
     kw = dict(resolution=res, kappa_max=5.0, radius=radius, smoothing=0.5)
-    monkeypatch.setattr(spline, "_POLISH_H_CELLS", 30.0)
-    wide = spline._polish  # the polish itself does cut the corner ...
+    monkeypatch.setattr(polish, "POLISH_H_CELLS", 30.0)
+    wide = polish.quintic_polish  # the polish itself does cut the corner ...
     result = fit_path(grid, index, np.zeros((0, 2)), grid[0], grid[-1], clearance=clearance, **kw)
     cubic_t = result.path.knots
     tq, cq = wide(cubic_t, result.path.coefficients, result.path.knots[[0, -1]],
