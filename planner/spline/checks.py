@@ -10,7 +10,6 @@ others keep their samples (a B-spline piece lies in the hull of its coefficients
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NoReturn
 
 import numpy as np
 from trackplan.planner.errors import (
@@ -28,9 +27,9 @@ __all__ = [
     "Check",
     "check_exact_points",
     "check_samples",
-    "raise_collision",
-    "raise_curvature",
-    "raise_curvature_room",
+    "collision_error",
+    "curvature_error",
+    "curvature_room_error",
     "runs",
 ]
 
@@ -96,7 +95,7 @@ def check_samples(t: np.ndarray, c: np.ndarray, breaks: np.ndarray, step: float,
             and prev.per.shape == per.shape):
         moved = np.max(np.abs(c - prev.c), axis=1) >= eps  # (n_coef,)
         # interval q uses coefficients q .. q + 3
-        window = np.lib.stride_tricks.sliding_window_view(moved, 4).any(axis=1)
+        window = np.asarray(np.lib.stride_tricks.sliding_window_view(moved, 4).any(axis=1))
         changed = window[: per.size] | (per != prev.per)
         todo = np.append(changed[i[:-1]], True)
     if todo.all():
@@ -145,9 +144,9 @@ def check_exact_points(clearance: Clearance, radius: float, start: np.ndarray,
         raise KeyPointBlocked(msg, index=j - 2, x=x, y=y)
 
 
-def raise_collision(check: Check, a: int, b: int, radius: float, repairs: int,
-                    kappa_max: float | None = None) -> NoReturn:
-    """Raise PathCollision for the check samples a..b closer than ``radius`` (m) after
+def collision_error(check: Check, a: int, b: int, radius: float, repairs: int,
+                    kappa_max: float | None = None) -> PathCollision:
+    """The PathCollision for the check samples a..b closer than ``radius`` (m) after
     ``repairs`` repairs; kappa_max (1/m) given when the curvature check smoothed there."""
     j = a + int(np.argmin(check.clear[a : b + 1]))
     x, y = float(check.xy[j, 0]), float(check.xy[j, 1])
@@ -157,7 +156,7 @@ def raise_collision(check: Check, a: int, b: int, radius: float, repairs: int,
         else f"could not keep it clear while also keeping |kappa| <= kappa_max {kappa_max:.4g} "
         "1/m (the turns there need more room than the map leaves)"
     )
-    raise PathCollision(
+    return PathCollision(
         f"the smoothed path passes {check.clear[j]:.4f} m from an obstacle at ({x:.3f}, {y:.3f}), "
         f"closer than the robot radius {radius:.4g} m, and {repairs} local repairs (down to "
         f"interpolating the grid cells there) {why}",
@@ -166,13 +165,13 @@ def raise_collision(check: Check, a: int, b: int, radius: float, repairs: int,
     )
 
 
-def raise_curvature_room(check: Check, a: int, b: int, radius: float, kappa_max: float,
-                         need: float) -> NoReturn:
-    """Raise CurvatureInfeasible for the collision on check samples a..b where following the
+def curvature_room_error(check: Check, a: int, b: int, radius: float, kappa_max: float,
+                         need: float) -> CurvatureInfeasible:
+    """The CurvatureInfeasible for the collision on check samples a..b where following the
     grid path would need |kappa| up to ``need`` (1/m) > kappa_max (1/m)."""
     j = a + int(np.argmin(check.clear[a : b + 1]))
     x, y = float(check.xy[j, 0]), float(check.xy[j, 1])
-    raise CurvatureInfeasible(
+    return CurvatureInfeasible(
         f"near ({x:.3f}, {y:.3f}) the path cannot keep both |kappa| <= kappa_max = omega_max / "
         f"v_min = {kappa_max:.4g} 1/m and the robot radius {radius:.4g} m from obstacles: "
         f"following the grid path closely enough to stay clear there needs |kappa| up to "
@@ -183,10 +182,10 @@ def raise_curvature_room(check: Check, a: int, b: int, radius: float, kappa_max:
     )
 
 
-def raise_curvature(check: Check, j: int, kappa_max: float) -> NoReturn:
-    """Raise CurvatureInfeasible for the curvature at check sample j over kappa_max (1/m)."""
+def curvature_error(check: Check, j: int, kappa_max: float) -> CurvatureInfeasible:
+    """The CurvatureInfeasible for the curvature at check sample j over kappa_max (1/m)."""
     x, y = float(check.xy[j, 0]), float(check.xy[j, 1])
-    raise CurvatureInfeasible(
+    return CurvatureInfeasible(
         f"the path's curvature {abs(check.kappa[j]):.4g} 1/m at ({x:.3f}, {y:.3f}) exceeds "
         f"kappa_max = omega_max / v_min = {kappa_max:.4g} 1/m and more local smoothing cannot "
         "bring it down (a turn too tight for the robot there)",

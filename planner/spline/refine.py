@@ -35,9 +35,9 @@ import numpy as np
 from trackplan.planner.spline.checks import (
     Check,
     check_samples,
-    raise_collision,
-    raise_curvature,
-    raise_curvature_room,
+    collision_error,
+    curvature_error,
+    curvature_room_error,
     runs,
 )
 from trackplan.planner.spline.fitter import Fitter
@@ -180,7 +180,7 @@ class Refiner:
             self._fail_collision(check, a, b)
         bad = np.abs(check.kappa) > self.cfg.kappa_max
         if bad.any():
-            raise_curvature(check, int(np.argmax(np.abs(check.kappa))), self.cfg.kappa_max)
+            raise curvature_error(check, int(np.argmax(np.abs(check.kappa))), self.cfg.kappa_max)
 
     # -- the local smoothing length and the site windows ---------------------------------
 
@@ -288,9 +288,9 @@ class Refiner:
         s0, s1 = self._site_range(ua, ub, 2.0 * self.mean_step + 2.0 * self._h_eff(ua, ub))
         need = float(self.weights.kappa_seen[s0:s1].max(initial=0.0))
         if need > cfg.kappa_max:
-            raise_curvature_room(check, a, b, cfg.radius, cfg.kappa_max, need)
-        raise_collision(check, a, b, cfg.radius, self.repairs,
-                        cfg.kappa_max if self.smoothed else None)
+            raise curvature_room_error(check, a, b, cfg.radius, cfg.kappa_max, need)
+        raise collision_error(check, a, b, cfg.radius, self.repairs,
+                              cfg.kappa_max if self.smoothed else None)
 
     # -- curvature refinement ----------------------------------------------------------------
 
@@ -320,7 +320,7 @@ class Refiner:
                     round_peak[who] = (kpeak, peak, gap)
                 round_factor[who] = factor
             if not blamed and np.all(sw.w_mult[s0:s1] <= cfg.w_floor * 1.0001):
-                raise_curvature(check, peak, cfg.kappa_max)
+                raise curvature_error(check, peak, cfg.kappa_max)
             near = [w for w in blamed if w[0] == "kp" and round_peak[w][2] <= self.kp_reach]
             if near:  # smooth symmetrically about the key point at the violation
                 uk = self._u_of(near[0])
