@@ -15,8 +15,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
+from trackplan.planner import anyangle, search, spline, timing
 from trackplan.planner import costmap as costmap_stage
-from trackplan.planner import search, spline, timing
 from trackplan.planner.errors import (
     CurvatureInfeasible,
     InvalidInput,
@@ -170,6 +170,64 @@ def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
     )
 
 
+def _sites(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
+           key_xy: list[tuple[float, float]]) -> search.Route | None:
+    """The any-angle route of ``found`` as the fitter's sites (a Route with the same cells),
+    or None when its corners cannot be sized clear."""
+    robot = problem.robot
+    exact = np.array([(problem.start.x, problem.start.y), *key_xy,
+                      (problem.goal.x, problem.goal.y)], dtype=float)
+    sites = anyangle.anyangle_route(
+        found, exact, cmap.clearance_at, radius=robot.radius,
+        resolution=problem.grid.resolution,
+        # wider than v_max / omega_max buys no speed (omega_max * rho >= v_max there)
+        largest_turn=max(robot.v_max / robot.omega_max, 1.0 / robot.kappa_max),
+        smallest_turn=1.0 / robot.kappa_max,
+    )
+    if sites is None:
+        return None
+    return search.Route(cells=found.cells, xy=sites.xy, waypoint_index=sites.waypoint_index,
+                        length=found.length, expansions=found.expansions)
+
+
+def _geometry(problem: Problem, cmap: costmap_stage.Costmap, key_xy: list[tuple[float, float]],
+              timer: _StageTimer, warnings: list[str]) -> tuple[search.Route, spline.SplineFit]:
+    """The grid route and the fitted path: the fit on the any-angle route first; if that
+    route has no clear corners or its fit fails, the fit on the grid route itself, then on a
+    grid route that keeps a turn radius of clearance. Returns (grid route, fit); the errors
+    of the first grid fit are the ones raised when all fail."""
+    robot, res = problem.robot, problem.grid.resolution
+    with timer("search"):
+        found = _route_with_margin(problem, cmap, key_xy, SEARCH_MARGIN_CELLS * res)
+    with timer("anyangle"):
+        sites = _sites(problem, cmap, found, key_xy)
+    if sites is not None:
+        try:
+            with timer("smoothing"):
+                return found, _fit(problem, cmap, sites, key_xy)
+        except (CurvatureInfeasible, PathCollision):
+            pass  # the grid route's own fit below decides
+    try:
+        with timer("smoothing"):
+            return found, _fit(problem, cmap, found, key_xy)
+    except (CurvatureInfeasible, PathCollision) as first:
+        # A route hugging obstacles can leave a turn no room; search once more keeping a
+        # turn radius (1 / kappa_max) of clearance where the map allows, and fit that.
+        roomy_margin = max(1.0 / robot.kappa_max, 2 * SEARCH_MARGIN_CELLS * res)
+        with timer("search"):
+            found = _route_with_margin(problem, cmap, key_xy, roomy_margin)
+        try:
+            with timer("smoothing"):
+                fit = _fit(problem, cmap, found, key_xy)
+        except (CurvatureInfeasible, PathCollision):
+            raise first from None
+        warnings.append(
+            f"the shortest route left no room to turn ({first}); planned on a route keeping "
+            f"{roomy_margin:.2f} m more clearance instead"
+        )
+        return found, fit
+
+
 def _arc_model_dkappa(problem: Problem, path: spline.SmoothPath) -> float:
     """max |dkappa/ds| (1/m^2) of the path where eq. (8) must match the NLP to 1e-6, else 0.
 
@@ -209,27 +267,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         cmap = costmap if costmap is not None else inflated_costmap(problem)
 
     key_xy = [(p.x, p.y) for p in problem.key_points]
-    with timer("search"):
-        found = _route_with_margin(problem, cmap, key_xy,
-                                   SEARCH_MARGIN_CELLS * grid.resolution)
-    try:
-        with timer("smoothing"):
-            fit = _fit(problem, cmap, found, key_xy)
-    except (CurvatureInfeasible, PathCollision) as first:
-        # A route hugging obstacles can leave a turn no room; search once more keeping a
-        # turn radius (1 / kappa_max) of clearance where the map allows, and fit that.
-        roomy_margin = max(1.0 / robot.kappa_max, 2 * SEARCH_MARGIN_CELLS * grid.resolution)
-        with timer("search"):
-            found = _route_with_margin(problem, cmap, key_xy, roomy_margin)
-        try:
-            with timer("smoothing"):
-                fit = _fit(problem, cmap, found, key_xy)
-        except (CurvatureInfeasible, PathCollision):
-            raise first from None
-        warnings.append(
-            f"the shortest route left no room to turn ({first}); planned on a route keeping "
-            f"{roomy_margin:.2f} m more clearance instead"
-        )
+    found, fit = _geometry(problem, cmap, key_xy, timer, warnings)
     warnings.extend(fit.warnings)
     path = fit.path
 
