@@ -32,14 +32,12 @@ import threading
 import time
 import uuid
 from collections.abc import AsyncIterator
-from importlib import resources
 
 from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
-from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import HTMLResponse, JSONResponse
-from fastapi.staticfiles import StaticFiles
+from fastapi.responses import JSONResponse
+from fastapi_offline import FastAPIOffline
 from pydantic import ValidationError
 from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -58,8 +56,8 @@ from trackplan.app.errors import (
     problem_type,
 )
 from trackplan.app.logs import configure_logging
-from trackplan.app.metrics import Metrics
 from trackplan.app.settings import Settings, get_settings
+from trackplan.app.state import ServiceState
 from trackplan.app.store import MapStore
 from trackplan.app.workers import WorkerCrashed, WorkerPool
 from trackplan.planner.errors import TrackplanError
@@ -83,30 +81,6 @@ COMMON_PROBLEMS = {
 }
 
 
-class ServiceState:
-    """What the routes share: settings, metrics, the map store and the worker pool, and the
-    readiness flags. One per app, at ``app.state.service``."""
-
-    def __init__(self, settings: Settings) -> None:
-        self.settings = settings
-        self.metrics = Metrics()
-        self.store: MapStore | None = None
-        self.pool: WorkerPool | None = None
-        self.ready = False
-        self.draining = False
-        self.warm_task: asyncio.Task | None = None
-
-    def require_store(self) -> MapStore:
-        if self.store is None:
-            raise NotReady(message="the map store is not open (the service is not running)")
-        return self.store
-
-    def require_pool(self) -> WorkerPool:
-        if self.pool is None:
-            raise NotReady(message="the worker pool is not running")
-        return self.pool
-
-
 def problem_response(exc: BaseException) -> JSONResponse:
     """The problem+json response of ``exc``."""
     status, body = problem_for(exc)
@@ -125,7 +99,7 @@ async def _warm(state: ServiceState) -> None:
             return
         except Exception:
             log.exception("warming the worker pool failed (attempt %d of 3)", attempt)
-            pool._replace(pool.generation, "warm-up failed")
+            pool.restart("warm-up failed")
     log.error("the worker pool could not be started; /readyz stays 503")
 
 
@@ -314,39 +288,7 @@ def _install_handlers(app: FastAPI) -> None:
     app.add_exception_handler(Exception, on_unexpected)
 
 
-# -- docs and OpenAPI -------------------------------------------------------------------------
-def _docs_assets() -> str:
-    """The folder of swagger-ui and redoc files shipped by the ``fastapi-offline`` package."""
-    try:
-        return str(resources.files("fastapi_offline") / "static")
-    except ModuleNotFoundError as exc:
-        raise RuntimeError("the /docs and /redoc assets come from the fastapi-offline package, "
-                           "which is not installed: pip install fastapi-offline") from exc
-
-
-def _install_docs(app: FastAPI) -> None:
-    app.mount(DOCS_STATIC, StaticFiles(directory=_docs_assets()), name="docs-static")
-
-    @app.get("/docs", include_in_schema=False)
-    async def swagger_ui() -> HTMLResponse:
-        return get_swagger_ui_html(
-            openapi_url=app.openapi_url, title=f"{app.title} - API",
-            swagger_js_url=f"{DOCS_STATIC}/swagger-ui-bundle.js",
-            swagger_css_url=f"{DOCS_STATIC}/swagger-ui.css",
-            swagger_favicon_url=f"{DOCS_STATIC}/favicon.png",
-            # The default validator badge loads an image from another host.
-            swagger_ui_parameters={"validatorUrl": None, "tryItOutEnabled": True},
-        )
-
-    @app.get("/redoc", include_in_schema=False)
-    async def redoc() -> HTMLResponse:
-        return get_redoc_html(
-            openapi_url=app.openapi_url, title=f"{app.title} - ReDoc",
-            redoc_js_url=f"{DOCS_STATIC}/redoc.standalone.js",
-            redoc_favicon_url=f"{DOCS_STATIC}/favicon.png", with_google_fonts=False,
-        )
-
-
+# -- OpenAPI ----------------------------------------------------------------------------------
 def _problem_content(code: str) -> dict:
     """The problem+json content of a status, with one example per problem type it has."""
     examples = {
@@ -411,7 +353,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # The access log is RequestContext's JSON line; uvicorn's own would log each request twice.
     logging.getLogger("uvicorn.access").disabled = True
     state = ServiceState(settings)
-    app = FastAPI(
+    app = FastAPIOffline(
         title="trackplan",
         version=__version__,
         description=(
@@ -420,14 +362,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "trajectory with the bounded tracking controller (`POST /v1/simulations`). "
             "Every error is `application/problem+json` (RFC 9457)."
         ),
-        docs_url=None,
-        redoc_url=None,
+        # The docs pages load swagger-ui and redoc from this service (the files of the
+        # fastapi-offline package), never from another host; the default validator badge
+        # would load an image from one.
+        static_url=DOCS_STATIC,
+        swagger_ui_parameters={"validatorUrl": None, "tryItOutEnabled": True},
         lifespan=_lifespan,
     )
     app.state.service = state
     for module in (plans, simulations, maps, health):
         app.include_router(module.router)
-    _install_docs(app)
     _install_handlers(app)
     app.add_middleware(RequestContext, state=state, fastapi_app=app)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]

@@ -80,7 +80,7 @@ def simulate_request(request: schemas.SimulationRequest) -> tuple[Trajectory, An
 
 def _thin(result: Any, output_dt: float) -> Any:
     t = np.asarray(result.t, dtype=float)
-    idx = schemas._output_indices(t, output_dt)
+    idx = schemas.output_indices(t, output_dt)
     n = t.size
     changes = {}
     for f in dataclasses.fields(result):

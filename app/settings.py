@@ -1,9 +1,12 @@
 """Deployment settings, read once from ``TRACKPLAN_*`` environment variables.
 
-:func:`get_settings` reads the environment the first time it is called and caches the result;
-everything else receives a :class:`Settings` value (``create_app(settings)``), so tests build
-their own without touching ``os.environ``. A malformed value stops the start with a
-:class:`SettingsError` that names the variable, the value and what was expected.
+:class:`Settings` is a ``pydantic_settings.BaseSettings``: the prefix, "empty means unset",
+number and boolean parsing (1/0, true/false, yes/no, on/off) and the range checks are
+pydantic's. :func:`get_settings` reads the environment the first time it is called and caches
+the result; everything else receives a :class:`Settings` value (``create_app(settings)``), so
+tests build their own (``Settings(workers=1)``, or ``Settings.from_env(mapping)``, which reads
+only ``mapping``). A malformed value stops the start with a :class:`SettingsError` that names
+the variable, the value and what was expected.
 
 ============================================  =================  ===============================
 variable                                      default            meaning
@@ -30,12 +33,23 @@ is longer again.
 
 from __future__ import annotations
 
+import contextvars
 import functools
 import os
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from typing import Any, Literal
 
+from pydantic import Field, ValidationError, field_validator
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+ENV_PREFIX = "TRACKPLAN_"
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+LogLevel = Literal["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"]
+
+# Set by Settings.from_env(mapping) for the duration of one construction: the variables to
+# read instead of os.environ (a test's or docker-compose's environment block).
+_EXPLICIT_ENV: contextvars.ContextVar[Mapping[str, str] | None] = contextvars.ContextVar(
+    "trackplan_settings_env", default=None)
 
 
 class SettingsError(ValueError):
@@ -50,74 +64,101 @@ def _default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-@dataclass(frozen=True)
-class Settings:
+def whole_number(raw: str) -> int:
+    """``raw`` as an int, also written as ``25e6`` or ``25_000_000``; raises ValueError for a
+    fraction or anything else."""
+    try:
+        return int(raw)
+    except ValueError:
+        number = float(raw.replace("_", ""))
+        if not number.is_integer():
+            raise ValueError(f"expected a whole number, got {raw!r}") from None
+        return int(number)
+
+
+class _MappingSource(PydanticBaseSettingsSource):
+    """The ``TRACKPLAN_*`` entries of an explicit mapping, as pydantic-settings' environment
+    source reads them from ``os.environ`` (prefix stripped, case-insensitive, empty = unset)."""
+
+    def __init__(self, settings_cls: type[BaseSettings], environ: Mapping[str, str]) -> None:
+        super().__init__(settings_cls)
+        self.environ = {k.upper(): v for k, v in environ.items()}
+
+    def get_field_value(self, field: Any, field_name: str) -> tuple[Any, str, bool]:
+        value = self.environ.get(ENV_PREFIX + field_name.upper())
+        return value, field_name, False
+
+    def __call__(self) -> dict[str, Any]:
+        values = {}
+        for name, info in self.settings_cls.model_fields.items():
+            value, key, _ = self.get_field_value(info, name)
+            if value is not None and str(value).strip() != "":
+                values[key] = value
+        return values
+
+
+class Settings(BaseSettings):
     """The service's configuration. Times in s, sizes in bytes or cells.
 
     ``queue_limit`` of None means ``4 * workers``; read the effective value from
-    :attr:`admission_limit`.
+    :attr:`admission_limit`. Field ``x`` is read from ``TRACKPLAN_X``.
     """
 
-    db: str = "trackplan.db"
-    workers: int = field(default_factory=_default_workers)
-    queue_limit: int | None = None
-    retry_after: int = 1
-    request_timeout: float = 30.0
-    max_body_bytes: int = 32 * 1024 * 1024
-    max_cells: int = 25_000_000
-    log_level: str = "INFO"
-    graceful_shutdown_timeout: float = 35.0
-    costmap_cache: int = 16
-    map_cache: int = 16
-    warmup: bool = True
+    model_config = SettingsConfigDict(
+        env_prefix=ENV_PREFIX, env_ignore_empty=True, case_sensitive=False, frozen=True,
+        allow_inf_nan=False, extra="forbid",
+    )
 
-    def __post_init__(self) -> None:
-        checks = [
-            ("TRACKPLAN_WORKERS", self.workers, self.workers >= 1, "an integer >= 1"),
-            (
-                "TRACKPLAN_QUEUE_LIMIT",
-                self.queue_limit,
-                self.queue_limit is None or self.queue_limit >= 1,
-                "an integer >= 1",
-            ),
-            ("TRACKPLAN_RETRY_AFTER", self.retry_after, self.retry_after >= 0, "an integer >= 0"),
-            (
-                "TRACKPLAN_REQUEST_TIMEOUT",
-                self.request_timeout,
-                self.request_timeout > 0,
-                "a number of seconds > 0",
-            ),
-            (
-                "TRACKPLAN_MAX_BODY_BYTES",
-                self.max_body_bytes,
-                self.max_body_bytes >= 1024,
-                "an integer >= 1024",
-            ),
-            ("TRACKPLAN_MAX_CELLS", self.max_cells, self.max_cells >= 1, "an integer >= 1"),
-            (
-                "TRACKPLAN_LOG_LEVEL",
-                self.log_level,
-                self.log_level in LOG_LEVELS,
-                "one of " + ", ".join(LOG_LEVELS),
-            ),
-            (
-                "TRACKPLAN_GRACEFUL_SHUTDOWN_TIMEOUT",
-                self.graceful_shutdown_timeout,
-                self.graceful_shutdown_timeout >= 0,
-                "a number of seconds >= 0",
-            ),
-            (
-                "TRACKPLAN_COSTMAP_CACHE",
-                self.costmap_cache,
-                self.costmap_cache >= 0,
-                "an integer >= 0",
-            ),
-            ("TRACKPLAN_MAP_CACHE", self.map_cache, self.map_cache >= 0, "an integer >= 0"),
-            ("TRACKPLAN_DB", self.db, bool(self.db), "a file path"),
-        ]
-        for name, value, ok, rule in checks:
-            if not ok:
-                raise SettingsError(f"{name} must be {rule}, got {value!r}")
+    db: str = Field("trackplan.db", min_length=1, description="SQLite file of the map store")
+    workers: int = Field(default_factory=_default_workers, ge=1, description="worker processes")
+    queue_limit: int | None = Field(None, ge=1, description="jobs admitted at once")
+    retry_after: int = Field(1, ge=0, description="s, the 503's Retry-After")
+    request_timeout: float = Field(30.0, gt=0, description="s, outer guard per job")
+    max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="request body limit")
+    max_cells: int = Field(25_000_000, ge=1, description="map cell limit")
+    log_level: LogLevel = "INFO"
+    graceful_shutdown_timeout: float = Field(35.0, ge=0, description="s, drain time")
+    costmap_cache: int = Field(16, ge=0, description="inflated costmaps per process")
+    map_cache: int = Field(16, ge=0, description="decoded grids per process")
+    warmup: bool = Field(True, description="warm solvers in each new worker")
+
+    def __init__(self, **values: Any) -> None:
+        try:
+            super().__init__(**values)
+        except ValidationError as exc:
+            raise SettingsError(_message(exc)) from None
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        # Keyword arguments win over the environment; no .env or secrets files are read.
+        explicit = _EXPLICIT_ENV.get()
+        if explicit is not None:
+            return (init_settings, _MappingSource(settings_cls, explicit))
+        return (init_settings, env_settings)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _strip(cls, value: Any) -> Any:
+        return value.strip() if isinstance(value, str) else value
+
+    @field_validator("workers", "queue_limit", "retry_after", "max_body_bytes", "max_cells",
+                     "costmap_cache", "map_cache", mode="before")
+    @classmethod
+    def _whole(cls, value: Any) -> Any:
+        # Allow "25e6" and "25_000_000" for the cell limit and friends, but only whole numbers.
+        return whole_number(value) if isinstance(value, str) else value
+
+    @field_validator("log_level", mode="before")
+    @classmethod
+    def _upper(cls, value: Any) -> Any:
+        return value.upper() if isinstance(value, str) else value
 
     @property
     def admission_limit(self) -> int:
@@ -127,60 +168,24 @@ class Settings:
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None) -> Settings:
         """Read the ``TRACKPLAN_*`` variables of ``environ`` (default ``os.environ``)."""
-        env = os.environ if environ is None else environ
-        values: dict[str, object] = {}
-        for attr, name, parse in _VARIABLES:
-            raw = env.get(name)
-            if raw is None or raw.strip() == "":
-                continue
-            try:
-                values[attr] = parse(raw.strip())
-            except ValueError as exc:
-                raise SettingsError(f"{name} has an invalid value {raw!r}: {exc}") from None
-        return cls(**values)
+        if environ is None:
+            return cls()
+        token = _EXPLICIT_ENV.set(environ)
+        try:
+            return cls()
+        finally:
+            _EXPLICIT_ENV.reset(token)
 
 
-def _int(raw: str) -> int:
-    try:
-        return int(raw)
-    except ValueError:
-        # Allow "25e6" and "25_000_000" for the cell limit and friends, but only whole numbers.
-        number = float(raw.replace("_", ""))
-        if not number.is_integer():
-            raise ValueError(f"expected a whole number, got {raw!r}") from None
-        return int(number)
-
-
-def _float(raw: str) -> float:
-    value = float(raw)
-    if value != value or value in (float("inf"), float("-inf")):
-        raise ValueError("expected a finite number")
-    return value
-
-
-def _bool(raw: str) -> bool:
-    lowered = raw.lower()
-    if lowered in ("1", "true", "yes", "on"):
-        return True
-    if lowered in ("0", "false", "no", "off"):
-        return False
-    raise ValueError("expected 1/0, true/false, yes/no or on/off")
-
-
-_VARIABLES: tuple[tuple[str, str, Callable[[str], object]], ...] = (
-    ("db", "TRACKPLAN_DB", str),
-    ("workers", "TRACKPLAN_WORKERS", _int),
-    ("queue_limit", "TRACKPLAN_QUEUE_LIMIT", _int),
-    ("retry_after", "TRACKPLAN_RETRY_AFTER", _int),
-    ("request_timeout", "TRACKPLAN_REQUEST_TIMEOUT", _float),
-    ("max_body_bytes", "TRACKPLAN_MAX_BODY_BYTES", _int),
-    ("max_cells", "TRACKPLAN_MAX_CELLS", _int),
-    ("log_level", "TRACKPLAN_LOG_LEVEL", str.upper),
-    ("graceful_shutdown_timeout", "TRACKPLAN_GRACEFUL_SHUTDOWN_TIMEOUT", _float),
-    ("costmap_cache", "TRACKPLAN_COSTMAP_CACHE", _int),
-    ("map_cache", "TRACKPLAN_MAP_CACHE", _int),
-    ("warmup", "TRACKPLAN_WARMUP", _bool),
-)
+def _message(exc: ValidationError) -> str:
+    """The first error of ``exc`` as "TRACKPLAN_X has an invalid value 'v': why"."""
+    lines = []
+    for err in exc.errors(include_url=False):
+        field = str(err["loc"][0]) if err["loc"] else ""
+        name = ENV_PREFIX + field.upper() if field else "the settings"
+        reason = str(err.get("msg", "")).removeprefix("Value error, ")
+        lines.append(f"{name} has an invalid value {err.get('input')!r}: {reason}")
+    return "; ".join(lines)
 
 
 @functools.lru_cache(maxsize=1)

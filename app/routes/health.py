@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter, Response
 from pydantic import BaseModel, Field
+from trackplan.app.deps import StateDep
 from trackplan.app.errors import NotReady
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from trackplan.app.main import ServiceState
 
 router = APIRouter(tags=["health"])
 
@@ -32,8 +28,7 @@ async def livez() -> Health:
     response_model=Health,
     summary="Readiness: 503 while the workers warm up or the service drains",
 )
-async def readyz(request: Request) -> Health:
-    state: ServiceState = request.app.state.service
+async def readyz(state: StateDep) -> Health:
     if not state.ready or state.draining:
         phase = "draining" if state.draining else "starting (warming the worker processes)"
         raise NotReady(retry_after=state.settings.retry_after,
@@ -48,6 +43,5 @@ async def readyz(request: Request) -> Health:
     responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}},
                      "description": "Prometheus text exposition format 0.0.4"}},
 )
-async def metrics(request: Request) -> Response:
-    state: ServiceState = request.app.state.service
+async def metrics(state: StateDep) -> Response:
     return Response(state.metrics.render(), media_type=state.metrics.content_type)

@@ -27,11 +27,11 @@ from fastapi.concurrency import run_in_threadpool
 from pydantic import TypeAdapter
 from starlette.datastructures import UploadFile
 from trackplan.app import schemas
+from trackplan.app.deps import SettingsDep, StoreDep
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE, MapNotFound
 from trackplan.planner.errors import MapError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from trackplan.app.main import ServiceState
     from trackplan.app.store import MapRecord
     from trackplan.planner.maps import OccupancyGrid
 
@@ -155,7 +155,7 @@ def _pick_parts(form) -> dict[str, object]:
                    "YAML and its image)", field=missing)
 
 
-async def _multipart(request: Request, state: ServiceState) -> tuple[OccupancyGrid, str | None]:
+async def _multipart(request: Request, max_cells: int) -> tuple[OccupancyGrid, str | None]:
     form = await request.form(max_files=2, max_fields=4)
     try:
         parts = {}
@@ -176,7 +176,7 @@ async def _multipart(request: Request, state: ServiceState) -> tuple[OccupancyGr
     if name is not None and len(name) > 200:
         raise MapError("name: at most 200 characters", field="name")
     grid = await run_in_threadpool(_ros_grid, yaml_bytes, yaml_name, image_bytes, image_name,
-                                   state.settings.max_cells)
+                                   max_cells)
     return grid, name
 
 
@@ -190,16 +190,14 @@ async def _multipart(request: Request, state: ServiceState) -> tuple[OccupancyGr
                      "content": {PROBLEM_MEDIA_TYPE: {
                          "schema": {"$ref": "#/components/schemas/ProblemDocument"}}}}},
 )
-async def create_map(request: Request) -> Response:
-    state: ServiceState = request.app.state.service
-    store = state.require_store()
+async def create_map(request: Request, store: StoreDep, settings: SettingsDep) -> Response:
     content_type = request.headers.get("content-type", "application/json").lower()
     if content_type.startswith("multipart/form-data"):
-        grid, name = await _multipart(request, state)
+        grid, name = await _multipart(request, settings.max_cells)
     elif content_type.startswith("application/json") or content_type.endswith("+json"):
         spec = _INLINE.validate_json(await request.body())
         name = spec.name
-        grid = await run_in_threadpool(schemas.to_grid, spec, max_cells=state.settings.max_cells)
+        grid = await run_in_threadpool(schemas.to_grid, spec, max_cells=settings.max_cells)
     else:
         from starlette.exceptions import HTTPException
 
@@ -212,18 +210,16 @@ async def create_map(request: Request) -> Response:
 
 
 @router.get("/v1/maps", response_model=schemas.MapList, summary="List the stored maps")
-async def list_maps(request: Request) -> schemas.MapList:
-    state: ServiceState = request.app.state.service
-    records = await run_in_threadpool(state.require_store().list)
+async def list_maps(store: StoreDep) -> schemas.MapList:
+    records = await run_in_threadpool(store.list)
     return schemas.MapList(maps=[map_info(r) for r in records])
 
 
 @router.get("/v1/maps/{map_id}", response_model=schemas.MapInfo,
             summary="A stored map's metadata")
-async def get_map(request: Request, map_id: MapId) -> schemas.MapInfo:
-    state: ServiceState = request.app.state.service
+async def get_map(map_id: MapId, store: StoreDep) -> schemas.MapInfo:
     try:
-        record = await run_in_threadpool(state.require_store().info, map_id)
+        record = await run_in_threadpool(store.info, map_id)
     except MapNotFound:
         raise _path_not_found(map_id) from None
     return map_info(record)
@@ -231,9 +227,8 @@ async def get_map(request: Request, map_id: MapId) -> schemas.MapInfo:
 
 @router.delete("/v1/maps/{map_id}", status_code=204, response_class=Response,
                summary="Delete a stored map")
-async def delete_map(request: Request, map_id: MapId) -> Response:
-    state: ServiceState = request.app.state.service
-    if not await run_in_threadpool(state.require_store().delete, map_id):
+async def delete_map(map_id: MapId, store: StoreDep) -> Response:
+    if not await run_in_threadpool(store.delete, map_id):
         raise _path_not_found(map_id)
     return Response(status_code=204)
 

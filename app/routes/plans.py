@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
-from fastapi import APIRouter, Body, Request, Response
+from fastapi import APIRouter, Body, Response
 from trackplan.app import schemas, workers
+from trackplan.app.deps import PoolDep, StateDep
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from trackplan.app.main import ServiceState
 
 router = APIRouter(tags=["plans"])
 
@@ -43,10 +41,10 @@ def job_response(result: workers.JobResult, *, status: int = 200) -> Response:
     ),
 )
 async def create_plan(
-    request: Request,
     body: Annotated[schemas.PlanRequest, Body(openapi_examples=PLAN_EXAMPLES)],
+    pool: PoolDep,
+    state: StateDep,
 ) -> Response:
-    state: ServiceState = request.app.state.service
-    result = await state.require_pool().run(workers.plan_job, body)
+    result = await pool.run(workers.plan_job, body)
     state.metrics.observe_plan(result.report, result.problem_type)
     return job_response(result)

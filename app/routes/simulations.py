@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
-from fastapi import APIRouter, Body, Request, Response
+from fastapi import APIRouter, Body, Response
 from trackplan.app import schemas, workers
+from trackplan.app.deps import PoolDep
 from trackplan.app.routes.plans import job_response
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from trackplan.app.main import ServiceState
 
 router = APIRouter(tags=["simulations"])
 
@@ -32,9 +30,8 @@ SIMULATION_EXAMPLES = {
     ),
 )
 async def create_simulation(
-    request: Request,
     body: Annotated[schemas.SimulationRequest, Body(openapi_examples=SIMULATION_EXAMPLES)],
+    pool: PoolDep,
 ) -> Response:
-    state: ServiceState = request.app.state.service
-    result = await state.require_pool().run(workers.simulate_job, body)
+    result = await pool.run(workers.simulate_job, body)
     return job_response(result)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import base64
 import copy
-import dataclasses
 import io
 import json
 import logging
@@ -493,7 +492,7 @@ def test_bad_settings_name_the_variable(name: str, value: str) -> None:
 def test_outer_deadline_is_a_problem_and_the_pool_is_replaced(client: TestClient) -> None:
     pool = client.app.state.service.pool
     saved, generation = pool.settings, pool.generation
-    pool.settings = dataclasses.replace(saved, request_timeout=0.001)
+    pool.settings = saved.model_copy(update={"request_timeout": 0.001})
     try:
         r = client.post("/v1/plans", json=plan_body())
     finally:
@@ -506,7 +505,7 @@ def test_outer_deadline_is_a_problem_and_the_pool_is_replaced(client: TestClient
 
 
 def test_an_unexpected_error_is_a_generic_500_problem(settings: Settings) -> None:
-    app = create_app(dataclasses.replace(settings, warmup=False))
+    app = create_app(settings.model_copy(update={"warmup": False}))
 
     @app.get("/boom")
     async def boom() -> None:

@@ -129,8 +129,9 @@ def test_module_examples_validate():
 
 def _models() -> list[type[BaseModel]]:
     return [v for v in vars(schemas).values()
-            if isinstance(v, type) and issubclass(v, BaseModel) and v.__module__ == schemas.__name__
-            and not v.__name__.startswith("_")]
+            if isinstance(v, type) and issubclass(v, BaseModel)
+            and v.__module__.startswith(schemas.__name__ + ".")
+            and v not in (schemas.RequestModel, schemas.ResponseModel)]
 
 
 def test_every_model_is_documented_and_request_examples_validate():
@@ -145,7 +146,7 @@ def test_every_model_is_documented_and_request_examples_validate():
 
 def test_request_fields_have_descriptions():
     missing = []
-    requests = [m for m in _models() if issubclass(m, schemas._Request)]
+    requests = [m for m in _models() if issubclass(m, schemas.RequestModel)]
     assert len(requests) >= 15
     for model in requests:
         for name, info in model.model_fields.items():
@@ -548,7 +549,7 @@ def test_simulation_response_and_thinning():
 @given(st.integers(2, 400), st.floats(0.001, 0.1), st.floats(0.001, 2.0))
 def test_output_indices_cover_the_run(n, dt, output_dt):
     t = dt * np.arange(n)
-    idx = schemas._output_indices(t, output_dt)
+    idx = schemas.output_indices(t, output_dt)
     assert idx[0] == 0 and idx[-1] == n - 1
     assert np.all(np.diff(idx) > 0)
     # no returned gap is much wider than output_dt (or one step when output_dt < dt)
@@ -558,5 +559,5 @@ def test_output_indices_cover_the_run(n, dt, output_dt):
 
 def test_output_indices_with_a_tiny_output_dt_return_every_step():
     t = 0.01 * np.arange(1000)
-    np.testing.assert_array_equal(schemas._output_indices(t, 5e-324), np.arange(1000))
-    np.testing.assert_array_equal(schemas._output_indices(t, None), np.arange(1000))
+    np.testing.assert_array_equal(schemas.output_indices(t, 5e-324), np.arange(1000))
+    np.testing.assert_array_equal(schemas.output_indices(t, None), np.arange(1000))

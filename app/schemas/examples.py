@@ -1,0 +1,62 @@
+"""The OpenAPI examples (shown in /docs): plain JSON values of docs/api.md's documents.
+
+The request examples plan and simulate as they are (tests/app post every /docs example).
+"""
+
+from __future__ import annotations
+
+# Examples of the response models, from docs/api.md.
+SAMPLE_EXAMPLE = {"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega": 0.0,
+                   "kappa": 0.0, "s": 0.0}
+TIMING_EXAMPLE = {"method": "nlp", "status": "Solve_Succeeded", "iterations": 12, "points": 1000,
+                   "solve_time": 0.01, "closed_form_duration": 0.0, "nlp_duration": 0.0,
+                   "max_relative_dt_deviation": 0.0}
+REPORT_EXAMPLE = {"length": 0.0, "duration": 0.0, "max_abs_kappa": 0.0, "kappa_max": 7.85,
+                   "timing": TIMING_EXAMPLE,
+                   "stage_times": {"search": 0.0, "smoothing": 0.0, "timing": 0.0, "total": 0.0},
+                   "warnings": []}
+PLAN_RESPONSE_EXAMPLE = {
+    "trajectory": {"samples": [SAMPLE_EXAMPLE]},
+    "path": {"grid": [[0.1, 0.1]], "smoothed": [[0.1, 0.1]]},
+    "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0}],
+    "report": REPORT_EXAMPLE,
+}
+SIM_SAMPLE_EXAMPLE = {"t": 0.0, "x": -2.0, "y": -1.0, "theta": 3.56, "v": 0.5, "omega": -5.0,
+                       "x_ref": 0.0, "y_ref": 0.0, "theta_ref": 0.0, "error": 2.236}
+SIM_METRICS_EXAMPLE = {"rms_error": 0.0, "max_error": 0.0, "final_error": 0.0,
+                        "settling_time": 10.2, "saturation_fraction": 0.01, "bound_violations": 0}
+
+MAP_INFO_EXAMPLE: dict = {
+    "map_id": "3f2a9c0d41b7e8aa", "name": "depot", "rows": 3, "cols": 10, "resolution": 0.05,
+    "origin": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "created_at": "2026-01-01T12:00:00Z",
+}
+
+ROBOT_EXAMPLE = {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785,
+                  "a_max": None, "alpha_max": None}
+
+
+def grid_map_example() -> dict:
+    # 40 x 16 cells of 0.1 m: a wall from the floor to y = 1 m at x = 1.8 .. 2.2 m.
+    rows = ["." * 40 for _ in range(6)] + ["." * 18 + "####" + "." * 18 for _ in range(10)]
+    return {"resolution": 0.1, "origin": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "rows": rows}
+
+
+#: A request that plans: over the wall through a key point. Used as the /docs example.
+PLAN_REQUEST_EXAMPLE: dict = {
+    "map": grid_map_example(),
+    "start": {"x": 0.5, "y": 0.5, "theta": None},
+    "goal": {"x": 3.5, "y": 0.5, "theta": None},
+    "key_points": [{"x": 2.0, "y": 1.3}],
+    "robot": dict(ROBOT_EXAMPLE),
+    "options": {"timing": "nlp", "sample_dt": 0.05},
+}
+
+#: The paper's Test 1, used as the /docs example.
+SIMULATION_REQUEST_EXAMPLE: dict = {
+    "reference": "paper_test1",
+    "initial_pose": {"x": -2.0, "y": -1.0, "theta": 3.56},
+    "robot": {"v_min": 0.5, "v_max": 1.5, "omega_max": 5.0},
+    "controller": {"c1": 0.5, "c2": 10.0, "c3": 5.0},
+    "dt": 0.01, "duration": 60.0, "output_dt": 0.1,
+    "disturbance": {"position_noise": 0.0, "heading_noise": 0.0, "seed": 0},
+}
