@@ -43,9 +43,11 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from http import HTTPStatus
-from typing import Any
+from typing import Any, ClassVar
 
+from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 from trackplan.planner import errors as pe
 
@@ -80,17 +82,45 @@ UNION_TAG_PREFIX = "map_form:"
 _MAX_LISTED_ERRORS = 50
 
 
-class MapNotFound(LookupError):
+class ServiceError(Exception):
+    """Base of the service's own failures. Each class names its problem ``slug`` (a key of
+    :data:`PROBLEM_TYPES`, which gives the status) and its extensions, so the mapping to a
+    problem document needs no knowledge of the class."""
+
+    slug: ClassVar[str] = "internal-error"
+
+    @property
+    def status(self) -> int:
+        """The HTTP status of the problem type."""
+        return PROBLEM_TYPES[self.slug][0]
+
+    def extensions(self) -> dict[str, Any]:
+        """The problem document's extension members (None values are left out)."""
+        return {}
+
+    def headers(self) -> dict[str, str]:
+        """Extra response headers."""
+        return {}
+
+
+class MapNotFound(ServiceError, LookupError):
     """No stored map has this ``map_id``."""
+
+    slug = "map-not-found"
 
     def __init__(self, map_id: str, message: str | None = None) -> None:
         super().__init__(message or f"map.map_id: no stored map has map_id {map_id!r}")
         self.map_id = map_id
         self.field = "map.map_id"
 
+    def extensions(self) -> dict[str, Any]:
+        return {"field": self.field, "map_id": self.map_id}
 
-class PayloadTooLarge(Exception):
+
+class PayloadTooLarge(ServiceError):
     """The request body exceeds the configured limit (``limit`` in bytes)."""
+
+    slug = "payload-too-large"
 
     def __init__(self, limit: int, size: int | None = None) -> None:
         got = f"{size} bytes" if size is not None else "more"
@@ -98,29 +128,55 @@ class PayloadTooLarge(Exception):
         self.limit = limit
         self.size = size
 
+    def extensions(self) -> dict[str, Any]:
+        return {"limit": self.limit}
 
-class Overloaded(Exception):
+
+class _RetryLater(ServiceError):
+    """A 503: retry after ``retry_after`` seconds (also sent as the Retry-After header)."""
+
+    def __init__(self, retry_after: float, message: str) -> None:
+        super().__init__(message)
+        self.retry_after = retry_after
+
+    def extensions(self) -> dict[str, Any]:
+        return {"retry_after": self.retry_after}
+
+    def headers(self) -> dict[str, str]:
+        # Whole seconds, at least 1 (RFC 9110 delay-seconds).
+        return {"Retry-After": str(max(1, math.ceil(self.retry_after)))}
+
+
+class Overloaded(_RetryLater):
     """Every worker is busy and the queue is full; retry after ``retry_after`` seconds."""
 
+    slug = "overloaded"
+
     def __init__(self, retry_after: float = 1.0, message: str | None = None) -> None:
-        super().__init__(message or "the service is at capacity; retry later")
-        self.retry_after = retry_after
+        super().__init__(retry_after, message or "the service is at capacity; retry later")
 
 
-class NotReady(Exception):
+class NotReady(_RetryLater):
     """The service is starting or draining; retry after ``retry_after`` seconds."""
 
+    slug = "unavailable"
+
     def __init__(self, retry_after: float = 1.0, message: str | None = None) -> None:
-        super().__init__(message or "the service is not ready (starting or shutting down)")
-        self.retry_after = retry_after
+        super().__init__(retry_after,
+                         message or "the service is not ready (starting or shutting down)")
 
 
-class RequestDeadline(Exception):
+class RequestDeadline(ServiceError):
     """The HTTP layer's outer guard: the request ran longer than ``deadline`` seconds."""
+
+    slug = "deadline-exceeded"
 
     def __init__(self, deadline: float) -> None:
         super().__init__(f"the request did not finish within its {deadline:g} s deadline")
         self.deadline = deadline
+
+    def extensions(self) -> dict[str, Any]:
+        return {"deadline": self.deadline}
 
 
 def problem_type(slug: str) -> str:
@@ -201,43 +257,46 @@ def _validation(errors: list[dict]) -> tuple[int, dict]:
                 errors=items[:_MAX_LISTED_ERRORS])
 
 
-def _point(slug: str, exc: pe.PointBlocked, **extra: Any) -> tuple[int, dict]:
-    return _doc(slug, exc.message, field=exc.field, x=exc.x, y=exc.y,
-                nearest_free=exc.nearest_free, **extra)
+def _point(exc: pe.PointBlocked) -> dict[str, Any]:
+    return {"field": exc.field, "x": exc.x, "y": exc.y, "nearest_free": exc.nearest_free}
 
 
-def _library(exc: pe.TrackplanError) -> tuple[int, dict]:
-    # Most specific first: the tree in planner/errors.py nests MapTooLarge in MapError in
-    # InvalidInput, and the three blocked points in PointBlocked.
-    if isinstance(exc, pe.MapTooLarge):
-        return _doc("map-too-large", exc.message, field=exc.field, cells=exc.cells,
-                    limit=exc.limit)
-    if isinstance(exc, pe.MapError):
-        return _doc("map-invalid", exc.message, field=exc.field or "map")
-    if isinstance(exc, pe.StartBlocked):
-        return _point("start-blocked", exc)
-    if isinstance(exc, pe.GoalBlocked):
-        return _point("goal-blocked", exc)
-    if isinstance(exc, pe.KeyPointBlocked):
-        return _point("key-point-blocked", exc, index=exc.index)
-    if isinstance(exc, pe.PointBlocked):
-        return _point("point-blocked", exc)
-    if isinstance(exc, pe.InvalidInput):
-        field = exc.field
-        return _doc("invalid-request", exc.message, field=field,
-                    errors=[{"loc": field or "body", "msg": exc.message, "type": "value_error"}])
-    if isinstance(exc, pe.NoPath):
-        return _doc("goal-unreachable", exc.message, field=exc.field, leg=exc.leg)
-    if isinstance(exc, pe.PathCollision):
-        return _doc("path-collision", exc.message, field=exc.field, x=exc.x, y=exc.y)
-    if isinstance(exc, pe.CurvatureInfeasible):
-        return _doc("curvature-infeasible", exc.message, field=exc.field)
-    if isinstance(exc, pe.SolverFailed):
-        return _doc("solver-failed", exc.message, field=exc.field,
-                    solver_status=exc.status or None)
-    if isinstance(exc, pe.DeadlineExceeded):
-        return _doc("deadline-exceeded", exc.message, field=exc.field)
-    return _internal()
+def _invalid_input(exc: pe.InvalidInput) -> dict[str, Any]:
+    return {"field": exc.field, "errors": [{"loc": exc.field or "body", "msg": exc.message,
+                                           "type": "value_error"}]}
+
+
+#: Library class -> (problem slug, its extensions). :func:`problem_for` walks an exception's
+#: MRO and takes the first class listed, so a subclass without its own row (a new kind of
+#: MapError, say) gets its parent's problem type.
+LIBRARY_PROBLEMS: dict[type[pe.TrackplanError], tuple[str, Callable[[Any], dict[str, Any]]]] = {
+    pe.MapTooLarge: ("map-too-large",
+                     lambda e: {"field": e.field, "cells": e.cells, "limit": e.limit}),
+    pe.MapError: ("map-invalid", lambda e: {"field": e.field or "map"}),
+    pe.StartBlocked: ("start-blocked", _point),
+    pe.GoalBlocked: ("goal-blocked", _point),
+    pe.KeyPointBlocked: ("key-point-blocked", lambda e: {**_point(e), "index": e.index}),
+    pe.PointBlocked: ("point-blocked", _point),
+    pe.InvalidInput: ("invalid-request", _invalid_input),
+    pe.NoPath: ("goal-unreachable", lambda e: {"field": e.field, "leg": e.leg}),
+    pe.PathCollision: ("path-collision", lambda e: {"field": e.field, "x": e.x, "y": e.y}),
+    pe.CurvatureInfeasible: ("curvature-infeasible", lambda e: {"field": e.field}),
+    pe.SolverFailed: ("solver-failed",
+                      lambda e: {"field": e.field, "solver_status": e.status or None}),
+    pe.DeadlineExceeded: ("deadline-exceeded", lambda e: {"field": e.field}),
+}
+
+
+def _library(exc: pe.TrackplanError) -> tuple[int, dict] | None:
+    for cls in type(exc).__mro__:
+        if cls in LIBRARY_PROBLEMS:
+            slug, extensions = LIBRARY_PROBLEMS[cls]
+            return _doc(slug, exc.message, **extensions(exc))
+    return None
+
+
+def _service(exc: ServiceError) -> tuple[int, dict]:
+    return _doc(exc.slug, str(exc), **exc.extensions())
 
 
 def _internal() -> tuple[int, dict]:
@@ -258,6 +317,46 @@ def _http_exception(exc: Exception) -> tuple[int, dict] | None:
     return status, body
 
 
+def _json_invalid(exc: json.JSONDecodeError) -> tuple[int, dict]:
+    return _doc("invalid-request", f"the request is not valid JSON: {exc}", field="body",
+                errors=[{"loc": "body", "msg": str(exc), "type": "json_invalid"}])
+
+
+def _unicode_invalid(exc: UnicodeDecodeError) -> tuple[int, dict]:
+    return _doc("invalid-request", "the request is not UTF-8 text", field="body",
+                errors=[{"loc": "body", "msg": str(exc), "type": "unicode_invalid"}])
+
+
+def _unreadable_file(exc: OSError) -> tuple[int, dict] | None:
+    # The CLI reads the request from a file the user named; say which and why.
+    if not exc.filename:
+        return None
+    reason = exc.strerror or type(exc).__name__
+    return _doc("invalid-request", f"cannot read the request file {exc.filename!s}: {reason}",
+                field="request")
+
+
+#: Exception class -> the function that builds its ``(status, body)`` (None: not this one).
+#: Looked up along the exception's MRO, most specific class first.
+_PROBLEM_BUILDERS: dict[type[BaseException], Callable[[Any], tuple[int, dict] | None]] = {
+    ValidationError: lambda e: _validation(e.errors(include_url=False)),
+    # FastAPI's RequestValidationError is not a pydantic ValidationError but has errors().
+    RequestValidationError: lambda e: _validation(list(e.errors())),
+    pe.TrackplanError: _library,
+    ServiceError: _service,
+    json.JSONDecodeError: _json_invalid,
+    UnicodeDecodeError: _unicode_invalid,
+    FileNotFoundError: _unreadable_file,
+    IsADirectoryError: _unreadable_file,
+    PermissionError: _unreadable_file,
+}
+
+#: The classes the HTTP layer answers with their own problem document (anything else that
+#: escapes a route is a generic 500).
+PROBLEM_CLASSES: tuple[type[Exception], ...] = (
+    RequestValidationError, ValidationError, pe.TrackplanError, ServiceError)
+
+
 def problem_for(exc: BaseException) -> tuple[int, dict]:
     """The HTTP status and RFC 9457 body for ``exc``.
 
@@ -266,34 +365,13 @@ def problem_for(exc: BaseException) -> tuple[int, dict]:
     ``leg``, ``solver_status``, ``map_id``, ``limit``, ``retry_after``. Unknown exceptions
     give a 500 whose detail says nothing about the code.
     """
-    if isinstance(exc, ValidationError):
-        return _validation(exc.errors(include_url=False))
-    # FastAPI's RequestValidationError is not a pydantic ValidationError but has errors().
-    if type(exc).__name__ == "RequestValidationError" and callable(getattr(exc, "errors", None)):
-        return _validation(list(exc.errors()))
-    if isinstance(exc, pe.TrackplanError):
-        return _library(exc)
-    if isinstance(exc, MapNotFound):
-        return _doc("map-not-found", str(exc), field=exc.field, map_id=exc.map_id)
-    if isinstance(exc, PayloadTooLarge):
-        return _doc("payload-too-large", str(exc), limit=exc.limit)
-    if isinstance(exc, Overloaded):
-        return _doc("overloaded", str(exc), retry_after=exc.retry_after)
-    if isinstance(exc, NotReady):
-        return _doc("unavailable", str(exc), retry_after=exc.retry_after)
-    if isinstance(exc, RequestDeadline):
-        return _doc("deadline-exceeded", str(exc), deadline=exc.deadline)
-    if isinstance(exc, json.JSONDecodeError):
-        return _doc("invalid-request", f"the request is not valid JSON: {exc}", field="body",
-                    errors=[{"loc": "body", "msg": str(exc), "type": "json_invalid"}])
-    if isinstance(exc, UnicodeDecodeError):
-        return _doc("invalid-request", "the request is not UTF-8 text", field="body",
-                    errors=[{"loc": "body", "msg": str(exc), "type": "unicode_invalid"}])
-    # The CLI reads the request from a file the user named; say which and why.
-    if isinstance(exc, FileNotFoundError | IsADirectoryError | PermissionError) and exc.filename:
-        reason = exc.strerror or type(exc).__name__
-        return _doc("invalid-request", f"cannot read the request file {exc.filename!s}: {reason}",
-                    field="request")
+    for cls in type(exc).__mro__:
+        build = _PROBLEM_BUILDERS.get(cls)
+        if build is not None:
+            result = build(exc)
+            if result is not None:
+                return result
+            break
     http = _http_exception(exc) if isinstance(exc, Exception) else None
     if http is not None:
         return http
@@ -301,10 +379,11 @@ def problem_for(exc: BaseException) -> tuple[int, dict]:
 
 
 def problem_headers(exc: BaseException) -> dict[str, str]:
-    """Extra response headers for ``exc``: ``Retry-After`` (whole seconds, at least 1) for
-    :class:`Overloaded` and :class:`NotReady`; an ``HTTPException``'s own headers."""
-    if isinstance(exc, Overloaded | NotReady):
-        return {"Retry-After": str(max(1, math.ceil(exc.retry_after)))}
+    """Extra response headers for ``exc``: a :class:`ServiceError`'s own (``Retry-After``,
+    whole seconds, at least 1, for :class:`Overloaded` and :class:`NotReady`); an
+    ``HTTPException``'s own headers."""
+    if isinstance(exc, ServiceError):
+        return exc.headers()
     headers = getattr(exc, "headers", None)
     if isinstance(exc, Exception) and isinstance(headers, dict) and _http_exception(exc):
         return {str(k): str(v) for k, v in headers.items()}

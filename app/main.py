@@ -34,23 +34,18 @@ import uuid
 from collections.abc import AsyncIterator
 
 from fastapi import FastAPI
-from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from fastapi_offline import FastAPIOffline
-from pydantic import ValidationError
 from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from trackplan.app.errors import (
+    PROBLEM_CLASSES,
     PROBLEM_MEDIA_TYPE,
     PROBLEM_TYPES,
-    MapNotFound,
-    NotReady,
-    Overloaded,
     PayloadTooLarge,
-    RequestDeadline,
     problem_for,
     problem_headers,
     problem_type,
@@ -59,8 +54,7 @@ from trackplan.app.logs import configure_logging
 from trackplan.app.settings import Settings, get_settings
 from trackplan.app.state import ServiceState
 from trackplan.app.store import MapStore
-from trackplan.app.workers import WorkerCrashed, WorkerPool
-from trackplan.planner.errors import TrackplanError
+from trackplan.app.workers import WorkerPool
 
 from trackplan import __version__
 
@@ -256,8 +250,7 @@ class _Internal(Exception):
 
 
 def _is_known(exc: BaseException) -> bool:
-    return isinstance(exc, TrackplanError | MapNotFound | Overloaded | NotReady | RequestDeadline
-                      | PayloadTooLarge | ValidationError | RequestValidationError)
+    return isinstance(exc, PROBLEM_CLASSES)
 
 
 # -- handlers ---------------------------------------------------------------------------------
@@ -271,20 +264,14 @@ def _install_handlers(app: FastAPI) -> None:
     async def on_known(request, exc: Exception):
         return problem_response(exc)
 
-    async def on_crash(request, exc: WorkerCrashed):
-        return problem_response(NotReady(retry_after=app.state.service.settings.retry_after,
-                                         message=str(exc)))
-
     async def on_unexpected(request, exc: Exception):
         log.error("unhandled error", exc_info=exc,
                   extra={"request_id": request.scope.get("state", {}).get("request_id")})
         return problem_response(_Internal())
 
     app.add_exception_handler(StarletteHTTPException, on_http)
-    for cls in (RequestValidationError, ValidationError, TrackplanError, MapNotFound, Overloaded,
-                NotReady, RequestDeadline, PayloadTooLarge):
+    for cls in PROBLEM_CLASSES:
         app.add_exception_handler(cls, on_known)
-    app.add_exception_handler(WorkerCrashed, on_crash)
     app.add_exception_handler(Exception, on_unexpected)
 
 

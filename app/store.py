@@ -27,13 +27,13 @@ from __future__ import annotations
 import sqlite3
 import threading
 import zlib
-from collections import OrderedDict
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from trackplan.app.caches import LRU
 from trackplan.app.errors import MapNotFound
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -127,61 +127,45 @@ def _record(row: tuple) -> MapRecord:
     )
 
 
-class _LRU:
-    """A small thread-safe LRU mapping of at most ``size`` entries (0 disables it)."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self._data: OrderedDict = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, key):
-        with self._lock:
-            value = self._data.get(key)
-            if value is not None:
-                self._data.move_to_end(key)
-            return value
-
-    def put(self, key, value) -> None:
-        if self.size <= 0:
-            return
-        with self._lock:
-            self._data[key] = value
-            self._data.move_to_end(key)
-            while len(self._data) > self.size:
-                self._data.popitem(last=False)
-
-    def drop(self, predicate) -> None:
-        with self._lock:
-            for key in [k for k in self._data if predicate(k)]:
-                del self._data[key]
-
-    def __len__(self) -> int:
-        return len(self._data)
-
-
 class MapStore:
     """Maps in the SQLite file at ``path`` (created with its directory if missing).
 
-    ``map_cache`` and ``costmap_cache`` bound the per-process LRUs (entries).
+    ``map_cache`` and ``costmap_cache`` bound the per-process LRUs (entries);
+    ``map_cache_bytes`` and ``costmap_cache_bytes`` (None: no byte bound) bound them by the
+    bytes of their arrays as well.
     """
 
-    def __init__(self, path: str | Path, *, map_cache: int = 16, costmap_cache: int = 16) -> None:
+    def __init__(self, path: str | Path, *, map_cache: int = 16, costmap_cache: int = 16,
+                 map_cache_bytes: int | None = None,
+                 costmap_cache_bytes: int | None = None) -> None:
         self.path = Path(path)
         if str(self.path) != ":memory:":
             self.path.parent.mkdir(parents=True, exist_ok=True)
         self._local = threading.local()
         self._connections: list[sqlite3.Connection] = []
         self._connections_lock = threading.Lock()
-        self._grids = _LRU(map_cache)
-        self._costmaps = _LRU(costmap_cache)
-        conn = self._conn()
+        self._grids = LRU(map_cache, max_bytes=map_cache_bytes)
+        self._costmaps = LRU(costmap_cache, max_bytes=costmap_cache_bytes)
+        conn = self.connection()
         with conn:
             conn.execute(_SCHEMA)
             conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
+    @property
+    def grid_cache(self) -> LRU:
+        """The decoded grids kept by map_id (this process's)."""
+        return self._grids
+
+    @property
+    def costmap_cache(self) -> LRU:
+        """The inflated costmaps kept by (map_id, robot radius and band settings)."""
+        return self._costmaps
+
     # -- connections -------------------------------------------------------------------------
-    def _conn(self) -> sqlite3.Connection:
+    def connection(self) -> sqlite3.Connection:
+        """This thread's connection to the store's file (opened on first use, WAL mode,
+        ``synchronous=FULL``); for reads and maintenance statements such as
+        ``PRAGMA integrity_check``."""
         conn = getattr(self._local, "conn", None)
         if conn is None:
             # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE for writes).
@@ -220,7 +204,7 @@ class MapStore:
         rows, cols = occupied.shape
         ox, oy, oyaw = (float(v) for v in grid.origin)
         created = datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
-        conn = self._conn()
+        conn = self.connection()
         conn.execute("BEGIN IMMEDIATE")
         try:
             conn.execute(
@@ -245,7 +229,7 @@ class MapStore:
 
     def delete(self, map_id: str) -> bool:
         """Remove a map; True if it existed."""
-        conn = self._conn()
+        conn = self.connection()
         conn.execute("BEGIN IMMEDIATE")
         try:
             cursor = conn.execute("DELETE FROM maps WHERE map_id = ?", (map_id,))
@@ -260,7 +244,7 @@ class MapStore:
     # -- reads -------------------------------------------------------------------------------
     def info(self, map_id: str) -> MapRecord:
         """The record of ``map_id``; raises :class:`app.errors.MapNotFound`."""
-        row = self._conn().execute(
+        row = self.connection().execute(
             f"SELECT {_INFO_COLUMNS} FROM maps WHERE map_id = ?", (map_id,)
         ).fetchone()
         if row is None:
@@ -269,7 +253,7 @@ class MapStore:
 
     def list(self) -> list[MapRecord]:
         """Every stored map's record, newest first."""
-        rows = self._conn().execute(
+        rows = self.connection().execute(
             f"SELECT {_INFO_COLUMNS} FROM maps ORDER BY created_at DESC, map_id"
         ).fetchall()
         return [_record(row) for row in rows]
@@ -277,7 +261,7 @@ class MapStore:
     def __contains__(self, map_id: object) -> bool:
         if not isinstance(map_id, str):
             return False
-        row = self._conn().execute("SELECT 1 FROM maps WHERE map_id = ?", (map_id,)).fetchone()
+        row = self.connection().execute("SELECT 1 FROM maps WHERE map_id = ?", (map_id,)).fetchone()
         return row is not None
 
     def load(self, map_id: str) -> OccupancyGrid:
@@ -288,7 +272,7 @@ class MapStore:
         cached = self._grids.get(map_id)
         if cached is not None:
             return cached
-        row = self._conn().execute(
+        row = self.connection().execute(
             "SELECT rows, cols, resolution, origin_x, origin_y, origin_yaw, occupied, unknown "
             "FROM maps WHERE map_id = ?",
             (map_id,),

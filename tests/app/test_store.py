@@ -133,7 +133,7 @@ def test_maps_survive_reopening(tmp_path: Path) -> None:
 
 
 def test_wal_mode_and_full_synchronous(store: MapStore) -> None:
-    conn = store._conn()
+    conn = store.connection()
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert conn.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
 
@@ -144,7 +144,7 @@ def test_grid_cache_is_bounded(tmp_path: Path) -> None:
         ids = [s.put(random_grid(seed)).map_id for seed in range(5)]
         for map_id in ids:
             s.load(map_id)
-        assert len(s._grids) == 2
+        assert len(s.grid_cache) == 2
     finally:
         s.close()
 
@@ -257,6 +257,6 @@ def test_kill_9_during_writes_loses_nothing_acknowledged(tmp_path: Path) -> None
         for seed, map_id in acked:
             grid = store.load(map_id)
             assert_same_grid(grid, _ack_grid(seed))
-        assert store._conn().execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert store.connection().execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     finally:
         store.close()
