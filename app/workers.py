@@ -6,38 +6,55 @@ neither parallelism nor safety. Each worker process builds its solvers once (the
 runs a tiny plan, which also compiles the numba search) and keeps its own map store
 connection and costmap cache.
 
+Why our own pool: a job past its deadline may be stuck in native code that cannot be
+interrupted, so the only remedy is to kill the one process running it and start another.
+``concurrent.futures.ProcessPoolExecutor`` cannot kill one worker (only by reaching into its
+private ``_processes`` and breaking the whole pool); pebble's ``ProcessPool`` can, but offers
+no public way to know its workers' pids or to wait until every worker has finished its
+initializer, which ``/readyz`` needs. So each worker here is a ``multiprocessing`` process we
+own, talking over its own pipe: one job at a time, ``(fn, arg)`` in and ``("ok", result)`` or
+``("error", exception)`` out, after one ``("ready", pid)`` when its initializer is done. The
+public seam is :class:`WorkerPool`: :meth:`~WorkerPool.run`, :meth:`~WorkerPool.warm`,
+:meth:`~WorkerPool.restart` (every worker), :meth:`~WorkerPool.pids`, and ``generation``,
+which counts replacements.
+
 - Start method: ``forkserver`` where available (``spawn`` elsewhere), never ``fork``: the
-  service process runs threads (uvicorn, sqlite, the executor's manager), and forking a
-  threaded process can copy held locks.
+  service process runs threads (uvicorn, sqlite, the pipe readers), and forking a threaded
+  process can copy held locks.
 - Admission: at most ``settings.admission_limit`` jobs are admitted at once (running or
   waiting for a worker); the next one raises :class:`app.errors.Overloaded` (503 with
   Retry-After) at once instead of queueing without bound.
-- Deadline: the outer guard waits ``settings.request_timeout`` s for a job. Past it the job's
-  worker may be stuck in native code that cannot be interrupted, so the whole pool is killed
-  and replaced (``ProcessPoolExecutor`` cannot kill one worker without breaking the pool), and
-  the request gets :class:`app.errors.RequestDeadline` (problem type deadline-exceeded).
-  Other jobs that were in the old pool see ``BrokenProcessPool``; they are resubmitted once
-  to the new pool within their own remaining time. A pool that breaks by itself (a worker
-  crashed) is replaced the same way and its jobs are retried once; a second crash raises
-  :class:`WorkerCrashed`, which the app answers as 503 "unavailable" with Retry-After.
+- Deadline: the outer guard waits ``settings.request_timeout`` s for a job, from admission.
+  Past it the worker running the job is killed and replaced (the others keep serving), and the
+  request gets :class:`app.errors.RequestDeadline` (problem type deadline-exceeded). A worker
+  that dies under a job (a crash) is replaced the same way and the job is retried once on
+  another worker within its remaining time; a second crash raises :class:`WorkerCrashed`, a
+  :class:`app.errors.NotReady`, which the app answers as 503 "unavailable" with Retry-After.
 - Results cross the process boundary as :class:`JobResult` (status, JSON body bytes, headers
   and a small report summary for the metrics), never as exceptions: some ``planner.errors``
   classes take required keyword-only arguments and so do not unpickle.
+- Blocking pipe reads run in a small thread pool of the parent (one thread per busy worker),
+  never on the event loop.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import json
 import logging
 import multiprocessing
+import multiprocessing.process
 import os
 import signal
+import sys
 import time
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING, Any
+
+from trackplan.app.errors import NotReady, Overloaded, RequestDeadline
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.app.settings import Settings
@@ -62,10 +79,6 @@ class JobResult:
     @property
     def ok(self) -> bool:
         return self.status < 400
-
-
-class WorkerCrashed(RuntimeError):
-    """A worker process died twice running the same job (the pool was replaced each time)."""
 
 
 # -- the worker side --------------------------------------------------------------------------
@@ -114,7 +127,7 @@ def warm() -> float:
     return elapsed
 
 
-def _ping() -> int:
+def _ping(_arg: object = None) -> int:
     return os.getpid()
 
 
@@ -179,12 +192,83 @@ def _context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("spawn")
 
 
+def _worker_main(conn: Connection, initargs: tuple) -> None:
+    """A worker process: the initializer, ``("ready", pid)``, then one job at a time until
+    the pipe closes or a None arrives."""
+    _init_worker(*initargs)
+    conn.send(("ready", os.getpid()))
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        if message is None:
+            return
+        fn, arg = message
+        try:
+            reply: tuple[str, Any] = ("ok", fn(arg))
+        except Exception as exc:
+            reply = ("error", exc)
+        try:
+            conn.send(reply)
+        except Exception as exc:  # the result or the exception did not pickle
+            conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+class WorkerDied(RuntimeError):
+    """The worker's pipe closed: the process died (or was killed) before it answered."""
+
+
+class WorkerCrashed(NotReady):
+    """A worker process died twice running the same job (it was replaced each time)."""
+
+
+@dataclass(eq=False)
+class Worker:
+    """One worker process and the parent's end of its pipe; ``ready`` once its
+    ``("ready", pid)`` has been read."""
+
+    process: multiprocessing.process.BaseProcess
+    conn: Connection
+    ready: bool = False
+
+    @property
+    def pid(self) -> int | None:
+        return self.process.pid
+
+    def roundtrip(self, fn, arg) -> Any:
+        """Wait for the worker's readiness (first use only), send ``fn(arg)`` and wait for the
+        answer; blocking, so call it from a thread. Raises :class:`WorkerDied`, or the job's
+        own exception."""
+        try:
+            if not self.ready:
+                self.conn.recv()
+                self.ready = True
+            self.conn.send((fn, arg))
+            status, value = self.conn.recv()
+        except (EOFError, OSError, BrokenPipeError) as exc:
+            raise WorkerDied(f"worker {self.pid} died") from exc
+        if status == "error":
+            raise value
+        return value
+
+    def kill(self) -> None:
+        """Kill the process and wait for it (bounded), then close the pipe."""
+        try:
+            self.process.kill()
+        except Exception:  # pragma: no cover - already gone
+            pass
+        self.process.join(timeout=5)
+        self.conn.close()
+
+
 class WorkerPool:
     """The service's worker processes. Use from one event loop:
     ``start()``, ``await warm()``, ``await run(fn, arg)``, ``await drain()``, ``shutdown()``.
 
-    ``on_event(name)`` (optional) is called with "rejected", "deadline" or "restart" for the
-    metrics.
+    ``generation`` starts at 1 and grows by one each time a worker (or, with :meth:`restart`,
+    every worker) is replaced. ``on_event(name)`` (optional) is called with "rejected",
+    "deadline" or "restart" for the metrics.
     """
 
     def __init__(self, settings: Settings, *, on_event=None) -> None:
@@ -192,56 +276,97 @@ class WorkerPool:
         self.limit = settings.admission_limit
         self.admitted = 0
         self.generation = 0
-        self._executor: ProcessPoolExecutor | None = None
+        self._workers: list[Worker] = []
+        self._idle: collections.deque[Worker] = collections.deque()
+        self._waiters: collections.deque[asyncio.Future] = collections.deque()
+        self._threads: ThreadPoolExecutor | None = None
         self._on_event = on_event or (lambda name: None)
-        self._idle: asyncio.Event | None = None
 
     # lifecycle
     def start(self) -> None:
-        s = self.settings
-        self._executor = ProcessPoolExecutor(
-            max_workers=s.workers,
-            mp_context=_context(),
-            initializer=_init_worker,
-            initargs=(s.db, s.map_cache, s.costmap_cache, s.max_cells, s.warmup, s.log_level),
-        )
+        """Start ``settings.workers`` processes (each runs its initializer at once)."""
+        self._threads = ThreadPoolExecutor(max_workers=self.settings.workers + 1,
+                                           thread_name_prefix="trackplan-pool")
+        self._workers = [self._spawn() for _ in range(self.settings.workers)]
+        self._idle = collections.deque(self._workers)
         self.generation += 1
 
+    def _spawn(self) -> Worker:
+        s = self.settings
+        initargs = (s.db, s.map_cache, s.costmap_cache, s.max_cells, s.warmup, s.log_level)
+        ctx = _context()
+        parent_end, child_end = ctx.Pipe(duplex=True)
+        process = ctx.Process(target=_worker_main, args=(child_end, initargs),
+                              name="trackplan-worker", daemon=True)
+        process.start()
+        child_end.close()  # the child holds it now; its death must close the pipe for us
+        return Worker(process, parent_end)
+
     async def warm(self) -> list[int]:
-        """Start every worker now (each runs the initializer's warm-up); their pids."""
-        assert self._executor is not None, "start() first"
-        loop = asyncio.get_running_loop()
-        # Each submit while no worker is idle spawns one more process, up to max_workers.
-        futures = [
-            loop.run_in_executor(self._executor, _ping) for _ in range(self.settings.workers)
-        ]
-        return list(await asyncio.gather(*futures))
+        """Wait until every worker has run its initializer (the warm-up); their pids. Raises
+        :class:`WorkerDied` if one died on the way."""
+        taken = [await self._acquire() for _ in range(len(self._workers))]
+        answers = await asyncio.gather(*(self._call(w, _ping) for w in taken),
+                                       return_exceptions=True)
+        for worker, answer in zip(taken, answers, strict=True):
+            if isinstance(answer, WorkerDied):
+                self.replace(worker, "it died during its warm-up")
+            else:
+                self._release(worker)
+        failed = [a for a in answers if isinstance(a, BaseException)]
+        if failed:
+            raise failed[0]
+        return list(answers)
 
     def pids(self) -> list[int]:
         """Current worker process ids (for tests and logs)."""
-        if self._executor is None:
-            return []
-        return [p.pid for p in list(getattr(self._executor, "_processes", {}).values())]
+        return [w.pid for w in self._workers if w.pid is not None and w.process.is_alive()]
 
-    def _replace(self, generation: int, reason: str) -> None:
-        """Kill the pool of ``generation`` (if it is still the current one) and start a new one."""
-        if generation != self.generation or self._executor is None:
+    def replace(self, worker: Worker, reason: str) -> None:
+        """Kill ``worker`` (if it is still one of ours) and put a new process in its place."""
+        if worker not in self._workers:
             return
-        old = self._executor
+        log.warning("replacing worker process %s (%s)", worker.pid, reason)
+        self._on_event("restart")
+        worker.kill()
+        fresh = self._spawn()
+        self._workers[self._workers.index(worker)] = fresh
+        if worker in self._idle:
+            self._idle.remove(worker)
+        self.generation += 1
+        self._release(fresh)
+
+    def restart(self, reason: str) -> None:
+        """Replace every worker (e.g. after a failed warm-up), counting one generation."""
         log.warning("replacing the worker pool (%s)", reason)
         self._on_event("restart")
-        _kill(old)
-        self.start()
+        for worker in self._workers:
+            worker.kill()
+        self._workers = [self._spawn() for _ in range(self.settings.workers)]
+        self._idle = collections.deque(self._workers)
+        self.generation += 1
+        self._wake_waiters()
 
     def shutdown(self, *, force: bool = False) -> None:
-        """Stop the workers: wait for them (after :meth:`drain`, nothing is running), or with
-        ``force`` kill them (jobs that outlived the drain)."""
-        if self._executor is not None:
+        """Stop the workers: ask them to exit and wait (after :meth:`drain`, nothing is
+        running), or with ``force`` kill them (jobs that outlived the drain)."""
+        for worker in self._workers:
             if force:
-                _kill(self._executor)
+                worker.kill()
+                continue
+            try:
+                worker.conn.send(None)
+            except OSError:
+                pass
+            worker.process.join(timeout=10)
+            if worker.process.is_alive():
+                worker.kill()
             else:
-                self._executor.shutdown(wait=True, cancel_futures=True)
-            self._executor = None
+                worker.conn.close()
+        self._workers, self._idle = [], collections.deque()
+        if self._threads is not None:
+            self._threads.shutdown(wait=False, cancel_futures=True)
+            self._threads = None
 
     async def drain(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s until no admitted job is left; True if none is."""
@@ -250,16 +375,66 @@ class WorkerPool:
             await asyncio.sleep(0.05)
         return self.admitted == 0
 
+    # idle workers (event loop only)
+    async def _acquire(self) -> Worker:
+        while True:
+            if self._idle:
+                return self._idle.popleft()
+            waiter = asyncio.get_running_loop().create_future()
+            self._waiters.append(waiter)
+            try:
+                worker = await waiter
+            except asyncio.CancelledError:
+                if waiter.done() and not waiter.cancelled():
+                    self._release(waiter.result())  # handed over just as we gave up
+                raise
+            if worker is not None and worker in self._workers:
+                return worker
+
+    def _release(self, worker: Worker) -> None:
+        while self._waiters:
+            waiter = self._waiters.popleft()
+            if not waiter.done():
+                waiter.set_result(worker)
+                return
+        self._idle.append(worker)
+
+    def _wake_waiters(self) -> None:
+        # After restart() the idle deque is full again: hand workers to those waiting.
+        while self._waiters and self._idle:
+            waiter = self._waiters.popleft()
+            if not waiter.done():
+                waiter.set_result(self._idle.popleft())
+
+    async def _call(self, worker: Worker, fn, arg=None) -> Any:
+        """``fn(arg)`` on ``worker``, awaited without blocking the loop. If the caller gives
+        up (cancellation, deadline), the worker is given back once it has answered."""
+        assert self._threads is not None, "start() first"
+        loop = asyncio.get_running_loop()
+        future = self._threads.submit(worker.roundtrip, fn, arg)
+        try:
+            return await asyncio.wrap_future(future)
+        except asyncio.CancelledError:
+            future.add_done_callback(
+                lambda f: loop.call_soon_threadsafe(self._after_abandoned, worker, f))
+            raise
+
+    def _after_abandoned(self, worker: Worker, future) -> None:
+        if worker not in self._workers:
+            return  # already replaced (the deadline killed it)
+        if isinstance(future.exception(), WorkerDied):
+            self.replace(worker, "a worker process died")
+        else:
+            self._release(worker)
+
     # jobs
-    async def run(self, fn, arg) -> JobResult:
+    async def run(self, fn, arg) -> Any:
         """Run ``fn(arg)`` in a worker under admission control and the outer deadline.
 
         Raises :class:`app.errors.Overloaded` when the admission limit is reached,
         :class:`app.errors.RequestDeadline` past ``settings.request_timeout`` and
         :class:`WorkerCrashed` when a worker died twice under this job.
         """
-        from trackplan.app.errors import Overloaded, RequestDeadline
-
         if self.admitted >= self.limit:
             self._on_event("rejected")
             raise Overloaded(
@@ -273,44 +448,32 @@ class WorkerPool:
         crashes = 0
         try:
             while True:
-                assert self._executor is not None, "the pool is not started"
-                generation = self.generation
+                worker: Worker | None = None
                 try:
-                    future: Future = self._executor.submit(fn, arg)
-                except (BrokenProcessPool, RuntimeError):
-                    # The pool broke (or was shut down by a replacement) before the submit.
-                    self._replace(generation, "broken before submit")
-                    crashes += 1
-                    if crashes > 1:
-                        raise WorkerCrashed("the worker pool broke twice") from None
-                    continue
-                remaining = deadline - time.monotonic()
-                try:
-                    return await asyncio.wait_for(asyncio.wrap_future(future), max(remaining, 0))
+                    async with asyncio.timeout(max(deadline - time.monotonic(), 0)):
+                        worker = await self._acquire()
+                        result = await self._call(worker, fn, arg)
                 except TimeoutError:
                     self._on_event("deadline")
-                    self._replace(generation, f"a job ran past {timeout:g} s")
+                    if worker is not None:  # it is stuck in this job: kill it
+                        self.replace(worker, f"a job ran past {timeout:g} s")
                     raise RequestDeadline(timeout) from None
-                except BrokenProcessPool:
-                    if generation == self.generation:
-                        crashes += 1  # this pool broke by itself: a worker died
-                        self._replace(generation, "a worker process died")
+                except WorkerDied:
+                    crashes += 1
+                    assert worker is not None
+                    self.replace(worker, "a worker process died")
                     if crashes > 1 or time.monotonic() >= deadline:
                         raise WorkerCrashed(
-                            "a worker process died while running this request"
+                            retry_after=self.settings.retry_after,
+                            message="a worker process died while running this request",
                         ) from None
+                    continue
+                except BaseException:
+                    # The job's own exception: the worker answered and is fine.
+                    if worker is not None and isinstance(sys.exc_info()[1], Exception):
+                        self._release(worker)
+                    raise
+                self._release(worker)
+                return result
         finally:
             self.admitted -= 1
-
-
-def _kill(executor: ProcessPoolExecutor) -> None:
-    """Kill an executor's processes and let it go (its futures fail with BrokenProcessPool)."""
-    processes = list(getattr(executor, "_processes", {}).values())
-    for process in processes:
-        try:
-            process.kill()
-        except Exception:  # pragma: no cover - already gone
-            pass
-    executor.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.join(timeout=5)
