@@ -37,6 +37,19 @@ internal-error         500     anything else; the detail is generic (nothing lea
 
 Starlette / FastAPI ``HTTPException`` (unknown route, wrong method) keeps its status with
 ``type`` ``about:blank``, as RFC 9457 section 4.2.1 prescribes.
+
+How a class finds its row: the service's own errors derive from :class:`ServiceError` and
+carry their slug (hence status), extensions and headers; the library's classes are listed in
+:data:`LIBRARY_PROBLEMS`. :func:`problem_for` walks the exception's MRO and uses the first
+class it knows, so the most specific row wins and a new subclass inherits its parent's type::
+
+    ServiceError
+    +-- MapNotFound (also LookupError)      map-not-found      404
+    +-- PayloadTooLarge                     payload-too-large  413
+    +-- RequestDeadline                     deadline-exceeded  422
+    +-- Overloaded                          overloaded         503 + Retry-After
+    +-- NotReady                            unavailable        503 + Retry-After
+        +-- workers.WorkerCrashed
 """
 
 from __future__ import annotations

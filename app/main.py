@@ -1,4 +1,6 @@
-"""The FastAPI application: ``create_app(settings) -> FastAPI``.
+"""The composition root: ``create_app(settings) -> FastAPI`` wires the routers, the lifespan,
+the exception handlers and the middleware around one :class:`~trackplan.app.state.ServiceState`
+(``app.state.service``), which routes reach only through :mod:`trackplan.app.deps`.
 
 Lifespan: open the map store, start the worker pool and warm it in the background (``/readyz``
 answers 503 "unavailable" until every worker has built its solvers); on shutdown mark the
@@ -7,7 +9,8 @@ jobs, stop the workers and close the store. SIGTERM marks it draining at once (t
 chained in front of uvicorn's, which then stops accepting connections and lets in-flight
 requests finish before the lifespan's shutdown runs).
 
-Every error leaves as ``application/problem+json`` built by :func:`app.errors.problem_for`:
+Every error leaves as ``application/problem+json`` built by
+:func:`trackplan.app.errors.problem_for`:
 validation errors (422 with each field's ``loc``), unknown routes and methods (404 / 405,
 ``about:blank``), library errors (their own types), and anything unexpected (a generic 500,
 logged with its traceback, never sent). The outermost middleware (:class:`RequestContext`)
@@ -15,8 +18,9 @@ enforces the body limit before the body is read (413 from Content-Length, or whi
 streamed body), honours or creates ``X-Request-ID`` and returns it, records the request
 metrics and writes one JSON access-log line per request.
 
-The docs pages (/docs, /redoc) load their scripts and styles from this service
-(``/static/docs/``, the files of the ``fastapi-offline`` package), never from another host.
+The docs pages (/docs, /redoc) are fastapi-offline's (``FastAPIOffline``): they load their
+scripts and styles from this service (``/static/docs/``, that package's files), never from
+another host.
 """
 
 from __future__ import annotations
@@ -332,7 +336,8 @@ def _openapi(app: FastAPI) -> dict:
 
 # -- the app ----------------------------------------------------------------------------------
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """The trackplan service with ``settings`` (default: :func:`app.settings.get_settings`)."""
+    """The trackplan service with ``settings`` (default:
+    :func:`trackplan.app.settings.get_settings`)."""
     from trackplan.app.routes import health, maps, plans, simulations
 
     settings = settings or get_settings()

@@ -3,7 +3,7 @@
 Each app gets its own :class:`Metrics` (its own ``CollectorRegistry``), so several apps in one
 process (tests) do not collide. Planning happens in worker processes, but the numbers are
 recorded here, in the parent, from the report summary each job returns
-(:class:`app.workers.JobResult`), so ``/metrics`` needs no multi-process collector.
+(:class:`trackplan.app.workers.JobResult`), so ``/metrics`` needs no multi-process collector.
 
 Names (all prefixed ``trackplan_``):
 

@@ -55,7 +55,7 @@ def _draw_map(ax: Any, grid: Any) -> None:
     rows, cols = occupied.shape
     res = float(grid.resolution)
     x0, y0, yaw = (float(v) for v in grid.origin)
-    # row 0 is the lowest y (ARCHITECTURE.md), hence origin="lower"; the image is drawn in the
+    # row 0 is the lowest y (docs/architecture.md), hence origin="lower"; the image is drawn in the
     # grid frame and rotated by the origin's yaw about the lower-left corner
     im = ax.imshow(image, origin="lower", cmap="gray", vmin=0.0, vmax=1.0,
                    extent=(x0, x0 + cols * res, y0, y0 + rows * res), interpolation="nearest")

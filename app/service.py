@@ -1,7 +1,8 @@
 """The glue the CLI and the HTTP workers share: a validated request in, library results out.
 
 Nothing here knows HTTP; failures are the library's exceptions (or
-:class:`app.errors.MapNotFound`), which :func:`app.errors.problem_for` turns into documents.
+:class:`~trackplan.app.errors.MapNotFound`), which
+:func:`~trackplan.app.errors.problem_for` turns into documents.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 
 class MapSource(Protocol):
     """What :func:`plan_request` needs of a map store: ``load(map_id)`` returns the grid or
-    raises :class:`app.errors.MapNotFound`."""
+    raises :class:`trackplan.app.errors.MapNotFound`."""
 
     def load(self, map_id: str) -> OccupancyGrid: ...
 

@@ -243,7 +243,7 @@ class MapStore:
 
     # -- reads -------------------------------------------------------------------------------
     def info(self, map_id: str) -> MapRecord:
-        """The record of ``map_id``; raises :class:`app.errors.MapNotFound`."""
+        """The record of ``map_id``; raises :class:`trackplan.app.errors.MapNotFound`."""
         row = self.connection().execute(
             f"SELECT {_INFO_COLUMNS} FROM maps WHERE map_id = ?", (map_id,)
         ).fetchone()
@@ -265,7 +265,7 @@ class MapStore:
         return row is not None
 
     def load(self, map_id: str) -> OccupancyGrid:
-        """The grid of ``map_id``; raises :class:`app.errors.MapNotFound`."""
+        """The grid of ``map_id``; raises :class:`trackplan.app.errors.MapNotFound`."""
         if map_id not in self:
             self._grids.drop(lambda key: key == map_id)
             raise _not_found(map_id)
@@ -293,7 +293,7 @@ class MapStore:
         """The inflated costmap of a stored map for this robot and these band settings,
         cached per (map_id, :func:`planner.pipeline.costmap_key`).
 
-        Raises :class:`app.errors.MapNotFound`.
+        Raises :class:`trackplan.app.errors.MapNotFound`.
         """
         from trackplan.planner.pipeline import build_costmap, costmap_key
 

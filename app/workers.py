@@ -22,14 +22,15 @@ which counts replacements.
   service process runs threads (uvicorn, sqlite, the pipe readers), and forking a threaded
   process can copy held locks.
 - Admission: at most ``settings.admission_limit`` jobs are admitted at once (running or
-  waiting for a worker); the next one raises :class:`app.errors.Overloaded` (503 with
+  waiting for a worker); the next one raises :class:`trackplan.app.errors.Overloaded` (503 with
   Retry-After) at once instead of queueing without bound.
 - Deadline: the outer guard waits ``settings.request_timeout`` s for a job, from admission.
   Past it the worker running the job is killed and replaced (the others keep serving), and the
-  request gets :class:`app.errors.RequestDeadline` (problem type deadline-exceeded). A worker
-  that dies under a job (a crash) is replaced the same way and the job is retried once on
-  another worker within its remaining time; a second crash raises :class:`WorkerCrashed`, a
-  :class:`app.errors.NotReady`, which the app answers as 503 "unavailable" with Retry-After.
+  request gets :class:`~trackplan.app.errors.RequestDeadline` (problem type
+  deadline-exceeded). A worker that dies under a job (a crash) is replaced the same way and
+  the job is retried once on another worker within its remaining time; a second crash raises
+  :class:`WorkerCrashed`, a :class:`~trackplan.app.errors.NotReady`, which the app answers as
+  503 "unavailable" with Retry-After.
 - Results cross the process boundary as :class:`JobResult` (status, JSON body bytes, headers
   and a small report summary for the metrics), never as exceptions: some ``planner.errors``
   classes take required keyword-only arguments and so do not unpickle.
@@ -431,8 +432,8 @@ class WorkerPool:
     async def run(self, fn, arg) -> Any:
         """Run ``fn(arg)`` in a worker under admission control and the outer deadline.
 
-        Raises :class:`app.errors.Overloaded` when the admission limit is reached,
-        :class:`app.errors.RequestDeadline` past ``settings.request_timeout`` and
+        Raises :class:`trackplan.app.errors.Overloaded` when the admission limit is reached,
+        :class:`trackplan.app.errors.RequestDeadline` past ``settings.request_timeout`` and
         :class:`WorkerCrashed` when a worker died twice under this job.
         """
         if self.admitted >= self.limit:

@@ -11,9 +11,9 @@
   ``mode`` are read as map_server reads them; its ``image:`` key is ignored in favour of the
   uploaded image.
 
-Both answer 201 with the :class:`~app.schemas.MapInfo`; storing the same map again answers the
-same id (maps are content-addressed). Decoding, hashing and compressing run in a thread, off
-the event loop.
+Both answer 201 with the :class:`~trackplan.app.schemas.MapInfo`; storing the same map again
+answers the same id (maps are content-addressed). Decoding, hashing and compressing run in a
+thread, off the event loop.
 """
 
 from __future__ import annotations

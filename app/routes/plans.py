@@ -20,8 +20,8 @@ PLAN_EXAMPLES = {
 
 
 def job_response(result: workers.JobResult, *, status: int = 200) -> Response:
-    """The HTTP response of a worker's :class:`~app.workers.JobResult` (its body is already
-    JSON, so it is sent as it is, without a second validation pass)."""
+    """The HTTP response of a worker's :class:`~trackplan.app.workers.JobResult` (its body is
+    already JSON, so it is sent as it is, without a second validation pass)."""
     if result.ok:
         return Response(result.body, status_code=status, media_type="application/json",
                         headers=result.headers)

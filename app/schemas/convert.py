@@ -49,7 +49,7 @@ def to_grid(
     max_cells: int = DEFAULT_MAX_CELLS,
 ) -> OccupancyGrid:
     """The ``OccupancyGrid`` of a map spec; a ``MapRef`` goes through ``resolve_map``, which
-    raises :class:`app.errors.MapNotFound` for an unknown id."""
+    raises :class:`trackplan.app.errors.MapNotFound` for an unknown id."""
     from trackplan.planner.maps import OccupancyGrid
 
     if isinstance(map_spec, MapRef):

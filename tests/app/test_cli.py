@@ -74,7 +74,7 @@ def test_plan_prints_a_plan_response(tmp_path, capsys, no_store):
     samples = resp.trajectory.samples
     t = np.array([s.t for s in samples])
     assert t[0] == 0.0 and np.all(np.diff(t) > 0)
-    # spacing sample_dt, plus the final point (API.md)
+    # spacing sample_dt, plus the final point (docs/api.md)
     dt = body["options"]["sample_dt"]
     np.testing.assert_allclose(np.diff(t)[:-1], dt, rtol=1e-9)
     assert 0 < t[-1] - t[-2] <= dt + 1e-9

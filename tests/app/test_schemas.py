@@ -1,4 +1,4 @@
-"""app.schemas: API.md's bodies validate, every error names its field, converters are exact."""
+"""app.schemas: docs/api.md's bodies validate, every error names its field, converters are exact."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from trackplan.planner.problem import (
 )
 from trackplan.planner.trajectory import Trajectory
 
-# ---- the bodies of API.md, verbatim ----------------------------------------------------------
+# ---- the bodies of docs/api.md, verbatim ---------------------------------------------------
 API_PLAN_REQUEST = json.loads("""
 {
   "map": {
@@ -62,7 +62,7 @@ API_PLAN_RESPONSE = json.loads("""
 }
 """)
 
-# API.md writes the trajectory as a placeholder string; the test puts two real samples there.
+# docs/api.md writes the trajectory as a placeholder string; the test puts two real samples there.
 API_SIMULATION_REQUEST = json.loads("""
 {
   "trajectory": {"samples": ["...as returned by /v1/plans..."]},
@@ -380,7 +380,7 @@ def test_simulation_request_errors_name_the_field(body, loc):
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.text(alphabet=".@#OT?x", min_size=1, max_size=6), min_size=1, max_size=5))
 def test_rows_validation_matches_a_direct_check(rows):
-    # oracle: the rule as API.md states it, written out independently
+    # oracle: the rule as docs/api.md states it, written out independently
     ok = all(set(r) <= set(".@#OT?") for r in rows) and len({len(r) for r in rows}) == 1
     body = {"resolution": 0.1, "rows": rows}
     try:
