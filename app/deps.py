@@ -25,7 +25,7 @@ def get_state(request: Request) -> ServiceState:
 StateDep = Annotated[ServiceState, Depends(get_state)]
 
 
-def get_settings(state: StateDep) -> Settings:
+def get_app_settings(state: StateDep) -> Settings:
     """The settings the app was created with."""
     return state.settings
 
@@ -40,6 +40,6 @@ def get_store(state: StateDep) -> MapStore:
     return state.require_store()
 
 
-SettingsDep = Annotated[Settings, Depends(get_settings)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 PoolDep = Annotated[WorkerPool, Depends(get_pool)]
 StoreDep = Annotated[MapStore, Depends(get_store)]
