@@ -39,7 +39,7 @@ import os
 from collections.abc import Mapping
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 ENV_PREFIX = "TRACKPLAN_"
@@ -70,7 +70,10 @@ def whole_number(raw: str) -> int:
     try:
         return int(raw)
     except ValueError:
-        number = float(raw.replace("_", ""))
+        try:
+            number = float(raw.replace("_", ""))
+        except ValueError:
+            raise ValueError(f"expected a whole number, got {raw!r}") from None
         if not number.is_integer():
             raise ValueError(f"expected a whole number, got {raw!r}") from None
         return int(number)
@@ -95,6 +98,27 @@ class _MappingSource(PydanticBaseSettingsSource):
             if value is not None and str(value).strip() != "":
                 values[key] = value
         return values
+
+
+class _NonBlank(PydanticBaseSettingsSource):
+    """Another source's values without the blank ones: a variable of only spaces is unset,
+    like an empty one (``env_ignore_empty`` only drops the empty string)."""
+
+    def __init__(self, settings_cls: type[BaseSettings],
+                 source: PydanticBaseSettingsSource) -> None:
+        super().__init__(settings_cls)
+        self.source = source
+
+    def get_field_value(self, field: Any, field_name: str) -> tuple[Any, str, bool]:
+        return self.source.get_field_value(field, field_name)
+
+    def __call__(self) -> dict[str, Any]:
+        return {key: value for key, value in self.source().items()
+                if not (isinstance(value, str) and value.strip() == "")}
+
+
+_WHOLE_NUMBER_FIELDS = frozenset({"workers", "queue_limit", "retry_after", "max_body_bytes",
+                                  "max_cells", "costmap_cache", "map_cache"})
 
 
 class Settings(BaseSettings):
@@ -141,24 +165,21 @@ class Settings(BaseSettings):
         explicit = _EXPLICIT_ENV.get()
         if explicit is not None:
             return (init_settings, _MappingSource(settings_cls, explicit))
-        return (init_settings, env_settings)
+        return (init_settings, _NonBlank(settings_cls, env_settings))
 
     @field_validator("*", mode="before")
     @classmethod
-    def _strip(cls, value: Any) -> Any:
-        return value.strip() if isinstance(value, str) else value
-
-    @field_validator("workers", "queue_limit", "retry_after", "max_body_bytes", "max_cells",
-                     "costmap_cache", "map_cache", mode="before")
-    @classmethod
-    def _whole(cls, value: Any) -> Any:
-        # Allow "25e6" and "25_000_000" for the cell limit and friends, but only whole numbers.
-        return whole_number(value) if isinstance(value, str) else value
-
-    @field_validator("log_level", mode="before")
-    @classmethod
-    def _upper(cls, value: Any) -> Any:
-        return value.upper() if isinstance(value, str) else value
+    def _from_text(cls, value: Any, info: ValidationInfo) -> Any:
+        """Variables arrive as text: strip it; counts may be written ``25e6`` or
+        ``25_000_000`` (whole numbers only); log levels in any case."""
+        if not isinstance(value, str):
+            return value
+        text = value.strip()
+        if info.field_name in _WHOLE_NUMBER_FIELDS:
+            return whole_number(text)
+        if info.field_name == "log_level":
+            return text.upper()
+        return text
 
     @property
     def admission_limit(self) -> int:
