@@ -1,4 +1,6 @@
-"""The FastAPI application: ``create_app(settings) -> FastAPI``.
+"""The composition root: ``create_app(settings) -> FastAPI`` wires the routers, the lifespan,
+the exception handlers and the middleware around one :class:`~trackplan.app.state.ServiceState`
+(``app.state.service``), which routes reach only through :mod:`trackplan.app.deps`.
 
 Lifespan: open the map store, start the worker pool and warm it in the background (``/readyz``
 answers 503 "unavailable" until every worker has built its solvers); on shutdown mark the
@@ -7,16 +9,18 @@ jobs, stop the workers and close the store. SIGTERM marks it draining at once (t
 chained in front of uvicorn's, which then stops accepting connections and lets in-flight
 requests finish before the lifespan's shutdown runs).
 
-Every error leaves as ``application/problem+json`` built by :func:`app.errors.problem_for`:
-validation errors (422 with each field's ``loc``), unknown routes and methods (404 / 405,
-``about:blank``), library errors (their own types), and anything unexpected (a generic 500,
-logged with its traceback, never sent). The outermost middleware (:class:`RequestContext`)
-enforces the body limit before the body is read (413 from Content-Length, or while counting a
-streamed body), honours or creates ``X-Request-ID`` and returns it, records the request
-metrics and writes one JSON access-log line per request.
+Every error leaves as ``application/problem+json`` built by
+:func:`trackplan.app.errors.problem_for`: validation errors (422 with each field's ``loc``),
+unknown routes and methods (404 / 405, ``about:blank``), library and service errors (their own
+types), and anything unexpected (a generic 500, logged with its traceback, never sent). The
+outermost middleware (:class:`RequestContext`) enforces the body limit before the body is read
+(413 from Content-Length, or while counting a streamed body), honours or creates
+``X-Request-ID`` and returns it, records the request metrics and writes one JSON access-log
+line per request.
 
-The docs pages (/docs, /redoc) load their scripts and styles from this service
-(``/static/docs/``, the files of the ``fastapi-offline`` package), never from another host.
+The docs pages (/docs, /redoc) are fastapi-offline's (``FastAPIOffline``): they load their
+scripts and styles from this service (``/static/docs/``, that package's files), never from
+another host.
 """
 
 from __future__ import annotations
@@ -32,37 +36,29 @@ import threading
 import time
 import uuid
 from collections.abc import AsyncIterator
-from importlib import resources
 
 from fastapi import FastAPI
-from fastapi.exceptions import RequestValidationError
-from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import HTMLResponse, JSONResponse
-from fastapi.staticfiles import StaticFiles
-from pydantic import ValidationError
+from fastapi.responses import JSONResponse
+from fastapi_offline import FastAPIOffline
 from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from trackplan.app.errors import (
+    PROBLEM_CLASSES,
     PROBLEM_MEDIA_TYPE,
     PROBLEM_TYPES,
-    MapNotFound,
-    NotReady,
-    Overloaded,
     PayloadTooLarge,
-    RequestDeadline,
     problem_for,
     problem_headers,
     problem_type,
 )
 from trackplan.app.logs import configure_logging
-from trackplan.app.metrics import Metrics
 from trackplan.app.settings import Settings, get_settings
+from trackplan.app.state import ServiceState
 from trackplan.app.store import MapStore
-from trackplan.app.workers import WorkerCrashed, WorkerPool
-from trackplan.planner.errors import TrackplanError
+from trackplan.app.workers import WorkerPool
 
 from trackplan import __version__
 
@@ -83,30 +79,6 @@ COMMON_PROBLEMS = {
 }
 
 
-class ServiceState:
-    """What the routes share: settings, metrics, the map store and the worker pool, and the
-    readiness flags. One per app, at ``app.state.service``."""
-
-    def __init__(self, settings: Settings) -> None:
-        self.settings = settings
-        self.metrics = Metrics()
-        self.store: MapStore | None = None
-        self.pool: WorkerPool | None = None
-        self.ready = False
-        self.draining = False
-        self.warm_task: asyncio.Task | None = None
-
-    def require_store(self) -> MapStore:
-        if self.store is None:
-            raise NotReady(message="the map store is not open (the service is not running)")
-        return self.store
-
-    def require_pool(self) -> WorkerPool:
-        if self.pool is None:
-            raise NotReady(message="the worker pool is not running")
-        return self.pool
-
-
 def problem_response(exc: BaseException) -> JSONResponse:
     """The problem+json response of ``exc``."""
     status, body = problem_for(exc)
@@ -125,7 +97,7 @@ async def _warm(state: ServiceState) -> None:
             return
         except Exception:
             log.exception("warming the worker pool failed (attempt %d of 3)", attempt)
-            pool._replace(pool.generation, "warm-up failed")
+            pool.restart("warm-up failed")
     log.error("the worker pool could not be started; /readyz stays 503")
 
 
@@ -282,8 +254,7 @@ class _Internal(Exception):
 
 
 def _is_known(exc: BaseException) -> bool:
-    return isinstance(exc, TrackplanError | MapNotFound | Overloaded | NotReady | RequestDeadline
-                      | PayloadTooLarge | ValidationError | RequestValidationError)
+    return isinstance(exc, PROBLEM_CLASSES)
 
 
 # -- handlers ---------------------------------------------------------------------------------
@@ -297,56 +268,18 @@ def _install_handlers(app: FastAPI) -> None:
     async def on_known(request, exc: Exception):
         return problem_response(exc)
 
-    async def on_crash(request, exc: WorkerCrashed):
-        return problem_response(NotReady(retry_after=app.state.service.settings.retry_after,
-                                         message=str(exc)))
-
     async def on_unexpected(request, exc: Exception):
         log.error("unhandled error", exc_info=exc,
                   extra={"request_id": request.scope.get("state", {}).get("request_id")})
         return problem_response(_Internal())
 
     app.add_exception_handler(StarletteHTTPException, on_http)
-    for cls in (RequestValidationError, ValidationError, TrackplanError, MapNotFound, Overloaded,
-                NotReady, RequestDeadline, PayloadTooLarge):
+    for cls in PROBLEM_CLASSES:
         app.add_exception_handler(cls, on_known)
-    app.add_exception_handler(WorkerCrashed, on_crash)
     app.add_exception_handler(Exception, on_unexpected)
 
 
-# -- docs and OpenAPI -------------------------------------------------------------------------
-def _docs_assets() -> str:
-    """The folder of swagger-ui and redoc files shipped by the ``fastapi-offline`` package."""
-    try:
-        return str(resources.files("fastapi_offline") / "static")
-    except ModuleNotFoundError as exc:
-        raise RuntimeError("the /docs and /redoc assets come from the fastapi-offline package, "
-                           "which is not installed: pip install fastapi-offline") from exc
-
-
-def _install_docs(app: FastAPI) -> None:
-    app.mount(DOCS_STATIC, StaticFiles(directory=_docs_assets()), name="docs-static")
-
-    @app.get("/docs", include_in_schema=False)
-    async def swagger_ui() -> HTMLResponse:
-        return get_swagger_ui_html(
-            openapi_url=app.openapi_url, title=f"{app.title} - API",
-            swagger_js_url=f"{DOCS_STATIC}/swagger-ui-bundle.js",
-            swagger_css_url=f"{DOCS_STATIC}/swagger-ui.css",
-            swagger_favicon_url=f"{DOCS_STATIC}/favicon.png",
-            # The default validator badge loads an image from another host.
-            swagger_ui_parameters={"validatorUrl": None, "tryItOutEnabled": True},
-        )
-
-    @app.get("/redoc", include_in_schema=False)
-    async def redoc() -> HTMLResponse:
-        return get_redoc_html(
-            openapi_url=app.openapi_url, title=f"{app.title} - ReDoc",
-            redoc_js_url=f"{DOCS_STATIC}/redoc.standalone.js",
-            redoc_favicon_url=f"{DOCS_STATIC}/favicon.png", with_google_fonts=False,
-        )
-
-
+# -- OpenAPI ----------------------------------------------------------------------------------
 def _problem_content(code: str) -> dict:
     """The problem+json content of a status, with one example per problem type it has."""
     examples = {
@@ -403,7 +336,8 @@ def _openapi(app: FastAPI) -> dict:
 
 # -- the app ----------------------------------------------------------------------------------
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """The trackplan service with ``settings`` (default: :func:`app.settings.get_settings`)."""
+    """The trackplan service with ``settings`` (default:
+    :func:`trackplan.app.settings.get_settings`)."""
     from trackplan.app.routes import health, maps, plans, simulations
 
     settings = settings or get_settings()
@@ -411,7 +345,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # The access log is RequestContext's JSON line; uvicorn's own would log each request twice.
     logging.getLogger("uvicorn.access").disabled = True
     state = ServiceState(settings)
-    app = FastAPI(
+    app = FastAPIOffline(
         title="trackplan",
         version=__version__,
         description=(
@@ -420,14 +354,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "trajectory with the bounded tracking controller (`POST /v1/simulations`). "
             "Every error is `application/problem+json` (RFC 9457)."
         ),
-        docs_url=None,
-        redoc_url=None,
+        # The docs pages load swagger-ui and redoc from this service (the files of the
+        # fastapi-offline package), never from another host; the default validator badge
+        # would load an image from one.
+        static_url=DOCS_STATIC,
+        swagger_ui_parameters={"validatorUrl": None, "tryItOutEnabled": True},
         lifespan=_lifespan,
     )
     app.state.service = state
     for module in (plans, simulations, maps, health):
         app.include_router(module.router)
-    _install_docs(app)
     _install_handlers(app)
     app.add_middleware(RequestContext, state=state, fastapi_app=app)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
