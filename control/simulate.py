@@ -376,7 +376,7 @@ def simulate(
                     f"initial_pose.{name} must be a finite number, got {value!r}",
                     field=f"initial_pose.{name}",
                 )
-        pose0 = tuple(float(p) for p in initial_pose)
+        pose0 = (float(initial_pose[0]), float(initial_pose[1]), float(initial_pose[2]))
 
     hold = 1
     if disturbance.control_period is not None:

@@ -95,8 +95,8 @@ class SimRobot:
     @property
     def wheel_ground_speed_max(self) -> float:
         """Largest ground speed of a wheel, m/s (inf without a wheel limit)."""
-        if self.wheel_speed_max is None:
-            return math.inf
+        if self.wheel_speed_max is None or self.wheel_radius is None:
+            return math.inf  # __post_init__ allows no wheel_speed_max without a wheel_radius
         return self.wheel_radius * self.wheel_speed_max
 
     @property

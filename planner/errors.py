@@ -46,7 +46,7 @@ class TrackplanError(Exception):
         return (_rebuild, (type(self), self.args, self.__dict__))
 
 
-def _rebuild(cls: type, args: tuple, state: dict) -> TrackplanError:
+def _rebuild(cls: type[TrackplanError], args: tuple, state: dict) -> TrackplanError:
     exc = cls.__new__(cls)
     Exception.__init__(exc, *args)
     exc.__dict__.update(state)

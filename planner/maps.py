@@ -29,7 +29,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -414,7 +414,9 @@ class OccupancyGrid:
             width=width,
         )[0]
         return cls(
-            occupied=np.ascontiguousarray(blocked[::-1]), resolution=resolution, origin=origin
+            occupied=np.ascontiguousarray(blocked[::-1]),
+            resolution=resolution,
+            origin=_check_origin(origin),
         )
 
     @classmethod
@@ -665,9 +667,9 @@ def _check_resolution(resolution: object) -> float:
     return res
 
 
-def _check_origin(origin: object) -> tuple[float, float, float]:
+def _check_origin(origin: Any) -> tuple[float, float, float]:
     try:
-        values = tuple(float(v) for v in origin)  # type: ignore[union-attr]
+        values = tuple(float(v) for v in origin)
     except (TypeError, ValueError):
         raise MapError(
             f"origin must be (x, y, yaw) numbers, got {origin!r}", field="origin"
