@@ -1,4 +1,4 @@
-"""``python -m bench astar``: the compiled A* beside a textbook heapq A* (issue 2, section 6).
+"""``python -m bench astar``: the compiled A* beside a textbook heapq A*.
 
 Cases: synthetic square maps of random rectangles searched corner to corner (1000x1000 with
 300 rectangles; 2000x2000 with 1200 of the same sizes), and each ROS map in

@@ -1,4 +1,4 @@
-"""``python -m bench simulate``: the closed-loop simulator's speed (issue 4, section 7).
+"""``python -m bench simulate``: the closed-loop simulator's speed.
 
 Cases: the paper's Test 1 (60 s at dt = 0.01 s, 6000 steps, from (-2, -1, 3.56)); the same with
 every disturbance on; Test 2 (the planned N-shaped trajectory on rough terrain of 0.5 m). Times

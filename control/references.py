@@ -1,6 +1,6 @@
 """The paper's built-in references: Test 1's figure-eight and Test 2's N-shaped trajectory.
 
-Test 1 (PAPER.md, "The paper's simulation tests"): v_r = 1 m/s and
+Test 1 (docs/paper.md, "The paper's simulation tests"): v_r = 1 m/s and
 omega_r(t) = 1.218 cos(0.24 t) / (11.446 sin^2(0.24 t) + 1), from (0, 0, 0). That omega_r is
 the derivative of theta_r(t) = 1.5 atan(3.383 sin(0.24 t)) to the printed digits
 (1.5 * 3.383 * 0.24 = 1.21788, 3.383^2 = 11.4447), so this module uses the closed form for

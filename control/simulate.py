@@ -17,9 +17,9 @@
 Time: the simulation starts at the reference's first sample time, at the reference's first
 pose unless ``initial_pose`` is given, and runs ``duration`` s (default: the reference's
 duration). Beyond the reference's end the reference holds its final pose with v_r = omega_r = 0;
-the speed's lower bound then follows v_r down to 0 (API.md), so the robot can stop there
-instead of being pushed on by v_min, and law (11) reduces to aligning the heading and closing
-the along-track error. A warning says when that happens.
+the speed's lower bound then follows v_r down to 0 (docs/api.md, SimulationRequest), so the
+robot can stop there instead of being pushed on by v_min, and law (11) reduces to aligning the
+heading and closing the along-track error. A warning says when that happens.
 
 Disturbances (:class:`Disturbance`), drawn from ``numpy.random.default_rng`` streams spawned
 from ``seed``, one stream per kind, so a seed reproduces a run exactly and switching one kind on
@@ -42,10 +42,11 @@ does not change another's realisation:
   a robot creeping through a slow corner is not thrown about faster than it moves. The
   heading is not displaced (heading_noise does that).
 
-Metrics (:class:`SimMetrics`, API.md): position error |p_r - p| per sample, its rms, max and
-final value, the settling time (first time after which the error stays below 0.05 m), the
-fraction of samples whose command was saturated, and bound violations (samples whose commanded
-v or omega lies outside the limits, checked independently of the saturation step: always 0).
+Metrics (:class:`SimMetrics`, docs/api.md, SimulationResponse): position error |p_r - p| per
+sample, its rms, max and final value, the settling time (first time after which the error stays
+below 0.05 m), the fraction of samples whose command was saturated, and bound violations
+(samples whose commanded v or omega lies outside the limits, checked independently of the
+saturation step: always 0).
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ __all__ = [
     "terrain_modes",
 ]
 
-SETTLING_THRESHOLD = 0.05  # m (API.md: settling_time)
+SETTLING_THRESHOLD = 0.05  # m (docs/api.md, SimulationResponse.metrics.settling_time)
 MAX_STEPS = 2_000_000  # guards memory: 2e6 samples of 10 float arrays is 160 MB
 TERRAIN_SINUSOIDS = 8
 TERRAIN_WAVELENGTHS = (10.0, 40.0)  # m
@@ -346,7 +347,7 @@ def simulate(
 
     dt: s, the integration step (and the control step unless disturbance.control_period).
     duration: s, default the reference's duration. initial_pose: (x m, y m, theta rad),
-    default the reference's first pose; theta is taken as an unwrapped heading (PAPER.md
+    default the reference's first pose; theta is taken as an unwrapped heading (docs/paper.md,
     note 9), so 3.56 and 3.56 - 2 pi are different starting conditions for the law.
     Raises InvalidInput naming the field for a bad dt, duration, initial_pose or
     control_period.

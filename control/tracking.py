@@ -1,6 +1,6 @@
 """The paper's bounded tracking controller: error (10), law (11), saturation, gain check.
 
-Heading convention (PAPER.md note 9): every heading here is continuous and unwrapped, and
+Heading convention (docs/paper.md, note 9): every heading here is continuous and unwrapped, and
 theta_e = theta_r - theta is formed from the unwrapped values, never wrapped to (-pi, pi].
 The law uses sin(theta_e / 2), which has period 4 pi, so wrapping would change the command:
 a robot that has turned a full extra circle relative to the reference is driven to unwind it,
@@ -141,7 +141,7 @@ def control_law(x_e, y_e, theta_e, v_r, omega_r, gains: Gains):
 
 def speed_floor(robot: SimRobot, v_r):
     """Lower bound of the commanded speed, m/s: v_min, or v_r where v_r < v_min (on a
-    reference's start and stop ramps, API.md)."""
+    reference's start and stop ramps, docs/api.md, SimulationRequest)."""
     return np.minimum(robot.v_min, v_r)
 
 
@@ -217,7 +217,7 @@ def saturate_scalar(v, omega, lo, v_max, omega_max, half_b, wheel_lin_max):
 def gains_within_limits(reference: Trajectory, gains: Gains, robot: SimRobot) -> tuple[bool, str]:
     """Whether law (11) stays inside the robot's limits by itself along ``reference``.
 
-    PAPER.md note 8: the law keeps v in (v_r - c1, v_r + c1) and |omega| below
+    docs/paper.md, note 8: the law keeps v in (v_r - c1, v_r + c1) and |omega| below
     |omega_r| + c2 |v_r| + c3 whatever the error, so these bounds, taken over the reference's
     samples, are compared with [min(v_min, v_r), v_max], omega_max and (if given) the wheel
     limit. Returns (ok, message); the message says which bound is exceeded and by how much,
@@ -255,7 +255,7 @@ def gains_within_limits(reference: Trajectory, gains: Gains, robot: SimRobot) ->
     if problems:
         return False, (
             f"gains c1={gains.c1:g}, c2={gains.c2:g}, c3={gains.c3:g} do not keep the law "
-            "inside the robot's limits by themselves (PAPER.md note 8): "
+            "inside the robot's limits by themselves (docs/paper.md, note 8): "
             + "; ".join(problems)
             + "; the commands are saturated instead"
         )

@@ -1,7 +1,8 @@
 """The unicycle (differential-drive) model: integration and wheel-speed conversion.
 
 State (x, y, theta): position in m, heading in rad, CCW from +x, continuous (never wrapped:
-PAPER.md note 9). Inputs (v, omega): forward speed m/s, turn rate rad/s (PAPER.md eq. 9).
+docs/paper.md, note 9). Inputs (v, omega): forward speed m/s, turn rate rad/s (docs/paper.md,
+eq. (9)).
 
 Two integrators of one step with constant inputs:
 - :func:`step` integrates the circular arc exactly (constant v and omega trace an arc of

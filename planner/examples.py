@@ -5,7 +5,7 @@ v in [0.1, 3] m/s and omega_max = pi/4 rad/s; it prints no coordinates, so this 
 them: an empty 8 m x 8 m site at 0.05 m/cell, start at the lower left, key points at the top
 left, the centre and the lower right, goal at the upper right. The strokes of the N meet at
 the first and third key points, which turn the path by 135 degrees, where the curvature
-limit (kappa_max = (pi/4)/0.1 = 2.5 pi, PAPER.md note 2) is what shapes the corner.
+limit (kappa_max = (pi/4)/0.1 = 2.5 pi, docs/paper.md, note 2) is what shapes the corner.
 """
 
 from __future__ import annotations

@@ -14,7 +14,8 @@ Loaders:
 - :meth:`OccupancyGrid.from_rows` -- inline text rows (``.`` free, ``@ # O T`` blocked,
   ``?`` unknown).
 
-Every bad input raises :class:`planner.errors.MapError` (or :class:`~planner.errors.MapTooLarge`)
+Every bad input raises :class:`~trackplan.planner.errors.MapError` (or
+:class:`~trackplan.planner.errors.MapTooLarge`)
 with a message naming the problem; sizes are checked against the cell limit before the big
 arrays are allocated.
 """
@@ -42,7 +43,7 @@ DEFAULT_MAX_CELLS = 25_000_000
 MapMode = Literal["trinary", "scale", "raw"]
 MAP_MODES: tuple[str, ...] = ("trinary", "scale", "raw")
 
-# Inline rows (API.md PlanRequest.map.rows).
+# Inline rows (docs/api.md, PlanRequest.map.rows).
 ROW_FREE = frozenset(".")
 ROW_BLOCKED = frozenset("@#OT")
 ROW_UNKNOWN = frozenset("?")
@@ -429,7 +430,7 @@ class OccupancyGrid:
         max_cells: int = DEFAULT_MAX_CELLS,
     ) -> OccupancyGrid:
         """Build a grid from text rows, TOP row first: ``.`` free; ``@ # O T`` occupied;
-        ``?`` unknown (API.md PlanRequest.map.rows)."""
+        ``?`` unknown (docs/api.md, PlanRequest.map.rows)."""
         if isinstance(rows, str) or not isinstance(rows, Sequence):
             raise MapError(
                 f"map rows must be a list of strings, got {type(rows).__name__}", field="map.rows"

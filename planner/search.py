@@ -1,8 +1,8 @@
 """Optimal 8-connected grid search (A*) and the start -> key points -> goal route.
 
 :func:`astar` works on a bare boolean array in that array's own (row, col) index frame, as
-API.md fixes it; :func:`route` works in world coordinates on an
-:class:`~planner.maps.OccupancyGrid` and its inflated (lethal) mask, leg by leg.
+docs/api.md fixes it; :func:`route` works in world coordinates on an
+:class:`~trackplan.planner.maps.OccupancyGrid` and its inflated (lethal) mask, leg by leg.
 
 Move rules (the MovingAI benchmark's): 8 neighbours, step length 1 straight and sqrt(2)
 diagonal, and a diagonal move only when both orthogonal neighbours it passes are free (no
@@ -443,7 +443,7 @@ def route(
 ) -> Route:
     """Optimal grid route start -> each key point in order -> goal, in world coordinates.
 
-    grid: a :class:`planner.maps.OccupancyGrid` (only its world <-> cell conversions,
+    grid: a :class:`~trackplan.planner.maps.OccupancyGrid` (only its world <-> cell conversions,
     ``in_bounds`` and ``resolution`` are used). lethal: bool, the grid's shape, True where
     the robot may not be (obstacles inflated by its radius). start_xy, goal_xy: (x, y) in m
     (a pair or an object with ``x`` and ``y``); key_points_xy: a sequence of such points.

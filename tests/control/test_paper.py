@@ -1,4 +1,4 @@
-"""The paper's simulation tests, reproduced (issue 4 section 5).
+"""The paper's simulation tests, reproduced (docs/paper.md, "The paper's simulation tests").
 
 Test 1: the figure-eight from (-2, -1, 3.56) with c = (0.5, 10, 5), v in [0.5, 1.5] m/s,
 omega_max = 5 rad/s, dt = 0.01 s, 60 s. Test 2: the planned N-shaped trajectory with zero
@@ -54,7 +54,7 @@ def test_test1_commands_stay_within_the_limits(run1):
     assert run1.metrics.bound_violations == 0
     assert run1.v.min() >= 0.5 - 1e-12 and run1.v.max() <= 1.5 + 1e-12
     assert np.abs(run1.omega).max() <= 5.0 + 1e-12
-    # the limits do bind: the law alone would ask for up to 16.2 rad/s (PAPER.md note 8)
+    # the limits do bind: the law alone would ask for up to 16.2 rad/s (docs/paper.md, note 8)
     assert np.abs(run1.omega).max() == pytest.approx(5.0)
     assert 0 < run1.metrics.saturation_fraction < 0.05
     assert any("16.22 rad/s > omega_max = 5" in w for w in run1.warnings)
@@ -73,7 +73,7 @@ def test_test2_rough_terrain_stays_near_the_reference(n_shape):
 
     The bound: the terrain displaces the robot by less than A = 0.5 m, and the robot cannot
     win that back quickly, because the N-shaped reference already drives at v_max on its
-    strokes and at omega_max in its corners (no margin for feedback, PAPER.md note 8); so the
+    strokes and at omega_max in its corners (no margin for feedback, docs/paper.md, note 8); so the
     error can exceed A while the robot swings back, and a displacement met just before a
     corner is carried through it (the plan also ends at full speed, leaving no time to win
     back a late push). Measured over ten seeds on the plan of this commit: max error 1.03 m,
@@ -112,7 +112,8 @@ def test_test2_margin_in_the_limits_keeps_the_error_near_the_terrain(n_shape):
 
 
 def test_planner_trajectory_from_and_to_rest_tracks_itself():
-    # start and stop ramps (v_r < v_min): the speed's lower bound follows v_r (API.md)
+    # start and stop ramps (v_r < v_min): the speed's lower bound follows v_r
+    # (docs/api.md, SimulationRequest)
     import dataclasses
 
     from trackplan.planner.examples import paper_n_shape

@@ -10,7 +10,7 @@ from trackplan.planner.errors import InvalidInput
 
 
 def paper_omega(t, a=1.218, b=11.446):
-    """omega_r as printed in PAPER.md."""
+    """omega_r as printed in docs/paper.md, "The paper's simulation tests"."""
     return a * np.cos(0.24 * t) / (b * np.sin(0.24 * t) ** 2 + 1)
 
 
@@ -63,7 +63,7 @@ def test_test1_size_as_the_paper_says():
     ref = paper_test1()
     assert np.ptp(ref.x) == pytest.approx(2.2, abs=0.05)
     assert np.ptp(ref.y) == pytest.approx(11.7, abs=0.05)
-    # omega_r changes sign (PAPER.md note 1)
+    # omega_r changes sign (docs/paper.md, note 1)
     assert ref.omega.min() < -1.0 < 1.0 < ref.omega.max()
 
 

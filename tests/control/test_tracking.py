@@ -1,4 +1,4 @@
-"""Error (10), law (11), saturation and the gain check (PAPER.md note 8)."""
+"""Error (10), law (11), saturation and the gain check (docs/paper.md, note 8)."""
 
 import math
 
@@ -30,7 +30,7 @@ def test_tracking_error_in_robot_frame():
     assert tracking_error((0, 0, math.pi / 2), (0, 1, math.pi / 2)) == pytest.approx((1, 0, 0))
     assert tracking_error((0, 0, math.pi / 2), (-1, 0, 0.0)) == pytest.approx(
         (0, 1, -math.pi / 2))
-    # heading error is not wrapped (PAPER.md note 9)
+    # heading error is not wrapped (docs/paper.md, note 9)
     assert tracking_error((0, 0, 0.0), (0, 0, 3 * math.pi))[2] == pytest.approx(3 * math.pi)
 
 

@@ -1,5 +1,5 @@
 """planner.costmap: exact square distances, the lethal band, clearance_at and the cost band
-against brute-force and scipy oracles (issue 2 section 3)."""
+against brute-force and scipy oracles."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """planner.maps: loaders on the real ROS and MovingAI maps, built image cases, conversions,
-and every error path (issue 2 sections 2 and 5)."""
+and every error path."""
 
 from __future__ import annotations
 

@@ -46,7 +46,7 @@ def densify(x: np.ndarray, y: np.ndarray, per_interval: int = 4) -> np.ndarray:
 
 
 def assert_trackable(problem: Problem, result) -> None:
-    """The invariants of issue 3 section 6 on one plan."""
+    """The invariants every plan keeps: limits, clearance, key points, open-loop self-replay."""
     traj, robot = result.trajectory, problem.robot
     assert np.all(np.diff(traj.t) > 0)
     assert traj.t[0] == 0.0
