@@ -1,4 +1,12 @@
-"""Shared test fixtures: where the reference data lives."""
+"""Shared test fixtures: where the test data lives.
+
+Two places: ``tests/data/`` holds the project's own small maps (made by
+``tests/data/generate.py``), so a clone alone runs the core suite; ``../shared/data`` beside the
+repository holds the large public reference maps (nav2, AWS, the MovingAI benchmark), which
+only a development checkout has. Tests that need the latter take the ``shared_data`` fixture and
+skip, saying so, when it is absent. ``TRACKPLAN_SHARED_DATA`` points elsewhere (an empty
+value or a missing folder runs the suite as a clone alone would).
+"""
 
 import os
 from pathlib import Path
@@ -12,12 +20,27 @@ settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+#: The project's own test maps (committed).
+PROJECT_DATA = Path(__file__).resolve().parent / "data"
+
+_DEFAULT_SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+SHARED_DATA = Path(os.environ.get("TRACKPLAN_SHARED_DATA", str(_DEFAULT_SHARED)) or "/nonexistent")
+
+SHARED_DATA_ABSENT = (
+    f"needs the reference maps in ../shared/data ({SHARED_DATA}), which is absent "
+    "(a clone alone has only tests/data)"
+)
 
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """``../shared/data`` beside the repository; tests using it skip when it is absent."""
     if not SHARED_DATA.is_dir():
-        pytest.skip("../shared/data is absent")
+        pytest.skip(SHARED_DATA_ABSENT)
     return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def project_data() -> Path:
+    """``tests/data``: the project's own small maps, always present."""
+    return PROJECT_DATA

@@ -250,6 +250,21 @@ def test_costmap_without_tables_computes_them():
     np.testing.assert_array_equal(bare.clearance_at(pts), full.clearance_at(pts))
 
 
+def test_inflate_grid_on_the_projects_ros_map(project_data):
+    grid = OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "corridor.yaml")
+    cm = inflate_grid(grid, 0.1)
+    assert cm.shape == grid.shape and cm.origin == grid.origin
+    ((r, c),) = grid.world_to_cell([[1.025, 0.025]])  # the splitting wall
+    assert cm.lethal[r, c]
+    ((r, c),) = grid.world_to_cell([[0.375, 0.025]])  # open floor
+    assert not grid.blocked()[r, c]
+    d = brute_point_distance(grid.blocked(), np.array([[c + 0.5, r + 0.5]]))[0] * 0.05
+    assert d > 0.3
+    assert not cm.lethal[r, c]
+    assert cm.distance[r, c] == pytest.approx(d, rel=1e-6)
+    assert np.all(cm.lethal[grid.blocked()])  # blocked implies lethal
+
+
 def test_inflate_grid_and_ros_map(shared_data):
     grid = OccupancyGrid.from_ros_yaml(shared_data / "rosmaps/nav2_depot/depot.yaml")
     cm = inflate_grid(grid, 0.3)

@@ -115,6 +115,59 @@ def test_ros_map_known_points(shared_data, name, x, y, expect):
     assert grid.blocked(unknown_is_free=True)[r, c] == (expect == "occupied")
 
 
+# The project's own ROS map (tests/data/rosmaps, made by tests/data/generate.py): 80 x 40
+# pixels at 0.05 m, origin (-1.0, -0.5); a grey patch (205) that free_thresh 0.25 reads as free
+# and 0.196 as unknown.
+@pytest.mark.parametrize("name", ["corridor.yaml", "corridor_unknown.yaml"])
+def test_projects_ros_map_matches_nav2_formula_on_raw_pixels(project_data, name):
+    path = project_data / "rosmaps" / name
+    grid = OccupancyGrid.from_ros_yaml(path)
+    assert grid.shape == (40, 80)
+    assert grid.resolution == pytest.approx(0.05, abs=1e-12)
+    assert grid.origin == pytest.approx((-1.0, -0.5, 0.0), abs=1e-12)
+    doc = yaml.safe_load(path.read_text())
+    data = (path.parent / doc["image"]).read_bytes()
+    assert b"\n#" in data[:200]  # a comment line the loader must skip
+    raw = parse_pgm_p5(data)
+    assert set(np.unique(raw)) == {0, 205, 254}
+    p = (255.0 - raw) / 255.0
+    occ = p > doc["occupied_thresh"]
+    free = p < doc["free_thresh"]
+    np.testing.assert_array_equal(grid.occupied, occ[::-1])
+    np.testing.assert_array_equal(grid.unknown, (~occ & ~free)[::-1])
+    assert grid.unknown.any() == (name == "corridor_unknown.yaml")
+
+
+@pytest.mark.parametrize(
+    "name, x, y, expect",
+    [
+        # world (x, y) of pixel (row, col) = (-1.0 + 0.05 (col + 0.5), -0.5 + 0.05 (39.5 - row))
+        ("corridor.yaml", -0.975, -0.475, "occupied"),  # pixel (39, 0), lower-left corner
+        ("corridor.yaml", 1.025, 0.025, "occupied"),  # (29, 40), the splitting wall
+        ("corridor.yaml", 1.025, 1.275, "free"),  # (4, 40), the gap above the wall
+        ("corridor.yaml", 0.375, 0.025, "free"),  # (29, 27), open floor
+        ("corridor.yaml", 1.875, -0.175, "free"),  # (33, 57), grey, free_thresh 0.25
+        ("corridor_unknown.yaml", 1.875, -0.175, "unknown"),  # the same, free_thresh 0.196
+        ("corridor.yaml", -0.175, 0.425, "occupied"),  # (21, 16), the pillar
+    ],
+)
+def test_projects_ros_map_known_points(project_data, name, x, y, expect):
+    grid = OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / name)
+    r, c = cell_at(grid, x, y)
+    state = "occupied" if grid.occupied[r, c] else "unknown" if grid.unknown[r, c] else "free"
+    assert state == expect
+    assert grid.blocked()[r, c] == (expect != "free")
+    assert grid.blocked(unknown_is_free=True)[r, c] == (expect == "occupied")
+
+
+def test_projects_ros_map_corner_cell_is_lower_left(project_data):
+    grid = OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "corridor.yaml")
+    np.testing.assert_allclose(grid.cell_to_world([[0, 0]])[0], [-0.975, -0.475], atol=1e-12)
+    np.testing.assert_allclose(
+        grid.cell_to_world([[39, 79]])[0], [-1.0 + 4.0 - 0.025, -0.5 + 2.0 - 0.025], atol=1e-9
+    )
+
+
 def test_ros_map_corner_cell_is_lower_left(shared_data):
     grid = OccupancyGrid.from_ros_yaml(shared_data / "rosmaps" / "nav2_warehouse/warehouse.yaml")
     centre = grid.cell_to_world([[0, 0]])[0]
@@ -313,6 +366,23 @@ def test_movingai_maps(shared_data, name):
     y, x = map(int, np.argwhere(np.isin(chars, list("@OTW")))[0])
     r, c = movingai_cell(x, y, grid.rows)
     assert grid.occupied[r, c]
+
+
+def test_projects_movingai_map(project_data):
+    """tests/data's map holds every MovingAI character; its scenario's ends are free."""
+    base = project_data / "movingai" / "tiny-32-24"
+    grid = OccupancyGrid.from_movingai(base.with_suffix(".map"))
+    assert grid.shape == (24, 32) and grid.resolution == 1.0 and not grid.unknown.any()
+    lines = base.with_suffix(".map").read_text().splitlines()
+    chars = np.array([list(line) for line in lines[4:]])
+    assert set(np.unique(chars)) == set(".GS@OTW")
+    np.testing.assert_array_equal(grid.occupied, np.isin(chars, list("@OTW"))[::-1])
+    rows = base.with_name("tiny-32-24-random-1.scen").read_text().splitlines()[1:]
+    for line in rows:
+        f = line.split("\t")
+        for x, y in ((f[4], f[5]), (f[6], f[7])):
+            r, c = movingai_cell(int(x), int(y), grid.rows)
+            assert not grid.occupied[r, c]
 
 
 def test_movingai_scenario_points_are_free(shared_data):

@@ -145,6 +145,21 @@ def test_headings_are_honoured():
         pytest.approx(0.0, abs=1e-6)
 
 
+def test_plan_across_the_projects_ros_map(project_data):
+    """Over the wall through the gap at the top of tests/data's corridor, from and to rest."""
+    grid = OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "corridor.yaml")
+    problem = Problem(grid=grid, start=Pose(0.0, 0.0), goal=Pose(2.4, 0.0),
+                      key_points=(Point(1.025, 1.2),),
+                      robot=RobotLimits(radius=0.1, v_min=0.1, v_max=1.0, omega_max=1.0,
+                                        a_max=0.5),
+                      options=PlanOptions(start_speed=0.0, end_speed=0.0))
+    result = plan(problem)
+    assert_trackable(problem, result)
+    assert [k.status for k in result.key_points] == ["passed"]
+    assert result.trajectory.v[0] == 0.0 and result.trajectory.v[-1] == pytest.approx(0.0)
+    assert result.trajectory.y.max() > 1.0  # it went over the wall, not through it
+
+
 def test_plan_across_nav2_depot(shared_data):
     grid = OccupancyGrid.from_ros_yaml(shared_data / "rosmaps/nav2_depot/depot.yaml")
     problem = Problem(grid=grid, start=Pose(2.0, 2.5), goal=Pose(27.0, 12.0),

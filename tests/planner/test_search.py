@@ -136,6 +136,35 @@ def test_movingai_optimal_lengths(shared_data: Path, name: str) -> None:
         assert_legal(occ, res, start, goal)
 
 
+def test_movingai_optimal_lengths_on_the_projects_map(project_data: Path) -> None:
+    """Every row of tests/data's scenario: lengths stored from scipy's Dijkstra (generate.py)."""
+    folder = project_data / "movingai"
+    occ = read_movingai(folder / "tiny-32-24.map")
+    scen = read_scenarios(folder / "tiny-32-24-random-1.scen")
+    assert len(scen) == 40
+    height = occ.shape[0]
+    detours = 0
+    for i, ((sx, sy), (gx, gy), optimum) in enumerate(scen):
+        start, goal = (height - 1 - sy, sx), (height - 1 - gy, gx)
+        res = astar(occ, start, goal)
+        assert res.length == pytest.approx(optimum, abs=1e-6), f"row {i}"
+        assert_legal(occ, res, start, goal)
+        octile = max(abs(sx - gx), abs(sy - gy)) + (math.sqrt(2) - 1) * min(
+            abs(sx - gx), abs(sy - gy))
+        detours += optimum > octile + 1e-9
+    assert detours >= 10  # the map's obstacles matter: most rows are not straight lines
+
+
+def test_projects_movingai_lengths_match_a_fresh_oracle(project_data: Path) -> None:
+    """The stored optimum is what scipy's Dijkstra gives today (the data file is not stale)."""
+    folder = project_data / "movingai"
+    occ = read_movingai(folder / "tiny-32-24.map")
+    height = occ.shape[0]
+    for (sx, sy), (gx, gy), optimum in read_scenarios(folder / "tiny-32-24-random-1.scen")[::8]:
+        dist = dijkstra_oracle(occ, (height - 1 - sy, sx))
+        assert dist[height - 1 - gy, gx] == pytest.approx(optimum, abs=1e-6)
+
+
 # --------------------------------------------------------------------------- oracle
 
 
