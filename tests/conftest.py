@@ -32,6 +32,16 @@ SHARED_DATA_ABSENT = (
 )
 
 
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """A run that collects no test fails (exit 1) instead of pytest's exit 5, which a wrapper
+    could mistake for "nothing to do": CI must never pass on an empty selection."""
+    if exitstatus == pytest.ExitCode.NO_TESTS_COLLECTED:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        if reporter is not None:
+            reporter.write_line("no tests were collected: failing the run (exit 1, not 5)")
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """``../shared/data`` beside the repository; tests using it skip when it is absent."""

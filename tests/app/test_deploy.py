@@ -16,6 +16,8 @@ import pytest
 import yaml
 from trackplan.app.settings import Settings
 
+pytestmark = pytest.mark.slow  # external validators; `make test` runs them
+
 REPO = Path(__file__).resolve().parents[2]
 DOCKERFILE = REPO / "Dockerfile"
 COMPOSE = REPO / "docker-compose.yml"

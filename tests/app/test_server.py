@@ -22,6 +22,8 @@ from trackplan.app.errors import Overloaded, RequestDeadline
 from trackplan.app.settings import Settings
 from trackplan.app.workers import WorkerCrashed, WorkerPool
 
+pytestmark = pytest.mark.slow  # real server processes; `make test` runs them, -m "not slow" skips
+
 REPO = Path(__file__).resolve().parents[2]
 START_TIMEOUT = 120.0  # s, bounded wait for /readyz (cold numba / CasADi on a busy machine)
 
