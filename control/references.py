@@ -10,8 +10,8 @@ on every sample interval (error far below 1e-12 m at dt = 0.01 s). theta_r has p
 T = 2 pi / 0.24 = 26.18 s and the curve closes after one period.
 
 Test 2: the planner's plan of the paper's Section II-D example
-(``planner.examples.paper_n_shape``), imported lazily: ``control`` knows nothing else of
-``planner`` but the Trajectory type and the errors.
+(``trackplan.planner.examples.paper_n_shape``), imported lazily: ``trackplan.control`` knows
+nothing else of the planner but the Trajectory type and the errors.
 """
 
 from __future__ import annotations
