@@ -473,12 +473,12 @@ def route(
         what = "is outside the map" if not inside[j] else "is in a blocked or inflated cell"
         tail = "" if nearest is None else f"; the nearest free cell is {nearest:.2f} m away"
         msg = f"{_describe(name, p)} {what}{tail}"
-        fields = dict(x=p[0], y=p[1], nearest_free=nearest)
+        x, y = float(p[0]), float(p[1])
         if name == "start":
-            raise StartBlocked(msg, field="start", **fields)
+            raise StartBlocked(msg, field="start", x=x, y=y, nearest_free=nearest)
         if name == "goal":
-            raise GoalBlocked(msg, field="goal", **fields)
-        raise KeyPointBlocked(msg, index=j - 1, **fields)
+            raise GoalBlocked(msg, field="goal", x=x, y=y, nearest_free=nearest)
+        raise KeyPointBlocked(msg, index=j - 1, x=x, y=y, nearest_free=nearest)
 
     budget = max_expansions
     pieces = [cells[:1]]
