@@ -14,7 +14,8 @@ Loaders:
 - :meth:`OccupancyGrid.from_rows` -- inline text rows (``.`` free, ``@ # O T`` blocked,
   ``?`` unknown).
 
-Every bad input raises :class:`planner.errors.MapError` (or :class:`~planner.errors.MapTooLarge`)
+Every bad input raises :class:`~trackplan.planner.errors.MapError` (or
+:class:`~trackplan.planner.errors.MapTooLarge`)
 with a message naming the problem; sizes are checked against the cell limit before the big
 arrays are allocated.
 """
@@ -29,7 +30,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -42,7 +43,7 @@ DEFAULT_MAX_CELLS = 25_000_000
 MapMode = Literal["trinary", "scale", "raw"]
 MAP_MODES: tuple[str, ...] = ("trinary", "scale", "raw")
 
-# Inline rows (API.md PlanRequest.map.rows).
+# Inline rows (docs/api.md, PlanRequest.map.rows).
 ROW_FREE = frozenset(".")
 ROW_BLOCKED = frozenset("@#OT")
 ROW_UNKNOWN = frozenset("?")
@@ -414,7 +415,9 @@ class OccupancyGrid:
             width=width,
         )[0]
         return cls(
-            occupied=np.ascontiguousarray(blocked[::-1]), resolution=resolution, origin=origin
+            occupied=np.ascontiguousarray(blocked[::-1]),
+            resolution=resolution,
+            origin=_check_origin(origin),
         )
 
     @classmethod
@@ -427,7 +430,7 @@ class OccupancyGrid:
         max_cells: int = DEFAULT_MAX_CELLS,
     ) -> OccupancyGrid:
         """Build a grid from text rows, TOP row first: ``.`` free; ``@ # O T`` occupied;
-        ``?`` unknown (API.md PlanRequest.map.rows)."""
+        ``?`` unknown (docs/api.md, PlanRequest.map.rows)."""
         if isinstance(rows, str) or not isinstance(rows, Sequence):
             raise MapError(
                 f"map rows must be a list of strings, got {type(rows).__name__}", field="map.rows"
@@ -665,9 +668,9 @@ def _check_resolution(resolution: object) -> float:
     return res
 
 
-def _check_origin(origin: object) -> tuple[float, float, float]:
+def _check_origin(origin: Any) -> tuple[float, float, float]:
     try:
-        values = tuple(float(v) for v in origin)  # type: ignore[union-attr]
+        values = tuple(float(v) for v in origin)
     except (TypeError, ValueError):
         raise MapError(
             f"origin must be (x, y, yaw) numbers, got {origin!r}", field="origin"
