@@ -50,7 +50,8 @@ ARC_MODEL_BOUND = 8.5e-3
 SEARCH_MARGIN_CELLS = 2.0
 # The smoothed path reported to clients is sampled this many cells apart.
 SMOOTHED_SPACING_CELLS = 1.0
-# Tolerances of the self-consistency check (issue 3 section 4).
+# Tolerances of the self-consistency check (docs/paper.md, note 10): the open-loop replay of
+# (v, omega) must land on the returned poses.
 REPLAY_THETA_TOL = 0.01  # rad
 REPLAY_POSITION_TOL = 1e-3  # fraction of the path length
 
@@ -144,7 +145,6 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
     grid = problem.grid
     margin_cells = int(np.ceil(margin / grid.resolution)) + 1
     ends = ((problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y))
-    kwargs = {"cost": cmap.cost, "max_expansions": problem.options.max_expansions}
     wide = cmap.distance < problem.robot.radius + margin
     points = np.array([ends[0], *key_xy, ends[1]], dtype=float)
     for row, col in grid.world_to_cell(points):
@@ -152,9 +152,11 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
         wide[r0:row + margin_cells + 1, c0:col + margin_cells + 1] = False
     wide |= cmap.lethal
     try:
-        return search.route(grid, wide, ends[0], ends[1], key_xy, **kwargs)
+        return search.route(grid, wide, ends[0], ends[1], key_xy, cost=cmap.cost,
+                            max_expansions=problem.options.max_expansions)
     except (PointBlocked, NoPath):
-        return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, **kwargs)
+        return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, cost=cmap.cost,
+                            max_expansions=problem.options.max_expansions)
 
 
 def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,

@@ -141,7 +141,7 @@ def check_exact_points(clearance: Clearance, radius: float, start: np.ndarray,
             raise StartBlocked(msg, x=x, y=y, field="start")
         if j == 1:
             raise GoalBlocked(msg, x=x, y=y, field="goal")
-        raise KeyPointBlocked(msg, index=j - 2, x=x, y=y)
+        raise KeyPointBlocked(msg, index=int(j) - 2, x=x, y=y)
 
 
 def collision_error(check: Check, a: int, b: int, radius: float, repairs: int,

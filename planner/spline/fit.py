@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from trackplan.planner.errors import CurvatureInfeasible, PathCollision
@@ -35,7 +36,7 @@ class KeyPointFit:
     index: int
     x: float
     y: float
-    status: str
+    status: Literal["passed", "removed"]
     deviation: float
     s: float
 
@@ -180,7 +181,7 @@ def _key_point_fit(path: SmoothPath, refiner: Refiner, i: int,
         return KeyPointFit(i, float(x), float(y), "passed", dev, s)
     # cannot happen by construction; never report it passed
     dev, s = path.closest((x, y))
-    status = "passed" if dev <= _KP_TOLERANCE else "removed"
+    status: Literal["passed", "removed"] = "passed" if dev <= _KP_TOLERANCE else "removed"
     if status == "removed":
         warnings.append(f"key point key_points[{i}] at ({x:.3f}, {y:.3f}) is "
                         f"missed by {dev:.3f} m")

@@ -67,7 +67,8 @@ def _check_route(grid_xy: np.ndarray, wi: np.ndarray, n_kp: int) -> None:
 
 
 def route_sites(grid_xy: np.ndarray, waypoint_index: np.ndarray, key_points_xy: np.ndarray,
-                start_xy: Sequence[float], goal_xy: Sequence[float]) -> Sites:
+                start_xy: Sequence[float] | np.ndarray,
+                goal_xy: Sequence[float] | np.ndarray) -> Sites:
     """Cell centres grid_xy (k, 2) m with the start, the key points (n_kp, 2) and the goal put
     in EXACTLY at their cells (waypoint_index (n_kp + 2,) into grid_xy), consecutive duplicates
     merged."""

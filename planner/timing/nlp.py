@@ -181,7 +181,7 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
                       ub2: np.ndarray, v_warm: np.ndarray) -> dict[str, np.ndarray]:
     """The numbers of one call of the solver built by :func:`_build_solver`."""
     n = path.n
-    params = [path.ds, [lb2[0], lb2[-1]]]
+    params: list[np.ndarray] = [path.ds, np.array([lb2[0], lb2[-1]])]
     lbg, ubg = [], []
     if limits.a_max is not None:
         lbg.append(np.full(n, -limits.a_max))
