@@ -1,8 +1,8 @@
 """Optimal 8-connected grid search (A*) and the start -> key points -> goal route.
 
 :func:`astar` works on a bare boolean array in that array's own (row, col) index frame, as
-API.md fixes it; :func:`route` works in world coordinates on an
-:class:`~planner.maps.OccupancyGrid` and its inflated (lethal) mask, leg by leg.
+docs/api.md fixes it; :func:`route` works in world coordinates on an
+:class:`~trackplan.planner.maps.OccupancyGrid` and its inflated (lethal) mask, leg by leg.
 
 Move rules (the MovingAI benchmark's): 8 neighbours, step length 1 straight and sqrt(2)
 diagonal, and a diagonal move only when both orthogonal neighbours it passes are free (no
@@ -443,7 +443,7 @@ def route(
 ) -> Route:
     """Optimal grid route start -> each key point in order -> goal, in world coordinates.
 
-    grid: a :class:`planner.maps.OccupancyGrid` (only its world <-> cell conversions,
+    grid: a :class:`~trackplan.planner.maps.OccupancyGrid` (only its world <-> cell conversions,
     ``in_bounds`` and ``resolution`` are used). lethal: bool, the grid's shape, True where
     the robot may not be (obstacles inflated by its radius). start_xy, goal_xy: (x, y) in m
     (a pair or an object with ``x`` and ``y``); key_points_xy: a sequence of such points.
@@ -473,12 +473,12 @@ def route(
         what = "is outside the map" if not inside[j] else "is in a blocked or inflated cell"
         tail = "" if nearest is None else f"; the nearest free cell is {nearest:.2f} m away"
         msg = f"{_describe(name, p)} {what}{tail}"
-        fields = dict(x=p[0], y=p[1], nearest_free=nearest)
+        x, y = float(p[0]), float(p[1])
         if name == "start":
-            raise StartBlocked(msg, field="start", **fields)
+            raise StartBlocked(msg, field="start", x=x, y=y, nearest_free=nearest)
         if name == "goal":
-            raise GoalBlocked(msg, field="goal", **fields)
-        raise KeyPointBlocked(msg, index=j - 1, **fields)
+            raise GoalBlocked(msg, field="goal", x=x, y=y, nearest_free=nearest)
+        raise KeyPointBlocked(msg, index=j - 1, x=x, y=y, nearest_free=nearest)
 
     budget = max_expansions
     pieces = [cells[:1]]

@@ -10,6 +10,7 @@ from trackplan.planner.errors import InvalidInput
 from trackplan.planner.problem import RobotLimits, check_positive_or_none, check_wheels
 from trackplan.planner.velocity import check_speed_limits
 
+
 @dataclass(frozen=True)
 class TimingLimits:
     """The limits of the timing stage, all optional ones None when unset.

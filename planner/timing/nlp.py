@@ -248,7 +248,7 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
     x0 = np.clip(b_warm, lb2, ub2)
     t_ref = float(np.sum(node_segment_times(path.ds, np.sqrt(x0)))) if np.all(
         x0[:-1] + x0[1:] > 0) else float(np.sum(path.ds)) / limits.v_max
-    params = [path.ds, [lb2[0], lb2[-1]], [b_ref], [max(t_ref, 1e-9)]]
+    params: list = [path.ds, [lb2[0], lb2[-1]], [b_ref], [max(t_ref, 1e-9)]]
     lbg, ubg = [], []
     if limits.a_max is not None:
         params.append([1.0 / limits.a_max])

@@ -1,4 +1,4 @@
-"""app.schemas: API.md's bodies validate, every error names its field, converters are exact."""
+"""app.schemas: docs/api.md's bodies validate, every error names its field, converters are exact."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from trackplan.planner.problem import (
 )
 from trackplan.planner.trajectory import Trajectory
 
-# ---- the bodies of API.md, verbatim ----------------------------------------------------------
+# ---- the bodies of docs/api.md, verbatim ---------------------------------------------------
 API_PLAN_REQUEST = json.loads("""
 {
   "map": {
@@ -62,7 +62,7 @@ API_PLAN_RESPONSE = json.loads("""
 }
 """)
 
-# API.md writes the trajectory as a placeholder string; the test puts two real samples there.
+# docs/api.md writes the trajectory as a placeholder string; the test puts two real samples there.
 API_SIMULATION_REQUEST = json.loads("""
 {
   "trajectory": {"samples": ["...as returned by /v1/plans..."]},
@@ -129,8 +129,9 @@ def test_module_examples_validate():
 
 def _models() -> list[type[BaseModel]]:
     return [v for v in vars(schemas).values()
-            if isinstance(v, type) and issubclass(v, BaseModel) and v.__module__ == schemas.__name__
-            and not v.__name__.startswith("_")]
+            if isinstance(v, type) and issubclass(v, BaseModel)
+            and v.__module__.startswith(schemas.__name__ + ".")
+            and v not in (schemas.RequestModel, schemas.ResponseModel)]
 
 
 def test_every_model_is_documented_and_request_examples_validate():
@@ -145,7 +146,7 @@ def test_every_model_is_documented_and_request_examples_validate():
 
 def test_request_fields_have_descriptions():
     missing = []
-    requests = [m for m in _models() if issubclass(m, schemas._Request)]
+    requests = [m for m in _models() if issubclass(m, schemas.RequestModel)]
     assert len(requests) >= 15
     for model in requests:
         for name, info in model.model_fields.items():
@@ -379,7 +380,7 @@ def test_simulation_request_errors_name_the_field(body, loc):
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.text(alphabet=".@#OT?x", min_size=1, max_size=6), min_size=1, max_size=5))
 def test_rows_validation_matches_a_direct_check(rows):
-    # oracle: the rule as API.md states it, written out independently
+    # oracle: the rule as docs/api.md states it, written out independently
     ok = all(set(r) <= set(".@#OT?") for r in rows) and len({len(r) for r in rows}) == 1
     body = {"resolution": 0.1, "rows": rows}
     try:
@@ -548,7 +549,7 @@ def test_simulation_response_and_thinning():
 @given(st.integers(2, 400), st.floats(0.001, 0.1), st.floats(0.001, 2.0))
 def test_output_indices_cover_the_run(n, dt, output_dt):
     t = dt * np.arange(n)
-    idx = schemas._output_indices(t, output_dt)
+    idx = schemas.output_indices(t, output_dt)
     assert idx[0] == 0 and idx[-1] == n - 1
     assert np.all(np.diff(idx) > 0)
     # no returned gap is much wider than output_dt (or one step when output_dt < dt)
@@ -558,5 +559,5 @@ def test_output_indices_cover_the_run(n, dt, output_dt):
 
 def test_output_indices_with_a_tiny_output_dt_return_every_step():
     t = 0.01 * np.arange(1000)
-    np.testing.assert_array_equal(schemas._output_indices(t, 5e-324), np.arange(1000))
-    np.testing.assert_array_equal(schemas._output_indices(t, None), np.arange(1000))
+    np.testing.assert_array_equal(schemas.output_indices(t, 5e-324), np.arange(1000))
+    np.testing.assert_array_equal(schemas.output_indices(t, None), np.arange(1000))

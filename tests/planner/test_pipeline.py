@@ -46,7 +46,7 @@ def densify(x: np.ndarray, y: np.ndarray, per_interval: int = 4) -> np.ndarray:
 
 
 def assert_trackable(problem: Problem, result) -> None:
-    """The invariants of issue 3 section 6 on one plan."""
+    """The invariants every plan keeps: limits, clearance, key points, open-loop self-replay."""
     traj, robot = result.trajectory, problem.robot
     assert np.all(np.diff(traj.t) > 0)
     assert traj.t[0] == 0.0
@@ -146,6 +146,21 @@ def test_headings_are_honoured():
     assert result.trajectory.theta[0] == pytest.approx(math.pi / 2, abs=1e-6)
     assert math.remainder(result.trajectory.theta[-1] - math.pi / 2, 2 * math.pi) == \
         pytest.approx(0.0, abs=1e-6)
+
+
+def test_plan_across_the_projects_ros_map(project_data):
+    """Over the wall through the gap at the top of tests/data's corridor, from and to rest."""
+    grid = OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "corridor.yaml")
+    problem = Problem(grid=grid, start=Pose(0.0, 0.0), goal=Pose(2.4, 0.0),
+                      key_points=(Point(1.025, 1.2),),
+                      robot=RobotLimits(radius=0.1, v_min=0.1, v_max=1.0, omega_max=1.0,
+                                        a_max=0.5),
+                      options=PlanOptions(start_speed=0.0, end_speed=0.0))
+    result = plan(problem)
+    assert_trackable(problem, result)
+    assert [k.status for k in result.key_points] == ["passed"]
+    assert result.trajectory.v[0] == 0.0 and result.trajectory.v[-1] == pytest.approx(0.0)
+    assert result.trajectory.y.max() > 1.0  # it went over the wall, not through it
 
 
 def test_plan_across_nav2_depot(shared_data):

@@ -25,7 +25,6 @@ from trackplan.planner.timing import (
 )
 from trackplan.planner.timing.constraints import SAG_SAFETY
 from trackplan.planner.trajectory import arc_chords
-from trackplan.planner.velocity import speed_limits
 
 LIMITS = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}
 
@@ -67,8 +66,9 @@ def fb_loop(s, u, a_max, v_start=None, v_end=None):
 def box_u(path, v_min=None, v_max=None, omega_max=None):
     """The node speed bounds that keep omega <= omega_max between the nodes, written out as
     loops (oracle). At every constraint point U^2 = min(v_max, omega_max / |kappa|)^2 less
-    the sag a chord can have on its two stretches, SAG_SAFETY h^2 / 8 times the positive second divided
-    difference of U^2 at the stretch's ends (floored at v_min^2); per segment, the largest t
+    the sag a chord can have on its two stretches, SAG_SAFETY h^2 / 8 times the positive
+    second divided difference of U^2 at the stretch's ends (floored at v_min^2); per
+    segment, the largest t
     in [0, 1] such that the chord from the corner v_min^2 + t (U^2 - v_min^2) at both ends
     stays under U^2 at every point."""
     v_min = LIMITS["v_min"] if v_min is None else v_min
