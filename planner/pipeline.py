@@ -247,7 +247,8 @@ def _arc_model_dkappa(problem: Problem, path: spline.SmoothPath) -> float:
 def node_density(path: spline.SmoothPath, robot: RobotLimits,
                  resolution: float) -> tuple[np.ndarray, np.ndarray]:
     """(s (m,) m, W (m,) s): the cumulative weight of the timing nodes along the path, the
-    integral of 1 / v_max + 1 / u(s) with u the spatial speed limit (docs/paper.md, step 5).
+    integral of 1 / v_max + 1 / u(s) with u the spatial speed limit (docs/paper.md, step 5),
+    and with alpha_max also sqrt(alpha_max / |dkappa/ds|), clipped to [v_min, v_max].
 
     Between nodes b = v^2 is linear, so where the limit dips (tight turns, where the robot is
     slow) the nodes must be close to follow it, while on straight runs they may be far apart.
@@ -256,7 +257,12 @@ def node_density(path: spline.SmoothPath, robot: RobotLimits,
     s = np.linspace(0.0, path.length, max(3, int(path.length / resolution) * 4 + 1))
     k = np.abs(path.evaluate(s)[3])
     with np.errstate(divide="ignore"):
-        u = np.clip(np.minimum(robot.v_max, robot.omega_max / k), robot.v_min, robot.v_max)
+        u = np.minimum(robot.v_max, robot.omega_max / k)
+        if robot.alpha_max is not None:
+            # at constant speed alpha = dkappa/ds v^2: where kappa changes fast alpha_max
+            # slows the robot as omega_max does in tight turns
+            u = np.minimum(u, np.sqrt(robot.alpha_max / np.abs(path.dkappa_ds(s))))
+    u = np.clip(u, robot.v_min, robot.v_max)
     w = 1.0 / robot.v_max + 1.0 / u
     steps = 0.5 * (w[1:] + w[:-1]) * np.diff(s)
     return s, np.concatenate([[0.0], np.cumsum(steps)])

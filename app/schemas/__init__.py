@@ -58,8 +58,10 @@ from trackplan.app.schemas.maps import (
 )
 from trackplan.app.schemas.plans import (
     KeyPointOut,
+    LimitsOut,
     OptionsIn,
     PathOut,
+    PeaksOut,
     PlanRequest,
     PlanResponse,
     PointIn,
@@ -87,8 +89,9 @@ __all__ = [
     "ANGLE_BOUND", "COORD_BOUND", "DEFAULT_MAX_CELLS", "MAP_INFO_EXAMPLE", "MAX_KEY_POINTS",
     "MAX_SAMPLES", "MAX_SIM_DURATION", "MAX_SIM_STEPS", "MAX_TRAJECTORY_SAMPLES",
     "PLAN_REQUEST_EXAMPLE", "RATE_BOUND", "SIMULATION_REQUEST_EXAMPLE", "Angle", "ControllerIn",
-    "Coord", "DisturbanceIn", "InitialPoseIn", "InlineMapSpec", "KeyPointOut", "MapInfo",
-    "MapList", "MapRef", "MapSpec", "OptionsIn", "Origin", "OriginOut", "PathOut", "PlanRequest",
+    "Coord", "DisturbanceIn", "InitialPoseIn", "InlineMapSpec", "KeyPointOut", "LimitsOut",
+    "MapInfo", "MapList", "MapRef", "MapSpec", "OptionsIn", "Origin", "OriginOut", "PathOut",
+    "PeaksOut", "PlanRequest",
     "PlanResponse", "PngMap", "PointIn", "PoseIn", "ProblemDocument", "ReportOut",
     "RequestModel", "ResponseBuildError", "ResponseModel", "RobotIn", "Row", "RowsMap",
     "Sample", "SampleIn", "SimMetricsOut", "SimRobotIn", "SimSample", "SimulationRequest",

@@ -84,6 +84,9 @@ def to_problem(
 ) -> Problem:
     """The ``planner.Problem`` of a validated request."""
     options = {k: v for k, v in req.options.model_dump().items() if k in _OPTION_FIELDS}
+    # an omitted boundary speed is not a null one (docs/api.md, PlanRequest)
+    for name in ("start_speed", "end_speed"):
+        options[name] = req.options.boundary_speed(name)
     return Problem(
         grid=to_grid(req.map, resolve_map=resolve_map, max_cells=max_cells),
         start=Pose(req.start.x, req.start.y, req.start.theta),
@@ -141,6 +144,12 @@ def plan_response(plan: Plan) -> PlanResponse:
             },
             "stage_times": {str(k): float(v) for k, v in report.stage_times.items()},
             "warnings": [str(w) for w in report.warnings],
+            "limits": ({k: _optional(v) for k, v in report.limits.items()}
+                       if report.limits else None),
+            "peaks": (None if report.peaks is None else {
+                "a": float(report.peaks.a), "alpha": float(report.peaks.alpha),
+                "jerk": float(report.peaks.jerk),
+                "wheel_speed": _optional(report.peaks.wheel_speed)}),
         },
     }
     return _build(PlanResponse, data)

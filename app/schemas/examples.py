@@ -11,10 +11,14 @@ SAMPLE_EXAMPLE = {"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega":
 TIMING_EXAMPLE = {"method": "nlp", "status": "Solve_Succeeded", "iterations": 12, "points": 1000,
                    "solve_time": 0.01, "closed_form_duration": 0.0, "nlp_duration": 0.0,
                    "max_relative_dt_deviation": 0.0}
+LIMITS_EXAMPLE = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785, "a_max": 0.5,
+                   "alpha_max": 1.0, "jerk_max": None, "wheel_radius": None, "track_width": None,
+                   "wheel_speed_max": None, "start_speed": 0.0, "end_speed": 0.0}
+PEAKS_EXAMPLE = {"a": 0.5, "alpha": 0.8, "jerk": 4.2, "wheel_speed": None}
 REPORT_EXAMPLE = {"length": 0.0, "duration": 0.0, "max_abs_kappa": 0.0, "kappa_max": 7.85,
                    "timing": TIMING_EXAMPLE,
                    "stage_times": {"search": 0.0, "smoothing": 0.0, "timing": 0.0, "total": 0.0},
-                   "warnings": []}
+                   "warnings": [], "limits": LIMITS_EXAMPLE, "peaks": PEAKS_EXAMPLE}
 PLAN_RESPONSE_EXAMPLE = {
     "trajectory": {"samples": [SAMPLE_EXAMPLE]},
     "path": {"grid": [[0.1, 0.1]], "smoothed": [[0.1, 0.1]]},

@@ -17,6 +17,8 @@ from trackplan.app.schemas.common import (
     example_config,
 )
 from trackplan.app.schemas.examples import (
+    LIMITS_EXAMPLE,
+    PEAKS_EXAMPLE,
     PLAN_REQUEST_EXAMPLE,
     PLAN_RESPONSE_EXAMPLE,
     REPORT_EXAMPLE,
@@ -25,6 +27,13 @@ from trackplan.app.schemas.examples import (
     TIMING_EXAMPLE,
 )
 from trackplan.app.schemas.maps import MapSpec
+from trackplan.planner.problem import (
+    AT_REST_IF_A_MAX,
+    DEFAULT_A_MAX,
+    DEFAULT_ALPHA_MAX,
+    WHEEL_FIELDS,
+    BoundarySpeed,
+)
 
 
 class PoseIn(RequestModel):
@@ -47,7 +56,11 @@ class PointIn(RequestModel):
 
 
 class RobotIn(RequestModel):
-    """The robot's radius and kinematic limits."""
+    """The robot's radius and kinematic limits.
+
+    Omitted acceleration limits take documented defaults (a_max 0.5 m/s^2, alpha_max
+    1.0 rad/s^2); an explicit null is the paper's unbounded model. The three wheel fields come
+    together or not at all."""
 
     model_config = example_config(ROBOT_EXAMPLE)
 
@@ -55,10 +68,25 @@ class RobotIn(RequestModel):
     v_min: float = Field(..., gt=0, le=RATE_BOUND, description="m/s, the least forward speed (> 0)")
     v_max: float = Field(..., gt=0, le=RATE_BOUND, description="m/s, >= v_min")
     omega_max: float = Field(..., gt=0, le=RATE_BOUND, description="rad/s, the largest turn rate")
-    a_max: float | None = Field(None, gt=0, le=RATE_BOUND,
-                                description="m/s^2, acceleration limit; null: none (the paper)")
-    alpha_max: float | None = Field(None, gt=0, le=RATE_BOUND,
-                                    description="rad/s^2, angular acceleration limit; null: none")
+    a_max: float | None = Field(
+        DEFAULT_A_MAX, gt=0, le=RATE_BOUND,
+        description=f"m/s^2, acceleration limit; omitted: {DEFAULT_A_MAX}; null: none (the "
+        "paper's unbounded model)")
+    alpha_max: float | None = Field(
+        DEFAULT_ALPHA_MAX, gt=0, le=RATE_BOUND,
+        description=f"rad/s^2, angular acceleration limit; omitted: {DEFAULT_ALPHA_MAX}; "
+        "null: none")
+    jerk_max: float | None = Field(
+        None, gt=0, le=RATE_BOUND,
+        description="m/s^3, limit on the change of acceleration; null or omitted: none")
+    # >= 0.1 mm, as the simulator's: a subnormal width would divide by zero
+    wheel_radius: float | None = Field(None, ge=1e-4, le=100,
+                                       description="m; needs track_width and wheel_speed_max")
+    track_width: float | None = Field(None, ge=1e-4, le=100,
+                                      description="m, wheel to wheel; needs the other two")
+    wheel_speed_max: float | None = Field(
+        None, gt=0, le=1e5, description="rad/s per wheel: |v +- omega track_width / 2| / "
+        "wheel_radius stays under it; needs wheel_radius and track_width")
 
     @field_validator("v_max")
     @classmethod
@@ -68,6 +96,19 @@ class RobotIn(RequestModel):
             raise PydanticCustomError("v_order", "v_max ({v_max}) must be >= v_min ({v_min})",
                                       {"v_max": value, "v_min": v_min})
         return value
+
+    @model_validator(mode="after")
+    def _wheels(self) -> RobotIn:
+        given = [name for name in WHEEL_FIELDS if getattr(self, name) is not None]
+        if given and len(given) < len(WHEEL_FIELDS):
+            missing = [name for name in WHEEL_FIELDS if name not in given]
+            raise PydanticCustomError(
+                "wheels_incomplete",
+                "the wheel speed limit needs robot.wheel_radius, robot.track_width and "
+                "robot.wheel_speed_max together; missing {missing}",
+                {"field": f"robot.{missing[0]}",
+                 "missing": ", ".join(f"robot.{m}" for m in missing)})
+        return self
 
 
 class OptionsIn(RequestModel):
@@ -79,12 +120,15 @@ class OptionsIn(RequestModel):
         "nlp", description="'nlp' (CasADi, default) or 'closed_form' (the paper's eq. 8)")
     sample_dt: float = Field(0.05, ge=1e-4, le=10,
                              description="s, spacing of the returned samples (>= 0.1 ms)")
+    # omitted and null differ (see boundary_speed): the default None only stands for "omitted"
     start_speed: float | None = Field(
         None, ge=0, le=RATE_BOUND,
-        description="m/s; null leaves it free in [v_min, v_max]; 0 starts from rest (needs a_max)")
+        description="m/s; omitted: 0 (from rest) when an a_max is in force (given or "
+        "defaulted), else free; null: free in [v_min, v_max]; 0 starts from rest (needs a_max)")
     end_speed: float | None = Field(
         None, ge=0, le=RATE_BOUND,
-        description="m/s; null leaves it free in [v_min, v_max]; 0 stops at rest (needs a_max)")
+        description="m/s; omitted: 0 (to rest) when an a_max is in force (given or "
+        "defaulted), else free; null: free in [v_min, v_max]; 0 stops at rest (needs a_max)")
     smoothing: float | None = Field(None, ge=0, le=1e6,
                                     description="spline smoothing override; null: from the map")
     inflation_radius: float | None = Field(
@@ -96,6 +140,11 @@ class OptionsIn(RequestModel):
     nlp_max_wall_time: float = Field(5.0, gt=0, le=60, description="s, IPOPT's wall-time limit")
     max_expansions: int | None = Field(None, ge=1, le=10**9,
                                        description="A* expansion budget; null: unlimited")
+
+    def boundary_speed(self, name: str) -> float | None | BoundarySpeed:
+        """``start_speed`` or ``end_speed`` as the library takes it: the number, None for an
+        explicit null, AT_REST_IF_A_MAX when the field was omitted."""
+        return getattr(self, name) if name in self.model_fields_set else AT_REST_IF_A_MAX
 
 
 
@@ -115,8 +164,8 @@ class PlanRequest(RequestModel):
     @model_validator(mode="after")
     def _speeds(self) -> PlanRequest:
         for name in ("start_speed", "end_speed"):
-            speed = getattr(self.options, name)
-            if speed is None:
+            speed = self.options.boundary_speed(name)
+            if not isinstance(speed, float | int):  # free, or at rest only with an a_max
                 continue
             if speed > self.robot.v_max:
                 raise PydanticCustomError(
@@ -196,6 +245,39 @@ class TimingOut(ResponseModel):
         ..., description="largest relative difference of segment times, NLP vs closed form")
 
 
+class LimitsOut(ResponseModel):
+    """The limits the timing enforced, after defaults (null: no limit, or a free boundary
+    speed)."""
+
+    model_config = example_config(LIMITS_EXAMPLE)
+
+    v_min: float = Field(..., description="m/s")
+    v_max: float = Field(..., description="m/s")
+    omega_max: float = Field(..., description="rad/s")
+    a_max: float | None = Field(..., description="m/s^2")
+    alpha_max: float | None = Field(..., description="rad/s^2")
+    jerk_max: float | None = Field(..., description="m/s^3")
+    wheel_radius: float | None = Field(..., description="m")
+    track_width: float | None = Field(..., description="m")
+    wheel_speed_max: float | None = Field(..., description="rad/s per wheel")
+    start_speed: float | None = Field(..., description="m/s; null: free")
+    end_speed: float | None = Field(..., description="m/s; null: free")
+
+
+class PeaksOut(ResponseModel):
+    """The largest values the plan reaches, on its timing model (constant acceleration per
+    segment, checked between the nodes too)."""
+
+    model_config = example_config(PEAKS_EXAMPLE)
+
+    a: float = Field(..., description="m/s^2, largest |dv/dt|")
+    alpha: float = Field(..., description="rad/s^2, largest |d omega / dt|")
+    jerk: float = Field(..., description="m/s^3, largest change of acceleration over the time "
+                        "between the midpoints of two timing segments")
+    wheel_speed: float | None = Field(..., description="rad/s, the faster wheel's; null "
+                                      "without the wheel fields")
+
+
 class ReportOut(ResponseModel):
     """Summary numbers of a plan."""
 
@@ -208,6 +290,8 @@ class ReportOut(ResponseModel):
     timing: TimingOut
     stage_times: dict[str, float] = Field(..., description="s per stage, plus 'total'")
     warnings: list[str] = Field(default_factory=list)
+    limits: LimitsOut | None = Field(None, description="the limits enforced, after defaults")
+    peaks: PeaksOut | None = Field(None, description="the largest values the plan reaches")
 
 
 class PlanResponse(ResponseModel):

@@ -58,11 +58,14 @@ IPOPT_OPTIONS: dict[str, object] = {
 # IPOPT confirms it in 2-5 iterations. With alpha (or jerk) rows the warm start is not the
 # optimum and sits on many constraints at once, where an interior-point method crawls: a
 # start pushed into the interior (no warm-start pushes, mu_init 0.01) takes about a third
-# fewer iterations than the one kept on the bounds, and 1e-7 (scaled: relative to the
-# duration and to each limit) is well inside the 1e-6 constraint check and the durations'
-# 1e-4 agreement with the reachability oracle.
+# fewer iterations than the one kept on the bounds; the monotone mu strategy a few more
+# iterations than the adaptive one but no quality-function search in each (half the time
+# per iteration there); 1e-7 (scaled: relative to the duration and to each limit) is well
+# inside the 1e-6 constraint check and the durations' 1e-4 agreement with the reachability
+# oracle.
 _INTERIOR_START: dict[str, object] = {
     "warm_start_init_point": "no",
+    "mu_strategy": "monotone",
     "mu_init": 1e-2,
     "tol": 1e-7,
     "constr_viol_tol": 1e-8,
@@ -83,9 +86,17 @@ def ipopt_options(alpha: bool, jerk: bool) -> dict[str, object]:
 
 
 # Alpha rows per segment a solver carries: the fewest of these that hold every row some
-# feasible profile could break (see alpha_rows_needed); IPOPT's cost per iteration grows with
-# the rows, and on straight runs and gentle curves most constraint points cannot bind.
-ALPHA_SLOT_COUNTS = (1, 2, 4, 8)
+# profile in the node box could break (see alpha_row_scores); the others hold anyway, so the
+# NLP stays exact at every constraint point. IPOPT's cost per iteration grows with the rows,
+# and on straight runs and gentle curves most constraint points cannot bind.
+ALPHA_SLOT_COUNTS = (1, 2, 4, 8, 16)
+
+# The jerk rows keep the model's jerk (the change of the constant segment accelerations over
+# the time between the segments' midpoints) under this fraction of jerk_max: the same
+# accelerations seen through 0.1 s windows, as the samples are checked, read up to about 10 %
+# higher where the segments are a few hundredths of a second long (the windows' Riemann sums
+# of the steps).
+JERK_MODEL_FACTOR = 0.85
 
 # Most solvers kept per process (each holds its CasADi graph and IPOPT state).
 SOLVER_CACHE_SIZE = 32
@@ -221,22 +232,25 @@ def squared_bounds(bounds: SpeedBounds, limits: TimingLimits) -> tuple[np.ndarra
     return lb2, ub2
 
 
-def alpha_rows_needed(p0: np.ndarray, p1: np.ndarray, lb2: np.ndarray,
-                      ub2: np.ndarray) -> np.ndarray:
-    """(N, Q) bool: the alpha rows |p0 b_i + p1 b_{i+1}| <= 1 that some b in the node box
-    [lb2, ub2] (N+1,) can break. The others hold for every feasible profile, so dropping them
-    keeps the NLP exact (a linear function's largest |value| on a box is at a corner)."""
+def alpha_row_scores(p0: np.ndarray, p1: np.ndarray, lb2: np.ndarray,
+                     ub2: np.ndarray) -> np.ndarray:
+    """(N, Q): the largest |p0 b_i + p1 b_{i+1}| (|alpha| / alpha_max) of each alpha row over
+    the node box [lb2, ub2] (N+1,) (a linear function's largest |value| on a box is at a
+    corner). Rows at most 1 hold for every feasible profile: dropping them keeps the NLP
+    exact."""
     corners = [p0 * x[:-1, None] + p1 * y[1:, None] for x in (lb2, ub2) for y in (lb2, ub2)]
-    return np.max(np.abs(corners), axis=0) > 1.0
+    return np.max(np.abs(corners), axis=0)
 
 
-def alpha_slots(needed: np.ndarray) -> tuple[int, np.ndarray]:
-    """(R, order): the fewest rows per segment from ALPHA_SLOT_COUNTS that hold every needed
-    row (N, Q) bool, and order (N, R) the points to carry (needed ones first)."""
+def alpha_slots(score: np.ndarray) -> tuple[int, np.ndarray]:
+    """(R, order): rows per segment (the fewest of ALPHA_SLOT_COUNTS that hold every row
+    some profile in the box can break) and order (N, R) the points to carry, by decreasing
+    score (N, Q), the largest |alpha| / alpha_max over the box (:func:`alpha_row_scores`)."""
+    needed = score > 1.0
     most = int(np.max(np.count_nonzero(needed, axis=1))) if needed.size else 0
-    r = next((c for c in ALPHA_SLOT_COUNTS if c >= most), needed.shape[1])
-    r = min(r, needed.shape[1])
-    order = np.argsort(~needed, axis=1, kind="stable")[:, :r]
+    r = next((c for c in ALPHA_SLOT_COUNTS if c >= most), score.shape[1])
+    r = min(r, score.shape[1])
+    order = np.argsort(-score, axis=1, kind="stable")[:, :r]
     return r, order
 
 
@@ -260,9 +274,9 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
         # and only the rows some feasible profile could break (unused slots are zero rows)
         p0 = rows.c0[:, 0::2] / limits.alpha_max
         p1 = rows.c1[:, 0::2] / limits.alpha_max
-        needed = alpha_rows_needed(p0, p1, lb2, ub2)
-        _, order = alpha_slots(needed)
-        keep = np.take_along_axis(needed, order, axis=1)
+        score = alpha_row_scores(p0, p1, lb2, ub2)
+        _, order = alpha_slots(score)
+        keep = np.take_along_axis(score, order, axis=1) > 1.0
         p0 = np.where(keep, np.take_along_axis(p0, order, axis=1), 0.0)
         p1 = np.where(keep, np.take_along_axis(p1, order, axis=1), 0.0)
         params += [p0.ravel(order="F"), p1.ravel(order="F")]
@@ -270,7 +284,7 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
         lbg.append(np.full(p0.size, -1.0))
         ubg.append(np.full(p0.size, 1.0))
     if limits.jerk_max is not None:
-        params.append([1.0 / limits.jerk_max])
+        params.append([1.0 / (JERK_MODEL_FACTOR * limits.jerk_max)])
         lbg.append(np.full(n - 1, -1.0))
         ubg.append(np.full(n - 1, 1.0))
     args: dict[str, Any] = {"x0": x0 / b_ref, "p": np.concatenate([np.ravel(p) for p in params]),

@@ -239,7 +239,7 @@ def test_plan_matches_the_library_on_the_paper_n_shape(tmp_path, capsys, no_stor
         "goal": {"x": problem.goal.x, "y": problem.goal.y},
         "key_points": [{"x": p.x, "y": p.y} for p in problem.key_points],
         "robot": {"v_min": problem.robot.v_min, "v_max": problem.robot.v_max,
-                  "omega_max": problem.robot.omega_max},
+                  "omega_max": problem.robot.omega_max, "a_max": None, "alpha_max": None},
     }
     code, out, err = run(["plan", write(tmp_path, body)], capsys)
     assert code == 0, err

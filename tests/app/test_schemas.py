@@ -57,7 +57,11 @@ API_PLAN_RESPONSE = json.loads("""
                "solve_time": 0.01, "closed_form_duration": 0.0, "nlp_duration": 0.0,
                "max_relative_dt_deviation": 0.0},
     "stage_times": {"search": 0.0, "smoothing": 0.0, "timing": 0.0, "total": 0.0},
-    "warnings": []
+    "warnings": [],
+    "limits": {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785, "a_max": 0.5, "alpha_max": 1.0,
+               "jerk_max": null, "wheel_radius": null, "track_width": null,
+               "wheel_speed_max": null, "start_speed": 0.0, "end_speed": 0.0},
+    "peaks": {"a": 0.5, "alpha": 0.8, "jerk": 4.2, "wheel_speed": null}
   }
 }
 """)
@@ -420,7 +424,10 @@ def test_options_mirror_plan_options():
     # every library option is reachable from the request, with the same default
     defaults = schemas.OptionsIn()
     for name, value in PlanOptions().__dict__.items():
-        assert getattr(defaults, name) == value, name
+        # an omitted boundary speed is the library's "at rest if a_max" default
+        got = (defaults.boundary_speed(name) if name in ("start_speed", "end_speed")
+               else getattr(defaults, name))
+        assert got == value, name
 
 
 def _line_trajectory(n: int = 11) -> Trajectory:

@@ -575,3 +575,132 @@ def test_timing_limits_from_robot():
     # omitted acceleration limits take the documented defaults; None is the paper's model
     default = TimingLimits.from_robot(RobotLimits())
     assert (default.a_max, default.alpha_max) == (0.5, 1.0)
+
+
+# --- exact between the nodes, new limits, the reachability oracle ----------------------------
+
+
+def test_reachability_profile_meets_every_limit_and_is_near_the_nlp():
+    path = arc_path(wavy, 30.0, 300)
+    limits = TimingLimits(**LIMITS, a_max=0.5, alpha_max=0.15, start_speed=0.0, end_speed=0.0)
+    bounds = timing.speed_bounds(path, limits)
+    lb2, ub2 = timing.nlp.squared_bounds(bounds, limits)
+    rows = timing.pair_rows(path.ds, limits.a_max, limits.alpha_max, path.lam, path.kappa_pts,
+                            path.dkappa_pts)
+    b, fail = timing.reachable_profile(rows, lb2, ub2)
+    assert fail == -1
+    v = np.sqrt(b)
+    assert np.max(np.abs(alpha_at_points(path, v))) <= 0.15 * (1 + 1e-6)
+    assert np.max(np.abs(np.diff(b) / (2 * path.ds))) <= 0.5 * (1 + 1e-6)
+    assert v[0] == 0.0 and v[-1] == 0.0
+    profile, report, warnings = assign_time(path, limits)
+    assert report.method == "nlp" and warnings == []
+    # the NLP optimises what the greedy pass only makes feasible: never slower (beyond its
+    # tolerance, 1e-7 of the duration scaled), and close
+    greedy = duration_of(path.s, v)
+    assert profile.duration <= greedy * (1 + 1e-5)
+    assert profile.duration >= greedy * (1 - 2e-3)
+    assert np.max(np.abs(alpha_at_points(path, profile.v))) <= 0.15 * (1 + 1e-6)
+
+
+def test_reachability_without_alpha_is_forward_backward():
+    path = arc_path(wavy, 30.0, 300)
+    limits = TimingLimits(**LIMITS, a_max=0.3, start_speed=0.0)
+    bounds = timing.speed_bounds(path, limits)
+    lb2, ub2 = timing.nlp.squared_bounds(bounds, limits)
+    b, fail = timing.reachable_profile(timing.pair_rows(path.ds, 0.3, None), lb2, ub2)
+    assert fail == -1
+    assert_allclose(np.sqrt(b), fb_loop(path.s, box_u(path), 0.3, 0.0), rtol=1e-9, atol=1e-12)
+
+
+def test_omega_holds_between_the_nodes_where_the_old_bound_was_slow():
+    # kappa linear between nodes: at a node's own curvature alone omega would break inside
+    # the segment; the exact bound keeps it and is faster than the largest-neighbour bound.
+    path = arc_path(wavy, 40.0, 100)
+    profile, _, _ = run(path, a_max=0.5)
+    assert omega_between_nodes(path, profile.v) <= LIMITS["omega_max"] * (1 + 1e-9)
+    old_u = np.minimum(LIMITS["v_max"], LIMITS["omega_max"] / path.kappa_abs_max)
+    old = duration_of(path.s, fb_loop(path.s, old_u, 0.5))
+    assert profile.duration < old
+
+
+def test_jerk_limit_holds_and_costs_time():
+    path = arc_path(wavy, 30.0, 300)
+    base, _, _ = run(path, a_max=0.5, start_speed=0.0, end_speed=0.0)
+    jerk = np.abs(np.diff(base.a) / (0.5 * (base.dt[:-1] + base.dt[1:])))
+    jerk_max = 0.3 * float(np.max(jerk))
+    profile, report, warnings = run(path, a_max=0.5, jerk_max=jerk_max, start_speed=0.0,
+                                    end_speed=0.0)
+    assert report.method == "nlp" and warnings == []
+    got = np.abs(np.diff(profile.a) / (0.5 * (profile.dt[:-1] + profile.dt[1:])))
+    assert np.max(got) <= jerk_max * (1 + 1e-6)
+    assert profile.duration > base.duration
+    check_limits(path, profile, a_max=0.5, ramp_start=0.0, ramp_end=0.0)
+
+
+def test_wheel_speed_limit_holds_between_the_nodes():
+    path = arc_path(wavy, 30.0, 300)
+    wheels = {"wheel_radius": 0.05, "track_width": 0.4, "wheel_speed_max": 15.0}
+    profile, report, warnings = run(path, a_max=0.5, **wheels)
+    assert warnings == [] and report.method == "nlp"
+    b = profile.v**2
+    b_pts = (1 - path.lam) * b[:-1, None] + path.lam * b[1:, None]
+    wheel = np.sqrt(b_pts) * (1 + 0.2 * np.abs(path.kappa_pts)) / 0.05
+    assert np.max(wheel) <= 15.0 * (1 + 1e-6)
+    free, _, _ = run(path, a_max=0.5)
+    assert profile.duration > free.duration * (1 + 1e-3)  # the wheels bind (0.75 m/s < v_max)
+
+
+@pytest.mark.parametrize("given", [{"wheel_radius": 0.05}, {"track_width": 0.3},
+                                   {"wheel_radius": 0.05, "wheel_speed_max": 10.0}])
+def test_wheel_fields_come_together(given):
+    with pytest.raises(InvalidInput, match="wheel_radius, robot.track_width and") as err:
+        TimingLimits(**LIMITS, **given)
+    assert err.value.field.startswith("robot.")
+    with pytest.raises(InvalidInput):
+        RobotLimits(**given)
+
+
+def test_wheels_too_slow_for_v_min_name_the_place():
+    path = arc_path(lambda s: np.where(s > 2.0, 3.0, 0.0), 4.0, 40)
+    with pytest.raises(InvalidInput, match=r"wheel_speed_max.*s = [0-9.]+ m") as err:
+        run(path, wheel_radius=0.05, track_width=0.5, wheel_speed_max=3.0)
+    assert err.value.field == "robot.wheel_speed_max"
+
+
+def test_closed_form_warns_about_the_limits_it_does_not_enforce():
+    path = arc_path(wavy, 30.0, 300)
+    profile, report, warnings = run(path, a_max=0.5, alpha_max=0.1, jerk_max=1.0,
+                                    method="closed_form")
+    assert report.method == "closed_form"
+    assert any("robot.alpha_max" in w for w in warnings)
+    assert any("robot.jerk_max" in w for w in warnings)
+    assert report.nlp_duration is not None and report.nlp_duration > profile.duration
+    assert report.max_relative_dt_deviation > 1e-6
+    _, _, quiet = run(path, a_max=0.5, method="closed_form")
+    assert quiet == []
+
+
+def test_peaks_of_a_profile():
+    path = arc_path(wavy, 30.0, 300)
+    limits = TimingLimits(**LIMITS, a_max=0.5, alpha_max=0.2, wheel_radius=0.05,
+                          track_width=0.4, wheel_speed_max=30.0)
+    profile, _, _ = assign_time(path, limits)
+    peaks = timing.profile_peaks(path, limits, profile)
+    assert peaks.a == pytest.approx(np.max(np.abs(profile.a)))
+    assert peaks.alpha == pytest.approx(np.max(np.abs(alpha_at_points(path, profile.v))))
+    assert peaks.alpha <= 0.2 * (1 + 1e-6) and peaks.a <= 0.5 * (1 + 1e-6)
+    assert peaks.wheel_speed is not None and peaks.wheel_speed <= 30.0 * (1 + 1e-6)
+    assert peaks.jerk == pytest.approx(np.max(np.abs(
+        np.diff(profile.a) / (0.5 * (profile.dt[:-1] + profile.dt[1:])))))
+
+
+def test_default_boundary_speeds_follow_a_max():
+    from trackplan.planner.problem import AT_REST_IF_A_MAX, PlanOptions
+
+    opts = PlanOptions()
+    assert opts.start_speed is AT_REST_IF_A_MAX
+    assert opts.boundary_speeds(RobotLimits()) == (0.0, 0.0)
+    assert opts.boundary_speeds(RobotLimits(a_max=None)) == (None, None)
+    assert PlanOptions(start_speed=None, end_speed=0.3).boundary_speeds(RobotLimits()) == (
+        None, 0.3)
