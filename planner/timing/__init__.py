@@ -3,14 +3,17 @@
 The stage takes a :class:`TimingPath` (the path at N + 1 nodes) and one :class:`TimingLimits`
 and returns a :class:`SpeedProfile` with a report (:func:`assign_time`). Its rooms:
 
-- ``path.py``: :class:`TimingPath`, the geometric path at the nodes (s, theta, kappa and its
-  bound around each node, dkappa/ds, chords);
-- ``limits.py``: :class:`TimingLimits`, the speed, turn-rate and acceleration limits and the
-  boundary speeds;
+- ``path.py``: :class:`TimingPath`, the geometric path at the nodes (s, theta, kappa,
+  dkappa/ds, chords) and at constraint points inside every segment;
+- ``limits.py``: :class:`TimingLimits`, the speed, turn-rate, acceleration, jerk and wheel
+  limits and the boundary speeds;
 - ``closed_form.py``: segment times by eq. (8) and by arc length over speed;
-- ``profile.py``: node speeds and what follows from them (segment times, accelerations), the
-  forward-backward profile, :class:`SpeedProfile`;
-- ``constraints.py``: the node speed bounds and the check of a solution against every limit;
+- ``profile.py``: node speeds and what follows from them (segment times, accelerations,
+  alpha at the constraint points, jerks, peaks), the forward-backward profile,
+  :class:`SpeedProfile`;
+- ``constraints.py``: the node speed bounds that keep the speed limit between the nodes, and
+  the check of a solution against every limit;
+- ``reach.py``: the reachability pass (controllable sets, forward greedy; numba);
 - ``nlp.py``: the NLP in CasADi / IPOPT and its per-process solver cache;
 - ``assign.py``: :func:`assign_time`, which runs them in order.
 
@@ -20,12 +23,15 @@ Discretisation (shared by both methods, so they can be compared exactly):
   joins node i and i + 1, ``ds_i = s[i+1] - s[i]``;
 - speeds live at the nodes, ``b_i = v_i^2``; between nodes the acceleration is constant,
   ``a_i = (b_{i+1} - b_i) / (2 ds_i)``, so the segment time is ``dt_i = 2 ds_i / (v_i + v_{i+1})``;
-- node speed upper bound ``u_i`` from :func:`trackplan.planner.velocity.speed_limits` of the
-  largest |kappa| around node i (docs/paper.md, step 5).
+- every limit holds at the segment's constraint points too, with b linear between the nodes:
+  the speed limit (docs/paper.md, step 5, and the wheels) through a box bound per node
+  (:mod:`.constraints`), alpha_max as rows of the NLP, linear in (b_i, b_{i+1}).
 
-With only v and a_max limits active, :func:`forward_backward` is the NLP's exact optimum (the
+Under speed and a_max limits alone, :func:`forward_backward` is the NLP's exact optimum (the
 pointwise largest feasible b, and the time decreases in every b_i): it is the independent
-oracle in the tests, the NLP's warm start, and the fallback when IPOPT fails.
+oracle in the tests, the NLP's warm start, and the fallback when IPOPT fails. With alpha_max
+the reachability pass (:func:`reachable_profile`) takes those three roles, feasible and near
+optimal.
 """
 
 from trackplan.planner.timing.assign import assign_time

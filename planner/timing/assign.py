@@ -146,6 +146,7 @@ def _nlp_speeds(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
         raise SolverFailed(
             f"the timing NLP failed ({why}) and the fallback profile breaks a "
             f"constraint: {fb_broken[0]}", status=result.status, field=field)
+    assert fallback is not None  # else fb_broken names the jerk
     used = "reachability" if limits.alpha_max is not None else "forward_backward"
     warning = (
         f"timing NLP did not solve ({why} after {result.iterations} iterations, "

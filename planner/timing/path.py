@@ -86,6 +86,10 @@ def constraint_fractions(curve: ArcLengthCurve, s_nodes: np.ndarray) -> np.ndarr
     return np.sort(np.concatenate([base, peaks], axis=1), axis=1)
 
 
+# Marks a constraint-point field left to its default (the segment ends alone).
+_UNSET = np.empty((0, 0))
+
+
 def neighbour_max(k: np.ndarray) -> np.ndarray:
     """(N, Q): at each point of k (N, Q) the largest of it and its neighbours along the path
     (within the segment, and across the node into the next / previous segment)."""
@@ -144,10 +148,10 @@ class TimingPath:
     dkappa_ds: np.ndarray
     dx: np.ndarray
     dy: np.ndarray
-    lam: np.ndarray | None = field(default=None, repr=False)
-    kappa_pts: np.ndarray | None = field(default=None, repr=False)
-    dkappa_pts: np.ndarray | None = field(default=None, repr=False)
-    kappa_abs_pts: np.ndarray | None = field(default=None, repr=False)
+    lam: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
+    kappa_pts: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
+    dkappa_pts: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
+    kappa_abs_pts: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
 
     def __post_init__(self) -> None:
         s = np.asarray(self.s, dtype=float)
@@ -169,7 +173,7 @@ class TimingPath:
     def _set_points(self) -> None:
         """Validate (or default) lam, kappa_pts and dkappa_pts."""
         n = self.s.size - 1
-        if self.lam is None:
+        if self.lam is _UNSET:
             object.__setattr__(self, "lam", np.tile([0.0, 1.0], (n, 1)))
             object.__setattr__(self, "kappa_pts", np.column_stack([self.kappa[:-1],
                                                                    self.kappa[1:]]))
@@ -185,7 +189,7 @@ class TimingPath:
         object.__setattr__(self, "lam", lam)
         for name in ("kappa_pts", "dkappa_pts"):
             object.__setattr__(self, name, _node_array(name, getattr(self, name), shape))
-        if self.kappa_abs_pts is None:
+        if self.kappa_abs_pts is _UNSET:
             object.__setattr__(self, "kappa_abs_pts", neighbour_max(np.abs(self.kappa_pts)))
         object.__setattr__(self, "kappa_abs_pts",
                            _node_array("kappa_abs_pts", self.kappa_abs_pts, shape))
