@@ -20,12 +20,17 @@ from trackplan.planner.errors import InvalidInput
 from trackplan.planner.trajectory import arc_chords
 
 # Evenly spaced interior fractions of every segment, besides its two ends and its two peaks.
-# Between constraint points h = ds / 5 apart a smooth limit can exceed its value at the points
-# by about h^2 / 8 times its second derivative: under 1e-4 relative on the pipeline's node
-# spacing (<= 2 cells) for curvature that changes on scales of 0.2 m or more.
+# Speed: the box bound of constraints.py keeps the chord under the limit between the points
+# (their sag is corrected, so the sparser the points the more conservative). alpha: each point
+# is a row of the NLP; between the points alpha(lam) is smooth (a product of smooth
+# dkappa/ds, kappa and the linear b). With one interior point instead of four the samples of
+# the synthetic warehouse's alpha variant exceed alpha_max by 0.4 % and its plan is 0.4 %
+# slower than TOPP-RA; with these four both stay within 1e-3 and 0.2 %.
 INTERIOR_FRACTIONS = (0.2, 0.4, 0.6, 0.8)
 # Constraint points per segment: both ends, INTERIOR_FRACTIONS, the |kappa| and |dkappa/ds| peak.
 POINTS_PER_SEGMENT = len(INTERIOR_FRACTIONS) + 4
+# Pieces per segment of the sampling that locates the two peaks.
+PEAK_PIECES = 8
 
 
 class ArcLengthCurve(Protocol):
@@ -74,15 +79,17 @@ def _parabola_peak(lam: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 def constraint_fractions(curve: ArcLengthCurve, s_nodes: np.ndarray) -> np.ndarray:
     """(N, POINTS_PER_SEGMENT) sorted fractions of each segment where the limits are checked:
-    0, INTERIOR_FRACTIONS, 1 and the refined peaks of |kappa| and |dkappa/ds| (each found on
-    a 16-piece sampling of the segment, then by the parabola through the largest sample)."""
+    0, INTERIOR_FRACTIONS, 1 and the peaks of |kappa| and |dkappa/ds| (each found on a
+    PEAK_PIECES-piece sampling of the segment, then by the parabola through the largest
+    sample and its neighbours)."""
     ds = np.diff(s_nodes)
-    fine = np.linspace(0.0, 1.0, 17)
+    fine = np.linspace(0.0, 1.0, PEAK_PIECES + 1)
     s = (s_nodes[:-1, None] + ds[:, None] * fine).ravel()
     kappa = np.abs(curve.evaluate(s)[3]).reshape(ds.size, fine.size)
     dkappa = np.abs(curve.dkappa_ds(s)).reshape(ds.size, fine.size)
     peaks = np.column_stack([_parabola_peak(fine, kappa), _parabola_peak(fine, dkappa)])
-    base = np.broadcast_to(np.array([0.0, *INTERIOR_FRACTIONS, 1.0]), (ds.size, 6))
+    base = np.broadcast_to(np.array([0.0, *INTERIOR_FRACTIONS, 1.0]),
+                           (ds.size, len(INTERIOR_FRACTIONS) + 2))
     return np.sort(np.concatenate([base, peaks], axis=1), axis=1)
 
 
