@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 from trackplan.planner.errors import InvalidInput, SolverFailed
@@ -125,13 +126,46 @@ def jerk_scaled(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
     return scaled
 
 
+# With alpha_max the NLP is first solved carrying alpha rows only at each segment's two ends
+# and the interior point where alpha is largest at the warm start (nlp.sparse_alpha_rows):
+# IPOPT's time per iteration grows with the rows, and that is 3 of the segment's 8 points.
+# alpha at the points it does not carry may then exceed alpha_max by SPARSE_ALPHA_RTOL
+# (relative, the samples' tolerance); a solution that exceeds it more is solved again with
+# every row. Measured on the scenario files: the sparse solve holds on AWS, the depot and
+# nav2_warehouse with alpha_max (at most 4e-4 over, half the CPU time of the full solve); on
+# the synthetic warehouse's alpha variant it is 5e-3 over and the full solve follows. A
+# middle round that adds the broken points did not pay (the slots per segment follow the
+# segment that needs most).
+SPARSE_ALPHA_RTOL = 1e-3
+
+
+def _solve(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, v_warm: np.ndarray,
+           max_wall_time: float) -> nlp.NlpResult:
+    """The NLP's solution; with alpha_max first on the sparse rows, then on every row if the
+    sparse solution breaks alpha_max by more than SPARSE_ALPHA_RTOL."""
+    if limits.alpha_max is None:
+        return nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, max_wall_time=max_wall_time)
+    carry = nlp.sparse_alpha_rows(path, limits, v_warm)
+    first = nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, carry=carry,
+                          max_wall_time=max_wall_time)
+    if first.success:
+        alpha = point_angular_accelerations(path, first.v,
+                                            segment_accelerations(path.ds, first.v))
+        if np.max(np.abs(alpha)) <= limits.alpha_max * (1 + SPARSE_ALPHA_RTOL):
+            return first
+    full = nlp.solve_nlp(path, limits, bounds, v_warm=v_warm,
+                         max_wall_time=max(max_wall_time - first.solve_time, 1e-9))
+    return replace(full, solve_time=first.solve_time + full.solve_time,
+                   iterations=first.iterations + full.iterations)
+
+
 def _nlp_speeds(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
                 v_warm: np.ndarray, max_wall_time: float
                 ) -> tuple[np.ndarray, str, nlp.NlpResult, list[str]]:
     """(v, method used, the solve, warnings): the NLP's speeds, or the warm start (scaled
     under a jerk limit) as the fallback when the solve fails and it meets every constraint;
     else SolverFailed."""
-    result = nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, max_wall_time=max_wall_time)
+    result = _solve(path, limits, bounds, v_warm, max_wall_time)
     broken = constraint_violations(path, limits, bounds, result.v) if result.success else []
     if result.success and not broken:
         return result.v, "nlp", result, []

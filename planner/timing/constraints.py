@@ -35,6 +35,9 @@ from trackplan.planner.velocity import speed_limits
 
 # Relative tolerance of the constraint check on an NLP or fallback solution.
 CONSTRAINT_RTOL = 1e-6
+# Relative tolerance of alpha_max at the constraint points: the NLP may carry rows at only
+# some of them (the others then hold to this, the samples' tolerance; see assign.py).
+ALPHA_RTOL = 1e-3
 # Factor on the estimated sag (see sag_corrected): the second divided difference can
 # under-read f'' where it changes fast (near a sharp peak of |kappa|).
 SAG_SAFETY = 4.0
@@ -157,9 +160,11 @@ def point_speeds_squared(path: TimingPath, v: np.ndarray) -> np.ndarray:
 
 
 def constraint_violations(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
-                          v: np.ndarray, *, rtol: float = CONSTRAINT_RTOL) -> list[str]:
+                          v: np.ndarray, *, rtol: float = CONSTRAINT_RTOL,
+                          alpha_rtol: float = ALPHA_RTOL) -> list[str]:
     """Every constraint that the node speeds v (N+1,) m/s break, as messages naming the limit
-    and where (empty: feasible). Bounds are checked to ``rtol`` relative."""
+    and where (empty: feasible). Bounds are checked to ``rtol`` relative, alpha_max at the
+    constraint points to ``alpha_rtol``."""
     s = path.s
     v = np.asarray(v, dtype=float)
     out = _first_place(v > bounds.upper * (1 + rtol), "speed above the v_max / omega_max limit", s)
@@ -174,7 +179,7 @@ def constraint_violations(path: TimingPath, limits: TimingLimits, bounds: SpeedB
                             f"|a| above a_max = {limits.a_max} m/s^2", s[:-1])
     if limits.alpha_max is not None:
         alpha = np.abs(point_angular_accelerations(path, v, a))
-        out += _first_place(alpha > limits.alpha_max * (1 + rtol),
+        out += _first_place(alpha > limits.alpha_max * (1 + max(rtol, alpha_rtol)),
                             f"|alpha| above alpha_max = {limits.alpha_max} rad/s^2", path.s_pts)
     if limits.jerk_max is not None and path.n > 1:
         jerk = np.abs(segment_jerks(node_segment_times(path.ds, v), a))

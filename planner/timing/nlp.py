@@ -242,6 +242,23 @@ def alpha_row_scores(p0: np.ndarray, p1: np.ndarray, lb2: np.ndarray,
     return np.max(np.abs(corners), axis=0)
 
 
+def sparse_alpha_rows(path: TimingPath, limits: TimingLimits, v: np.ndarray) -> np.ndarray:
+    """(N, Q) bool: the alpha rows a first solve carries, the segment's two ends and the
+    interior point where |alpha| is largest at node speeds v (N+1,) m/s (the warm start).
+    alpha(lam) is smooth inside a segment, so near the warm start its largest value stays
+    near that point, and the solution breaks the other points by far less than the samples'
+    tolerance; a solution that does not is solved again with every row."""
+    assert limits.alpha_max is not None
+    rows = pair_rows(path.ds, None, 1.0, path.lam, path.kappa_pts, path.dkappa_pts)
+    b = np.square(v)
+    value = np.abs(rows.c0[:, 0::2] * b[:-1, None] + rows.c1[:, 0::2] * b[1:, None])
+    value[:, [0, -1]] = -np.inf
+    out = np.zeros(value.shape, dtype=bool)
+    out[:, [0, -1]] = True
+    out[np.arange(value.shape[0]), np.argmax(value, axis=1)] = True
+    return out
+
+
 def alpha_slots(score: np.ndarray) -> tuple[int, np.ndarray]:
     """(R, order): rows per segment (the fewest of ALPHA_SLOT_COUNTS that hold every row
     some profile in the box can break) and order (N, R) the points to carry, by decreasing
@@ -255,7 +272,8 @@ def alpha_slots(score: np.ndarray) -> tuple[int, np.ndarray]:
 
 
 def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
-                      ub2: np.ndarray, b_warm: np.ndarray) -> dict[str, np.ndarray]:
+                      ub2: np.ndarray, b_warm: np.ndarray,
+                      carry: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The numbers of one call of the solver built by :func:`_build_solver`."""
     n = path.n
     b_ref = limits.v_max**2
@@ -275,6 +293,9 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
         p0 = rows.c0[:, 0::2] / limits.alpha_max
         p1 = rows.c1[:, 0::2] / limits.alpha_max
         score = alpha_row_scores(p0, p1, lb2, ub2)
+        if carry is not None:
+            # only the rows asked for: the caller checks the others on the solution
+            score = np.where(carry, score, np.minimum(score, 1.0))
         _, order = alpha_slots(score)
         keep = np.take_along_axis(score, order, axis=1) > 1.0
         p0 = np.where(keep, np.take_along_axis(p0, order, axis=1), 0.0)
@@ -298,18 +319,22 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
 
 
 def solve_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, *,
-              v_warm: np.ndarray | None = None, max_wall_time: float = 5.0) -> NlpResult:
+              v_warm: np.ndarray | None = None, max_wall_time: float = 5.0,
+              carry: np.ndarray | None = None) -> NlpResult:
     """Minimise the travel time over the path's nodes with IPOPT (the solver is cached, see
     the module doc) under ``limits`` and the node ``bounds``.
 
     v_warm: warm start (N+1,) m/s (default: the forward-backward profile). max_wall_time: s,
-    IPOPT's limit. Does not raise on solver failure: check ``success``.
+    IPOPT's limit. carry: (N, Q) bool, the constraint points whose alpha rows to carry
+    (default: every row some profile in the node box can break, exact at every point; with
+    fewer the caller checks the others, see :func:`sparse_alpha_rows`). Does not raise on
+    solver failure: check ``success``.
     """
     lb2, ub2 = squared_bounds(bounds, limits)
     if v_warm is None:
         v_warm = forward_backward(path.s, bounds.upper, a_max=limits.a_max,
                                   v_start=limits.start_speed, v_end=limits.end_speed)
-    args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm))
+    args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm), carry)
     q = args.pop("alpha_slots", 0)
     key = (path.n, int(q), limits.a_max is not None, limits.alpha_max is not None,
            limits.jerk_max is not None and path.n > 1, limits.start_speed is not None,

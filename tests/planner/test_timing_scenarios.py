@@ -66,8 +66,8 @@ def test_limits_hold_in_the_samples(shared_data, name, robot):
     assert peaks is not None
     if limits["a_max"] is not None:
         assert peaks.a <= limits["a_max"] * (1 + 1e-6)
-    if limits["alpha_max"] is not None:
-        assert peaks.alpha <= limits["alpha_max"] * (1 + 1e-6)
+    if limits["alpha_max"] is not None:  # at every constraint point, to their tolerance
+        assert peaks.alpha <= limits["alpha_max"] * (1 + timing.constraints.ALPHA_RTOL)
 
 
 @pytest.mark.parametrize(("name", "robot"), [
