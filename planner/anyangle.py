@@ -17,9 +17,20 @@ search and the spline fit and gives the fitter a route a person would draw:
    closer than the radius to an obstacle, down to the corner's own clearance (a circle
    through the taut vertex) and never below 1 / kappa_max. The runs between consecutive
    circles are their common tangents in the direction of travel.
-3. The line-and-arc route is sampled about a cell apart (:func:`sample_pieces`) as the sites of
-   the smoothing spline, which then makes kappa continuous and runs the exact clearance,
-   curvature and key-point checks as before.
+3. **Easing** (:func:`eased`): kappa ramps onto and off each circle over EASE * rho of arc
+   length (the heading's moving average over that window, a clothoid-like transition), so
+   |dkappa/ds| stays near 1 / (EASE rho^2) instead of jumping: the angular acceleration
+   dkappa/ds v^2 stays bounded at the circle's own speed, and sampled omega changes
+   gradually enough to replay exactly.
+4. **Key points** (:func:`rounded`): the route passes each key point on two cubic Hermite
+   pieces that leave the runs KEY_POINT_WINDOW * v_max / omega_max before it and rejoin
+   them as far after, crossing it exactly on the bisector of the two headings, instead of a
+   sharp vertex (a dead end, where the route turns back, is left to the spline stage).
+   Circles, easing and roundings are sized together: every failed clearance check shrinks
+   the corner (or key point) whose stretch it hit.
+5. The eased route is sampled about a cell apart as the sites of the smoothing spline, which
+   then makes kappa continuous and runs the exact clearance, curvature and key-point checks
+   as before.
 
 If the circles cannot be made clear (a corner wrapped the wrong way in a cluttered spot),
 :func:`anyangle_route` returns the grid route unchanged: the fitter handles it as it always
@@ -42,12 +53,24 @@ VISIBILITY_STEP_CELLS = 0.25
 """Line-of-sight and circle checks sample the clearance this many cells apart."""
 CORNER_TOUCH_CELLS = 3.0
 """A taut vertex hugs an obstacle when its clearance is within this many cells of the radius."""
+EASE = 1.0
+"""Curvature ramps onto a circle of radius rho over EASE * rho of arc length (a clothoid-like
+transition: the moving average of the heading over that window), so kappa is continuous
+and |dkappa/ds| about 1 / (EASE rho^2): alpha = dkappa/ds v^2 stays near omega_max^2 / EASE
+at the circle's own speed, and sampled omega changes gradually."""
+KEY_POINT_WINDOW = 0.7
+HERMITE_REACH = 1.0
+"""Tangent length of the rounding's Hermite pieces, in chords: shorter bulges less (less
+turning) but turns tighter at the key point."""
+"""A key point's rounding starts this many v_max / omega_max before and after it."""
 STRAIGHT = 1e-6
 """rad: a taut vertex turning less than this is no corner."""
 SHRINK = 0.5
 """Each failed check moves a circle's radius this fraction of the way to its smallest."""
 MAX_ROUNDS = 60
 """Rounds of check-and-shrink before the grid route is kept instead."""
+SITE_EVERY = 4
+"""The fitter gets every SITE_EVERY-th check point (a cell apart) and every route point."""
 
 
 @dataclass(frozen=True)
@@ -205,6 +228,11 @@ class _CornerPlan:
     stretch: float
     sharp: bool = False
 
+    @property
+    def ease(self) -> float:
+        """m: the length over which kappa ramps onto and off this corner's circle."""
+        return 0.0 if self.sharp else EASE * self.radius
+
     def corner(self) -> Corner:
         if self.sharp:
             return Corner(self.vertex, 0.0, self.turn)
@@ -267,12 +295,45 @@ def _one_per_obstacle(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance
     return verts[keep], fixed[keep]
 
 
+@dataclass
+class _PointPlan:
+    """A key point being rounded: the route leaves its runs ``window`` m before the point and
+    rejoins them ``window`` m after, on a smooth curve through the point (heading there: the
+    bisector of the two runs); halved on every failed check, 0 (a plain vertex) below a cell."""
+
+    vertex: np.ndarray
+    window: float
+    smallest: float
+
+    def corner(self) -> Corner:
+        return Corner(self.vertex, 0.0, 1.0)
+
+    def shrink(self, resolution: float) -> bool:
+        if self.window <= 0:
+            return False
+        self.window = SHRINK * self.window if SHRINK * self.window >= self.smallest else 0.0
+        return True
+
+
+Plan = _CornerPlan | _PointPlan
+
+
 def _corner_plans(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, radius: float,
-                  resolution: float, largest: float, smallest: float) -> list[_CornerPlan | None]:
-    """Per vertex, the circle to size (None at route points, which are passed exactly)."""
-    return [None if fixed[i] else
-            _corner_plan(verts, i, clearance, radius, resolution, largest, smallest)
-            for i in range(len(verts))]
+                  resolution: float, largest: float, smallest: float) -> list[Plan | None]:
+    """Per vertex, the circle to size, or at a key point the rounding to size (None at the
+    start and the goal, which are passed exactly as they are)."""
+    plans: list[Plan | None] = []
+    for i in range(len(verts)):
+        if i == 0 or i == len(verts) - 1:
+            plans.append(None)
+        elif fixed[i]:
+            room = min(np.hypot(*(verts[i] - verts[i - 1])), np.hypot(*(verts[i + 1] - verts[i])))
+            plans.append(_PointPlan(verts[i], min(KEY_POINT_WINDOW * largest, 0.45 * float(room)),
+                                    resolution))
+        else:
+            plans.append(_corner_plan(verts, i, clearance, radius, resolution, largest,
+                                      smallest))
+    return plans
 
 
 def _tangent(a: Corner, b: Corner) -> tuple[np.ndarray, np.ndarray] | None:
@@ -331,6 +392,129 @@ def sample_pieces(pieces: list[Run | Arc], step: float) -> tuple[np.ndarray, np.
     return np.concatenate(out), np.concatenate(owner)
 
 
+@dataclass(frozen=True)
+class Samples:
+    """The route sampled for checking and fitting.
+
+    xy (k, 2) m: points, the route's end included. owner (k - 1,): for each interval the
+    corner responsible (as :func:`sample_pieces`). breaks (b,): indices of the points at
+    corners of radius 0 (route points and sharp corners), first and last point included;
+    break_corner (b,): the corner index of each.
+    """
+
+    xy: np.ndarray
+    owner: np.ndarray
+    breaks: np.ndarray
+    break_corner: np.ndarray
+
+
+def sample_route(pieces: list[Run | Arc], end: np.ndarray, step: float) -> Samples:
+    """:func:`sample_pieces` with the end point and the corners of radius 0 marked."""
+    xy, owner = sample_pieces(pieces, step)
+    starts = np.concatenate([[0], np.cumsum([_count(p, step) for p in pieces])])
+    breaks, corner = [0], [0]
+    for k, p in enumerate(pieces):
+        if k > 0 and isinstance(p, Run) and isinstance(pieces[k - 1], Run):
+            breaks.append(int(starts[k]))
+            corner.append(p.after)
+    last = pieces[-1]
+    breaks.append(len(xy))
+    corner.append(last.after + 1 if isinstance(last, Run) else last.index + 1)
+    return Samples(np.vstack([xy, end]), owner, np.array(breaks), np.array(corner))
+
+
+def _count(p: Run | Arc, step: float) -> int:
+    """Points :func:`sample_pieces` gives piece ``p``."""
+    if isinstance(p, Run):
+        return max(1, int(math.ceil(float(np.hypot(*(p.b - p.a))) / step)))
+    return max(1, int(math.ceil(abs(p.sweep) * p.radius / step)))
+
+
+def eased(samples: Samples, eases: dict[int, float]) -> np.ndarray:
+    """The sampled route with each corner's curvature ramped in over ``eases[i]`` m.
+
+    Between consecutive breaks, each interval's heading is replaced by its moving average over
+    the window of the corner whose zone (its arc widened by half its window each side) holds
+    it, the window clipped to the leg; the headings are integrated from the leg's first point
+    and the leg's end error spread linearly along it, so breaks stay exactly where they were.
+    Returns (k, 2) m, point for point with ``samples.xy``.
+    """
+    xy, owner = samples.xy, samples.owner
+    step = np.diff(xy, axis=0)
+    ds = np.hypot(step[:, 0], step[:, 1])
+    theta = np.unwrap(np.arctan2(step[:, 1], step[:, 0]))
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    mid = 0.5 * (s[:-1] + s[1:])
+    window = np.zeros(len(ds))
+    for i, t in eases.items():
+        on = np.flatnonzero(owner == i)
+        if t <= 0 or on.size == 0:
+            continue
+        zone = (mid >= s[on[0]] - 0.5 * t) & (mid <= s[on[-1] + 1] + 0.5 * t)
+        window[zone] = np.maximum(window[zone], t)
+    integral = np.concatenate([[0.0], np.cumsum(theta * ds)])  # of the heading over s
+    out = xy.copy()
+    for a, b in zip(samples.breaks[:-1], samples.breaks[1:], strict=True):
+        if b - a < 2:
+            continue
+        m = mid[a:b]
+        half = np.minimum(0.5 * window[a:b], np.minimum(m - s[a], s[b] - m))
+        wide = half > 1e-12
+        avg = theta[a:b].copy()
+        lo, hi = m[wide] - half[wide], m[wide] + half[wide]
+        avg[wide] = (np.interp(hi, s, integral) - np.interp(lo, s, integral)) / (hi - lo)
+        leg = xy[a] + np.concatenate([[[0.0, 0.0]], np.cumsum(
+            ds[a:b, None] * np.column_stack([np.cos(avg), np.sin(avg)]), axis=0)])
+        miss = leg[-1] - xy[b]
+        out[a:b + 1] = leg - miss * ((s[a:b + 1] - s[a]) / (s[b] - s[a]))[:, None]
+    return out
+
+
+def _hermite(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
+             n: int) -> np.ndarray:
+    """n points (n, 2) of the cubic Hermite curve from a to b with end tangents ta, tb (m per
+    unit parameter), at equal parameter steps, both ends included."""
+    u = np.linspace(0.0, 1.0, n)[:, None]
+    h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+    h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+    return h00 * a + h10 * ta + h01 * b + h11 * tb
+
+
+def rounded(xy: np.ndarray, samples: Samples,
+            roundings: dict[int, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The sampled route with each key point ``k`` in ``roundings`` passed on a smooth curve:
+    the samples within ``roundings[k]`` m before and after it (at most halfway to the
+    neighbouring route points) are replaced by two cubic Hermite pieces that leave the route
+    along its own tangents and cross the key point exactly, on the bisector of the headings.
+    A key point where the route turns back (a dead end) is left to the spline stage. Returns
+    the points (k, 2) and the intervals' owners with the rounded stretches owned by their key
+    point (so a failed clearance check shrinks that rounding).
+    """
+    out, owner = xy.copy(), samples.owner.copy()
+    step = np.hypot(*np.diff(xy, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(step)])
+    breaks = samples.breaks
+    for j in range(1, len(breaks) - 1):
+        width = roundings.get(int(samples.break_corner[j]), 0.0)
+        k, prev, nxt = breaks[j], breaks[j - 1], breaks[j + 1]
+        lo = max(s[k] - width, 0.5 * (s[prev] + s[k]))
+        hi = min(s[k] + width, 0.5 * (s[k] + s[nxt]))
+        ja = int(np.searchsorted(s, lo))
+        jb = int(np.searchsorted(s, hi, side="right")) - 1
+        if width <= 0 or ja >= k or jb <= k or ja < 1 or jb >= len(xy) - 1:
+            continue
+        ta, tb = _unit(xy[ja] - xy[ja - 1]), _unit(xy[jb + 1] - xy[jb])
+        if np.hypot(*(ta + tb)) < 0.2:  # the route turns back here
+            continue
+        tk = _unit(ta + tb)
+        la = HERMITE_REACH * float(np.hypot(*(xy[k] - xy[ja])))
+        lb = HERMITE_REACH * float(np.hypot(*(xy[jb] - xy[k])))
+        out[ja:k + 1] = _hermite(xy[ja], xy[k], ta * la, tk * la, k - ja + 1)
+        out[k:jb + 1] = _hermite(xy[k], xy[jb], tk * lb, tb * lb, jb - k + 1)
+        owner[ja:jb] = samples.break_corner[j]
+    return out, owner
+
+
 def _culprits(owner: np.ndarray) -> set[int]:
     out: set[int] = set()
     for o in np.unique(owner):
@@ -338,11 +522,32 @@ def _culprits(owner: np.ndarray) -> set[int]:
     return out
 
 
+@dataclass(frozen=True)
+class Sizing:
+    """Sized corners: pieces (runs and arcs), eases (corner index -> easing length m, see
+    :func:`eased`), and the vertices (m, 2) m with their ``fixed`` flags (m,) the corner
+    indices refer to (the taut vertices, one per hugged obstacle corner)."""
+
+    pieces: list[Run | Arc]
+    eases: dict[int, float]
+    roundings: dict[int, float]
+    vertices: np.ndarray
+    fixed: np.ndarray
+
+    def dense(self, end: np.ndarray, step: float) -> tuple[Samples, np.ndarray, np.ndarray]:
+        """The sampled route (``step`` m apart), its eased and rounded points (k, 2) m, and
+        the owners of their intervals."""
+        samples = sample_route(self.pieces, end, step)
+        xy, owner = rounded(eased(samples, self.eases), samples, self.roundings)
+        return samples, xy, owner
+
+
 def size_corners(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, radius: float,
-                 resolution: float, largest: float, smallest: float) -> list[Run | Arc] | None:
+                 resolution: float, largest: float, smallest: float) -> Sizing | None:
     """Runs and arcs through the taut vertices, every circle as wide as the clearance allows
     (at most ``largest``, at least ``smallest`` m; a corner no circle fits stays a sharp
-    vertex), or None when even that is not clear."""
+    vertex), with each corner's easing length; the eased route is what is checked. None when
+    even sharp corners are not clear."""
     verts, fixed = _one_per_obstacle(verts, fixed, clearance, radius, resolution)
     plans = _corner_plans(verts, fixed, clearance, radius, resolution, largest, smallest)
     step = VISIBILITY_STEP_CELLS * resolution
@@ -353,10 +558,14 @@ def size_corners(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, rad
         if pieces is None:
             culprits = {bad, bad + 1}
         else:
-            xy, owner = sample_pieces(pieces, step)
-            hit = clearance(xy) < radius + 1e-3 * resolution
+            sizing = Sizing(
+                pieces, {i: p.ease for i, p in enumerate(plans) if isinstance(p, _CornerPlan)},
+                {i: p.window for i, p in enumerate(plans) if isinstance(p, _PointPlan)},
+                verts, fixed)
+            _, xy, owner = sizing.dense(verts[-1], step)
+            hit = clearance(xy[:-1]) < radius + 1e-3 * resolution
             if not hit.any():
-                return pieces
+                return sizing
             culprits = _culprits(owner[hit])
         shrunk = False
         for i in culprits:
@@ -395,15 +604,15 @@ def anyangle_route(found: Route, exact: np.ndarray, clearance: Clearance, *, rad
     exact = np.asarray(exact, dtype=float).reshape(-1, 2)
     verts, fixed = taut_vertices(found.xy, found.waypoint_index, exact, clearance, radius,
                                  resolution)
-    pieces = size_corners(verts, fixed, clearance, radius, resolution, largest_turn,
-                          smallest_turn)
-    if pieces is None:
+    sized = size_corners(verts, fixed, clearance, radius, resolution, largest_turn,
+                         smallest_turn)
+    if sized is None:
         return None
-    xy, _ = sample_pieces(pieces, resolution)
-    xy = np.vstack([xy, exact[-1]])
-    index = [0]
-    for p in exact[1:-1]:  # a key point starts a piece: it is one of the samples
-        j0 = index[-1]
-        index.append(j0 + int(np.argmin(np.hypot(*(xy[j0:] - p).T))))
-    index.append(len(xy) - 1)
-    return AnyAngleRoute(xy=xy, waypoint_index=np.array(index, dtype=np.int64), vertices=verts)
+    samples, dense, _ = sized.dense(exact[-1], VISIBILITY_STEP_CELLS * resolution)
+    keep = np.zeros(len(dense), dtype=bool)
+    keep[::SITE_EVERY] = True
+    keep[samples.breaks] = True  # the route points (and sharp corners) exactly
+    index = np.cumsum(keep) - 1
+    route_points = samples.breaks[sized.fixed[samples.break_corner]]
+    return AnyAngleRoute(xy=dense[keep], waypoint_index=index[route_points].astype(np.int64),
+                         vertices=sized.vertices)

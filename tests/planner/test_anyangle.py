@@ -78,9 +78,10 @@ def test_circles_are_tangent_and_the_route_is_clear():
     cmap, found, exact = plan_inputs(grid, radius, [(0.5, 0.5), (3.5, 0.5)])
     verts, fixed = anyangle.taut_vertices(found.xy, found.waypoint_index, exact,
                                           cmap.clearance_at, radius, RES)
-    pieces = anyangle.size_corners(verts, fixed, cmap.clearance_at, radius, RES,
+    sized = anyangle.size_corners(verts, fixed, cmap.clearance_at, radius, RES,
                                    largest=2.0, smallest=0.1)
-    assert pieces is not None
+    assert sized is not None
+    pieces = sized.pieces
     arcs = [p for p in pieces if isinstance(p, anyangle.Arc)]
     assert arcs, "the route turns over the wall"
     for arc in arcs:
@@ -101,18 +102,20 @@ def test_circles_are_tangent_and_the_route_is_clear():
             for run, touch in ((pieces[i - 1], pieces[i - 1].b), (pieces[i + 1], pieces[i + 1].a)):
                 direction = run.b - run.a
                 assert abs(np.dot(touch - p.centre, direction)) <= 1e-9 * np.hypot(*direction)
-    xy, _ = anyangle.sample_pieces(pieces, RES / 8)
+    samples = anyangle.sample_route(pieces, verts[-1], RES / 8)
+    _, xy, _ = sized.dense(verts[-1], RES / 8)
     assert brute_clearance(grid, xy).min() >= radius - 1e-6
+    np.testing.assert_allclose(xy[samples.breaks], samples.xy[samples.breaks], atol=1e-12)
 
 
 def test_a_corner_in_open_space_gets_the_widest_circle():
     grid = OccupancyGrid.from_rows(["." * 80] * 80, resolution=RES)
     verts = np.array([(1.0, 1.0), (4.0, 4.0), (7.0, 1.0)])
     fixed = np.array([True, False, True])
-    pieces = anyangle.size_corners(verts, fixed, inflate(grid, 0.2).clearance_at, 0.2, RES,
+    sized = anyangle.size_corners(verts, fixed, inflate(grid, 0.2).clearance_at, 0.2, RES,
                                    largest=1.5, smallest=0.1)
-    assert pieces is not None
-    (arc,) = [p for p in pieces if isinstance(p, anyangle.Arc)]
+    assert sized is not None
+    (arc,) = [p for p in sized.pieces if isinstance(p, anyangle.Arc)]
     assert arc.radius == pytest.approx(1.5)
     assert arc.sweep == pytest.approx(-math.pi / 2)  # a right turn of 90 degrees
 
@@ -128,7 +131,7 @@ def test_key_points_stay_on_the_route_exactly():
     np.testing.assert_allclose(out.xy[out.waypoint_index], exact, atol=1e-12)
     assert np.all(np.diff(out.waypoint_index) > 0)
     steps = np.hypot(*np.diff(out.xy, axis=0).T)
-    assert steps.max() <= RES + 1e-9
+    assert steps.max() <= 1.5 * RES  # a cell apart, a little more on the rounded stretches
     assert brute_clearance(grid, out.xy).min() >= radius - 1e-6
 
 
@@ -137,6 +140,6 @@ def test_no_clear_sizing_returns_none():
     grid = OccupancyGrid.from_rows(["." * 9 + "@@" + "." * 9] * 20, resolution=RES)
     verts = np.array([(0.3, 1.0), (1.7, 1.0)])
     fixed = np.array([True, True])
-    pieces = anyangle.size_corners(verts, fixed, inflate(grid, 0.2).clearance_at, 0.2, RES,
+    sized = anyangle.size_corners(verts, fixed, inflate(grid, 0.2).clearance_at, 0.2, RES,
                                    largest=0.5, smallest=0.1)
-    assert pieces is None
+    assert sized is None
