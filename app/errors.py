@@ -11,8 +11,10 @@ same facts as data.
 =====================  ======  ==============================================================
 slug                   status  raised for
 =====================  ======  ==============================================================
-invalid-request        422     a body that does not match the schema (pydantic), malformed
-                               JSON, or a library ``InvalidInput``; ``field`` and ``errors``
+invalid-request        422     a body that does not match the schema (pydantic), a body that
+                               cannot be parsed (malformed JSON or multipart, not UTF-8,
+                               nested too deeply: :class:`UnreadableBody`, on every route), or
+                               a library ``InvalidInput``; ``field`` and ``errors``
                                (``[{loc, msg, type}]``, ``loc`` like ``"key_points[2].x"``)
 map-invalid            422     ``MapError``: ragged rows, a bad character, an unreadable image
 map-too-large          413     ``MapTooLarge``: more cells than the limit; ``cells``, ``limit``
@@ -30,13 +32,19 @@ deadline-exceeded      422     ``DeadlineExceeded`` or :class:`RequestDeadline`:
                                resending it unchanged fails the same way.
 map-not-found          404     :class:`MapNotFound`: ``map_id``
 payload-too-large      413     :class:`PayloadTooLarge`: ``limit`` (bytes)
+store-full             507     :class:`StoreFull`: a new map would take the store past
+                               ``TRACKPLAN_STORE_MAX_BYTES``; ``limit``, ``used``, ``size``
 overloaded             503     :class:`Overloaded`: ``retry_after`` (s), also as Retry-After
 unavailable            503     :class:`NotReady`: starting or draining; Retry-After
 internal-error         500     anything else; the detail is generic (nothing leaks)
 =====================  ======  ==============================================================
 
-Starlette / FastAPI ``HTTPException`` (unknown route, wrong method) keeps its status with
-``type`` ``about:blank``, as RFC 9457 section 4.2.1 prescribes.
+Starlette / FastAPI ``HTTPException`` (unknown route, wrong method, a Content-Type the route
+does not take) keeps its status (404, 405, 415) with ``type`` ``about:blank``, as RFC 9457
+section 4.2.1 prescribes; a 400 (an unparsable body) becomes :class:`UnreadableBody`.
+
+Every ``detail`` is at most :data:`MAX_DETAIL` characters, and a message that repeats client
+input cuts it with :func:`trackplan.planner.errors.echo` first.
 
 How a class finds its row: the service's own errors derive from :class:`ServiceError` and
 carry their slug (hence status), extensions and headers; the library's classes are listed in
@@ -46,6 +54,8 @@ class it knows, so the most specific row wins and a new subclass inherits its pa
     ServiceError
     +-- MapNotFound (also LookupError)      map-not-found      404
     +-- PayloadTooLarge                     payload-too-large  413
+    +-- UnreadableBody                      invalid-request    422
+    +-- StoreFull                           store-full         507
     +-- RequestDeadline                     deadline-exceeded  422
     +-- Overloaded                          overloaded         503 + Retry-After
     +-- NotReady                            unavailable        503 + Retry-After
@@ -63,6 +73,7 @@ from typing import Any, ClassVar
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 from trackplan.planner import errors as pe
+from trackplan.planner.errors import echo, echo_text
 
 PROBLEM_BASE = "https://trackplan.dev/problems/"
 PROBLEM_MEDIA_TYPE = "application/problem+json"
@@ -83,6 +94,7 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "deadline-exceeded": (422, "Compute deadline exceeded"),
     "map-not-found": (404, "Map not found"),
     "payload-too-large": (413, "Payload too large"),
+    "store-full": (507, "Map store full"),
     "overloaded": (503, "Service overloaded"),
     "unavailable": (503, "Service unavailable"),
     "internal-error": (500, "Internal server error"),
@@ -93,6 +105,8 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
 UNION_TAG_PREFIX = "map_form:"
 
 _MAX_LISTED_ERRORS = 50
+#: Longest ``detail`` a problem document carries (a backstop: messages cut client input first).
+MAX_DETAIL = 1000
 
 
 class ServiceError(Exception):
@@ -122,7 +136,7 @@ class MapNotFound(ServiceError, LookupError):
     slug = "map-not-found"
 
     def __init__(self, map_id: str, message: str | None = None) -> None:
-        super().__init__(message or f"map.map_id: no stored map has map_id {map_id!r}")
+        super().__init__(message or f"map.map_id: no stored map has map_id {echo(map_id)}")
         self.map_id = map_id
         self.field = "map.map_id"
 
@@ -143,6 +157,54 @@ class PayloadTooLarge(ServiceError):
 
     def extensions(self) -> dict[str, Any]:
         return {"limit": self.limit}
+
+
+class UnreadableBody(ServiceError):
+    """The body could not be parsed at all (malformed JSON or multipart, not UTF-8, nested
+    too deeply): the same 422 invalid-request on every route, ``field`` ``body``."""
+
+    slug = "invalid-request"
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(f"the request body cannot be parsed: {echo_text(reason, 300)}")
+        self.reason = echo_text(reason, 300)
+
+    @classmethod
+    def from_http(cls, exc: BaseException) -> UnreadableBody:
+        """From the 400 that FastAPI (JSON) or Starlette (multipart) raised; the reason is
+        the underlying error's."""
+        cause = exc.__cause__
+        if isinstance(cause, UnicodeDecodeError):
+            return cls(f"it is not UTF-8 text (byte {cause.start})")
+        if isinstance(cause, RecursionError):
+            return cls("it nests values too deeply")
+        if isinstance(cause, ValueError) and "digits" in str(cause):
+            return cls("it holds an integer of more digits than can be read")
+        if cause is not None:
+            return cls(str(cause) or type(cause).__name__)
+        detail = getattr(exc, "detail", None)
+        return cls(detail if isinstance(detail, str) else "malformed body")
+
+    def extensions(self) -> dict[str, Any]:
+        return {"field": "body",
+                "errors": [{"loc": "body", "msg": self.reason, "type": "body_unreadable"}]}
+
+
+class StoreFull(ServiceError):
+    """Storing a new map would take the map store past its quota (``limit`` bytes)."""
+
+    slug = "store-full"
+
+    def __init__(self, limit: int, used: int, size: int) -> None:
+        super().__init__(f"the map store is full: the map needs {size} bytes, {used} of the "
+                         f"{limit} bytes allowed (TRACKPLAN_STORE_MAX_BYTES) are in use; "
+                         "delete maps or raise the limit")
+        self.limit = limit
+        self.used = used
+        self.size = size
+
+    def extensions(self) -> dict[str, Any]:
+        return {"limit": self.limit, "used": self.used, "size": self.size}
 
 
 class _RetryLater(ServiceError):
@@ -220,7 +282,8 @@ def _error_items(errors: list[dict]) -> list[dict]:
         ctx = err.get("ctx") or {}
         # A cross-field check in a model validator names its field in ctx (loc is the model).
         loc = ctx.get("field") if isinstance(ctx.get("field"), str) else format_loc(err["loc"])
-        items.append({"loc": loc or "body", "msg": str(err.get("msg", "")), "type": err["type"]})
+        items.append({"loc": loc or "body", "msg": echo_text(err.get("msg", ""), 300),
+                      "type": err["type"]})
     return items
 
 
@@ -230,6 +293,7 @@ _NULLABLE = frozenset({"nearest_free"})
 
 def _doc(slug: str, detail: str, **extensions: Any) -> tuple[int, dict]:
     status, title = PROBLEM_TYPES[slug]
+    detail = echo_text(detail, MAX_DETAIL)
     body = {"type": problem_type(slug), "title": title, "status": status, "detail": detail}
     for key, value in extensions.items():
         if value is not None or key in _NULLABLE:
@@ -255,7 +319,7 @@ def _jsonable(value: Any) -> Any:
 def _validation(errors: list[dict]) -> tuple[int, dict]:
     if any(e.get("type") == "json_invalid" for e in errors):
         first = next(e for e in errors if e.get("type") == "json_invalid")
-        reason = (first.get("ctx") or {}).get("error", first.get("msg", ""))
+        reason = echo_text((first.get("ctx") or {}).get("error", first.get("msg", "")), 300)
         return _doc("invalid-request", f"the request body is not valid JSON: {reason}",
                     field="body", errors=[{"loc": "body", "msg": str(reason),
                                            "type": "json_invalid"}])
@@ -326,18 +390,19 @@ def _http_exception(exc: Exception) -> tuple[int, dict] | None:
         phrase = "Error"
     detail = getattr(exc, "detail", None)
     body = {"type": "about:blank", "title": phrase, "status": status,
-            "detail": detail if isinstance(detail, str) else phrase}
+            "detail": echo_text(detail, MAX_DETAIL) if isinstance(detail, str) else phrase}
     return status, body
 
 
 def _json_invalid(exc: json.JSONDecodeError) -> tuple[int, dict]:
-    return _doc("invalid-request", f"the request is not valid JSON: {exc}", field="body",
-                errors=[{"loc": "body", "msg": str(exc), "type": "json_invalid"}])
+    return _doc("invalid-request", f"the request is not valid JSON: {echo_text(exc, 300)}",
+                field="body",
+                errors=[{"loc": "body", "msg": echo_text(exc, 300), "type": "json_invalid"}])
 
 
 def _unicode_invalid(exc: UnicodeDecodeError) -> tuple[int, dict]:
     return _doc("invalid-request", "the request is not UTF-8 text", field="body",
-                errors=[{"loc": "body", "msg": str(exc), "type": "unicode_invalid"}])
+                errors=[{"loc": "body", "msg": echo_text(exc, 300), "type": "unicode_invalid"}])
 
 
 def _unreadable_file(exc: OSError) -> tuple[int, dict] | None:

@@ -36,10 +36,11 @@ import threading
 import time
 import uuid
 from collections.abc import AsyncIterator
+from urllib.parse import quote
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi_offline import FastAPIOffline
 from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -50,6 +51,7 @@ from trackplan.app.errors import (
     PROBLEM_MEDIA_TYPE,
     PROBLEM_TYPES,
     PayloadTooLarge,
+    UnreadableBody,
     problem_for,
     problem_headers,
     problem_type,
@@ -70,10 +72,11 @@ REQUEST_ID_HEADER = "X-Request-ID"
 _REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
 # Problem responses every operation may give (the OpenAPI document declares them all).
 COMMON_PROBLEMS = {
-    "400": "The body could not be parsed",
     "404": "Unknown map_id, or no such resource",
     "413": "The request body or the map exceeds the configured limit",
-    "422": "Invalid request, or an infeasible planning problem (its own problem type)",
+    "415": "A Content-Type the operation does not take (the detail names the ones it does)",
+    "422": "Invalid request (a body that cannot be parsed, or does not match the schema), or "
+           "an infeasible planning problem (its own problem type)",
     "500": "Unexpected server error (generic detail)",
     "503": "Overloaded, starting or draining; see Retry-After",
 }
@@ -123,7 +126,8 @@ def _chain_sigterm(state: ServiceState):
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     state: ServiceState = app.state.service
     s = state.settings
-    state.store = MapStore(s.db, map_cache=s.map_cache, costmap_cache=s.costmap_cache)
+    state.store = MapStore(s.db, map_cache=s.map_cache, costmap_cache=s.costmap_cache,
+                           max_bytes=s.store_max_bytes)
     state.pool = WorkerPool(s, on_event=state.metrics.event)
     state.pool.start()
     pool = state.pool
@@ -263,6 +267,14 @@ def _install_handlers(app: FastAPI) -> None:
         if isinstance(exc, _BodyTooLarge):
             app.state.service.metrics.rejected.labels("payload_too_large").inc()
             return problem_response(PayloadTooLarge(exc.limit))
+        if exc.status_code == 400:
+            # FastAPI's "error parsing the body" (JSON that is not UTF-8, too deep, an integer
+            # past the digit limit) and Starlette's malformed multipart: one answer everywhere.
+            return problem_response(UnreadableBody.from_http(exc))
+        if exc.status_code == 404:
+            redirect = _slash_redirect(app, request.scope)
+            if redirect is not None:
+                return redirect
         return problem_response(exc)
 
     async def on_known(request, exc: Exception):
@@ -277,6 +289,26 @@ def _install_handlers(app: FastAPI) -> None:
     for cls in PROBLEM_CLASSES:
         app.add_exception_handler(cls, on_known)
     app.add_exception_handler(Exception, on_unexpected)
+
+
+def _slash_redirect(app: FastAPI, scope: Scope) -> Response | None:
+    """The 307 to the same path with its trailing slash toggled, when a route serves that
+    path; ``Location`` is relative (the path and query only), never built from the Host
+    header. Starlette's own redirect (turned off in :func:`create_app`) would build an
+    absolute URL from whatever Host the client sent."""
+    path = scope.get("path", "")
+    if scope.get("type") != "http" or path in ("", "/"):
+        return None
+    other = dict(scope)
+    other["path"] = path.rstrip("/") if path.endswith("/") else path + "/"
+    if not other["path"] or not any(route.matches(other)[0] is not Match.NONE
+                                    for route in app.router.routes):
+        return None
+    query = scope.get("query_string", b"").decode("latin-1")
+    # One leading slash: "//host/..." would be a network-path reference to another host.
+    target = "/" + quote(other["path"], safe="/:@!$&'()*+,;=-._~").lstrip("/")
+    location = target + (f"?{query}" if query else "")
+    return RedirectResponse(location, status_code=307)
 
 
 # -- OpenAPI ----------------------------------------------------------------------------------
@@ -313,7 +345,7 @@ def _openapi(app: FastAPI) -> dict:
                 continue
             responses = operation.setdefault("responses", {})
             for code, description in COMMON_PROBLEMS.items():
-                if code == "400" and "requestBody" not in operation:
+                if code == "415" and "requestBody" not in operation:
                     continue
                 entry = copy.deepcopy(responses.get(code, {}))
                 if code == "422" or not entry.get("description"):
@@ -362,6 +394,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=_lifespan,
     )
     app.state.service = state
+    # Trailing-slash redirects come from _slash_redirect (a relative Location) instead.
+    app.router.redirect_slashes = False
     for module in (plans, simulations, maps, health):
         app.include_router(module.router)
     _install_handlers(app)

@@ -9,7 +9,8 @@ Names (all prefixed ``trackplan_``):
 
 - ``http_requests_total{method,route,status}``, ``http_request_duration_seconds{method,route,
   status}`` (histogram); ``route`` is the path template (``/v1/maps/{map_id}``), or
-  ``unmatched`` for paths no route serves, so labels stay bounded.
+  ``unmatched`` for paths no route serves; ``method`` is one of :data:`HTTP_METHODS`, or
+  ``other`` for any other name a client made up, so the label sets stay bounded.
 - ``http_requests_in_progress``, ``jobs_in_flight`` (admitted to the worker pool).
 - ``rejected_total{reason}``: ``overloaded`` (503) and ``payload_too_large`` (413).
 - ``deadline_exceeded_total``, ``worker_restarts_total``.
@@ -31,6 +32,8 @@ from prometheus_client import (
     generate_latest,
 )
 
+#: The methods that get their own ``method`` label value; any other is counted as ``other``.
+HTTP_METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "DELETE", "PATCH", "OPTIONS"})
 LATENCY_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
 ITERATION_BUCKETS = (0, 5, 10, 20, 50, 100, 200, 500, 1000, 3000)
 
@@ -83,7 +86,7 @@ class Metrics:
         )
 
     def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
-        labels = (method, route, str(status))
+        labels = (method if method in HTTP_METHODS else "other", route, str(status))
         self.requests.labels(*labels).inc()
         self.latency.labels(*labels).observe(seconds)
 

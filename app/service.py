@@ -8,6 +8,7 @@ Nothing here knows HTTP; failures are the library's exceptions (or
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -65,18 +66,59 @@ def plan_request(
     return problem, plan
 
 
-def simulate_request(request: schemas.SimulationRequest) -> tuple[Trajectory, Any]:
+def simulate_request(
+    request: schemas.SimulationRequest, *, max_samples: int = schemas.MAX_SAMPLES
+) -> tuple[Trajectory, Any]:
     """Replay the request's trajectory or built-in reference; returns ``(reference,
     SimResult)``, the result thinned to ``request.output_dt`` when that is set (the metrics
-    are always over every step)."""
+    are always over every step).
+
+    Raises ``InvalidInput`` naming ``output_dt`` BEFORE simulating when the answer would have
+    more than ``max_samples`` samples (the same limit as a plan's): the count follows from
+    duration, dt and output_dt alone, and an answer is never thinned silently.
+    """
     from trackplan.control.simulate import simulate
 
     reference = schemas.reference_trajectory(request)
-    result = simulate(reference, **schemas.simulation_args(request, reference))
+    args = schemas.simulation_args(request, reference)
+    check_simulation_samples(request, reference.duration, max_samples)
+    result = simulate(reference, **args)
     if request.output_dt is not None:
         result = _thin(result, request.output_dt)
     return reference, result
 
+
+def simulation_samples(duration: float, dt: float, output_dt: float | None) -> int:
+    """How many samples a simulation of ``duration`` s at step ``dt`` answers: every step
+    and the start (ceil(duration / dt) + 1), or with ``output_dt`` one per output_dt and the
+    last, whichever is fewer (an upper bound of what ``_thin`` keeps)."""
+    steps = math.ceil(duration / dt - 1e-9)
+    if output_dt is None:
+        return steps + 1
+    return min(steps + 1, math.ceil(duration / output_dt - 1e-9) + 1)
+
+
+def check_simulation_samples(
+    request: schemas.SimulationRequest, reference_duration: float,
+    max_samples: int = schemas.MAX_SAMPLES,
+) -> None:
+    """``InvalidInput`` naming ``output_dt`` when the answer would exceed ``max_samples``."""
+    duration = request.duration if request.duration is not None else reference_duration
+    n = simulation_samples(duration, request.dt, request.output_dt)
+    if n <= max_samples:
+        return
+    need = duration / (max_samples - 1)
+    scale = 10.0 ** (math.floor(math.log10(need)) - 2)
+    need = math.ceil(need / scale * (1 + 1e-12)) * scale  # 3 significant digits, rounded up
+    given = ("" if request.output_dt is None
+             else f" at output_dt = {request.output_dt:g} s")
+    raise InvalidInput(
+        f"output_dt: the {duration:g} s simulation at dt = {request.dt:g} s would answer {n} "
+        f"samples{given}, more than the limit of {max_samples}; set output_dt >= {need:.3g} s "
+        "(the spacing of the returned samples; the simulation still steps at dt), or shorten "
+        "duration",
+        field="output_dt",
+    )
 
 
 def _thin(result: Any, output_dt: float) -> Any:

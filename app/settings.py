@@ -24,6 +24,7 @@ variable                                      default            meaning
 ``TRACKPLAN_COSTMAP_CACHE``                   16                 inflated costmaps per worker
 ``TRACKPLAN_MAP_CACHE``                       16                 decoded grids per process
 ``TRACKPLAN_WARMUP``                          ``1``              warm solvers in each new worker
+``TRACKPLAN_STORE_MAX_BYTES``                 1073741824 (1 GiB) stored map data quota -> 507
 ============================================  =================  ===============================
 
 The graceful-shutdown default is a little longer than the request timeout so that a request
@@ -118,7 +119,8 @@ class _NonBlank(PydanticBaseSettingsSource):
 
 
 _WHOLE_NUMBER_FIELDS = frozenset({"workers", "queue_limit", "retry_after", "max_body_bytes",
-                                  "max_cells", "costmap_cache", "map_cache"})
+                                  "max_cells", "costmap_cache", "map_cache",
+                                  "store_max_bytes"})
 
 
 class Settings(BaseSettings):
@@ -145,6 +147,10 @@ class Settings(BaseSettings):
     costmap_cache: int = Field(16, ge=0, description="inflated costmaps per process")
     map_cache: int = Field(16, ge=0, description="decoded grids per process")
     warmup: bool = Field(True, description="warm solvers in each new worker")
+    store_max_bytes: int = Field(
+        1024**3, ge=1024, le=2**62,
+        description="bytes of map data the store may hold (the packed grids); past it a new "
+                    "map is refused with 507 store-full")
 
     def __init__(self, **values: Any) -> None:
         try:

@@ -16,6 +16,15 @@ Durability and sharing:
   (not NFS).
 - Each thread gets its own connection (sqlite3 connections are not shared across threads).
 
+Quota: with ``max_bytes`` set, a ``put`` of a NEW map whose blobs would take the stored blobs
+(``occupied`` + ``unknown``, the bulk of the file) past it raises
+:class:`~trackplan.app.errors.StoreFull`; the check and the insert are one ``BEGIN IMMEDIATE``
+transaction, so concurrent writers (threads or processes) cannot both squeeze in, and storing
+a map that is already there is never refused.
+
+Listing is paged (:meth:`MapStore.page`): newest first, by the key ``(created_at, map_id)``,
+so a page boundary is stable while maps are added or deleted.
+
 Caches (per process, bounded LRU): decoded grids by map_id, and inflated costmaps by
 (map_id, radius, inflation_radius, cost_scaling, unknown_is_free). ``load`` still checks the
 row exists on every call, so a map deleted by another process is reported missing at once;
@@ -34,7 +43,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from trackplan.app.caches import LRU
-from trackplan.app.errors import MapNotFound
+from trackplan.app.errors import MapNotFound, StoreFull
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.costmap import Costmap
@@ -130,6 +139,7 @@ def _record(row: tuple) -> MapRecord:
 class MapStore:
     """Maps in the SQLite file at ``path`` (created with its directory if missing).
 
+    ``max_bytes`` (None: no quota) bounds the stored map data (see the module docstring).
     ``map_cache`` and ``costmap_cache`` bound the per-process LRUs (entries);
     ``map_cache_bytes`` and ``costmap_cache_bytes`` (None: no byte bound) bound them by the
     bytes of their arrays as well.
@@ -137,8 +147,10 @@ class MapStore:
 
     def __init__(self, path: str | Path, *, map_cache: int = 16, costmap_cache: int = 16,
                  map_cache_bytes: int | None = None,
-                 costmap_cache_bytes: int | None = None) -> None:
+                 costmap_cache_bytes: int | None = None,
+                 max_bytes: int | None = None) -> None:
         self.path = Path(path)
+        self.max_bytes = max_bytes
         if str(self.path) != ":memory:":
             self.path.parent.mkdir(parents=True, exist_ok=True)
         self._local = threading.local()
@@ -204,16 +216,23 @@ class MapStore:
         rows, cols = occupied.shape
         ox, oy, oyaw = (float(v) for v in grid.origin)
         created = datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+        occupied_blob, unknown_blob = pack_mask(occupied), pack_mask(unknown)
         conn = self.connection()
         conn.execute("BEGIN IMMEDIATE")
         try:
+            if self.max_bytes is not None and conn.execute(
+                    "SELECT 1 FROM maps WHERE map_id = ?", (map_id,)).fetchone() is None:
+                size = len(occupied_blob) + len(unknown_blob)
+                used = self._used_bytes(conn)
+                if used + size > self.max_bytes:
+                    raise StoreFull(self.max_bytes, used, size)
             conn.execute(
                 "INSERT OR IGNORE INTO maps (map_id, name, rows, cols, resolution, origin_x, "
                 "origin_y, origin_yaw, occupied, unknown, occupied_cells, unknown_cells, "
                 "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
                     map_id, name, rows, cols, float(grid.resolution), ox, oy, oyaw,
-                    pack_mask(occupied), pack_mask(unknown), int(occupied.sum()),
+                    occupied_blob, unknown_blob, int(occupied.sum()),
                     int(unknown.sum()), created,
                 ),
             )
@@ -226,6 +245,16 @@ class MapStore:
             raise
         self._grids.put(map_id, grid)
         return _record(row)
+
+    @staticmethod
+    def _used_bytes(conn: sqlite3.Connection) -> int:
+        row = conn.execute(
+            "SELECT COALESCE(SUM(length(occupied) + length(unknown)), 0) FROM maps").fetchone()
+        return int(row[0])
+
+    def used_bytes(self) -> int:
+        """Bytes of map data stored (what ``max_bytes`` bounds)."""
+        return self._used_bytes(self.connection())
 
     def delete(self, map_id: str) -> bool:
         """Remove a map; True if it existed."""
@@ -257,6 +286,26 @@ class MapStore:
             f"SELECT {_INFO_COLUMNS} FROM maps ORDER BY created_at DESC, map_id"
         ).fetchall()
         return [_record(row) for row in rows]
+
+    def page(self, limit: int, after: tuple[str, str] | None = None
+             ) -> tuple[list[MapRecord], tuple[str, str] | None]:
+        """Up to ``limit`` records, newest first, starting after the key ``after``
+        (``(created_at, map_id)`` of the last record of the previous page; None: from the
+        newest); returns them and the key to continue from, None after the last page."""
+        if after is None:
+            rows = self.connection().execute(
+                f"SELECT {_INFO_COLUMNS} FROM maps ORDER BY created_at DESC, map_id LIMIT ?",
+                (limit + 1,)).fetchall()
+        else:
+            created, map_id = after
+            rows = self.connection().execute(
+                f"SELECT {_INFO_COLUMNS} FROM maps WHERE created_at < ? OR "
+                "(created_at = ? AND map_id > ?) ORDER BY created_at DESC, map_id LIMIT ?",
+                (created, created, map_id, limit + 1)).fetchall()
+        records = [_record(row) for row in rows[:limit]]
+        more = len(rows) > limit
+        last = records[-1] if records else None
+        return records, ((last.created_at, last.map_id) if more and last else None)
 
     def __contains__(self, map_id: object) -> bool:
         if not isinstance(map_id, str):

@@ -24,6 +24,66 @@ kind of failure.
 
 from __future__ import annotations
 
+import math
+import reprlib
+
+#: Most characters of client input a message repeats (:func:`echo`, :func:`echo_text`).
+ECHO_LIMIT = 200
+
+
+class _BoundedRepr(reprlib.Repr):
+    """``reprlib`` with every part bounded, integers included: ``repr`` of an int of more than
+    ``sys.get_int_max_str_digits()`` digits raises, and a long one costs quadratic time."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__()
+        self.maxlevel = 3
+        self.maxtuple = self.maxlist = self.maxarray = self.maxdict = 6
+        self.maxset = self.maxfrozenset = self.maxdeque = 6
+        self.maxstring = self.maxother = limit
+        self.maxlong = 40
+
+    def repr_int(self, x: int, level: int) -> str:
+        # 133 bits is about 40 decimal digits: beyond it say how long it is, not what it is.
+        if x.bit_length() > 133:
+            digits = int(x.bit_length() * math.log10(2)) + 1
+            return f"<an integer of about {digits} digits>"
+        return repr(x)
+
+    def repr_str(self, x: str, level: int) -> str:
+        if len(x) <= self.maxstring:
+            return repr(x)
+        return repr(x[: self.maxstring]) + f"... ({len(x)} characters)"
+
+    def repr_bytes(self, x: bytes, level: int) -> str:
+        if len(x) <= self.maxstring:
+            return repr(x)
+        return repr(x[: self.maxstring]) + f"... ({len(x)} bytes)"
+
+
+def echo(value: object, limit: int = ECHO_LIMIT) -> str:
+    """A bounded ``repr`` of client input for an error message: at most about ``limit``
+    characters whatever ``value`` is (nested lists, shared references, huge integers or
+    strings); containers are shortened with ``...``. Every message that repeats a value a
+    client sent goes through this (or :func:`echo_text`), so no message can grow with the
+    input."""
+    try:
+        text = _BoundedRepr(limit).repr(value)
+    except (RecursionError, ValueError, TypeError, MemoryError):
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit + 40 else text[:limit] + "..."
+
+
+def echo_text(text: object, limit: int = ECHO_LIMIT) -> str:
+    """``str(text)`` cut to ``limit`` characters (``...`` marks the cut): for text that is
+    already a message, such as a parser's, or a name the client chose."""
+    try:
+        s = text if isinstance(text, str) else str(text)
+    except (ValueError, RecursionError):  # an int past the digit limit, a cyclic object
+        s = f"<{type(text).__name__}>"
+    return s if len(s) <= limit else s[:limit] + "..."
+
+
 
 class TrackplanError(Exception):
     """Base of every error the libraries raise on purpose.

@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import io
 import math
+import re
 import struct
 import warnings
 from collections.abc import Sequence
@@ -35,7 +36,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 from PIL import Image, UnidentifiedImageError
-from trackplan.planner.errors import InvalidInput, MapError, MapTooLarge
+from trackplan.planner.errors import InvalidInput, MapError, MapTooLarge, echo, echo_text
 
 DEFAULT_MAX_CELLS = 25_000_000
 """Largest grid (rows * cols) the loaders accept unless told otherwise."""
@@ -196,68 +197,84 @@ class OccupancyGrid:
         Keys: ``image`` (relative to the YAML file's folder unless absolute), ``resolution``
         (m/pixel), ``origin`` ([x, y, yaw]) are required; ``negate`` (0/1 or bool, default 0),
         ``occupied_thresh`` (default 0.65), ``free_thresh`` (default 0.196) and ``mode``
-        (``trinary`` default, ``scale``, ``raw``) are optional. Pixel semantics: see
+        (``trinary`` default, ``scale``, ``raw``) are optional. The YAML is read by
+        :func:`parse_ros_yaml` (bounds, no aliases). Pixel semantics: see
         :func:`classify_pixels`.
         """
         path = Path(path)
+        where = echo(str(path))
         try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise MapError(f"cannot read map YAML {str(path)!r}: {exc}", field="map") from exc
-        try:
-            doc = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise MapError(f"map YAML {str(path)!r} is not valid YAML: {exc}", field="map") from exc
-        if not isinstance(doc, dict):
-            raise MapError(
-                f"map YAML {str(path)!r} must be a mapping of keys, got {type(doc).__name__}",
-                field="map",
-            )
-        for key in ("image", "resolution", "origin"):
-            if key not in doc:
+            if path.stat().st_size > MAX_YAML_BYTES:
                 raise MapError(
-                    f"map YAML {str(path)!r} is missing the required key {key!r}", field=key
+                    f"map YAML {where} is larger than {MAX_YAML_BYTES} bytes", field="map"
                 )
-        image = doc["image"]
-        if not isinstance(image, str) or not image:
+            text = path.read_bytes()
+        except OSError as exc:
             raise MapError(
-                f"map YAML {str(path)!r}: 'image' must be a file name, got {image!r}",
-                field="image",
-            )
-        image_path = Path(image)
+                f"cannot read map YAML {where}: {exc.strerror or type(exc).__name__}",
+                field="map",
+            ) from exc
+        keys = parse_ros_yaml(text, source=f"map YAML {where}", require_image=True)
+        assert keys.image is not None  # require_image
+        image_path = Path(keys.image)
         if not image_path.is_absolute():
             image_path = path.parent / image_path
-        origin = doc["origin"]
-        if not isinstance(origin, list | tuple) or len(origin) != 3:
-            raise MapError(
-                f"map YAML {str(path)!r}: 'origin' must be [x, y, yaw], got {origin!r}",
-                field="origin",
-            )
-        negate = doc.get("negate", 0)
-        if negate not in (0, 1) or isinstance(negate, float):
-            raise MapError(
-                f"map YAML {str(path)!r}: 'negate' must be 0, 1, true or false, got {negate!r}",
-                field="negate",
-            )
-        mode = doc.get("mode", "trinary")
         try:
             data = image_path.read_bytes()
         except OSError as exc:
             raise MapError(
-                f"cannot read the map image {str(image_path)!r} named by {str(path)!r}: "
-                f"{exc.strerror or exc}",
+                f"cannot read the map image {echo(str(image_path))} named by {where}: "
+                f"{exc.strerror or type(exc).__name__}",
                 field="image",
             ) from exc
+        return cls.from_ros_keys(
+            data, keys, max_cells=max_cells, source=echo_text(str(image_path), 400)
+        )
+
+    @classmethod
+    def from_ros_upload(
+        cls,
+        yaml_data: bytes | str,
+        image_data: bytes,
+        *,
+        max_cells: int = DEFAULT_MAX_CELLS,
+        yaml_name: str = "yaml",
+        image_name: str = "image",
+        field_prefix: str = "yaml.",
+    ) -> OccupancyGrid:
+        """A ROS map_server map sent as its two files' contents: the YAML's keys
+        (:func:`parse_ros_yaml`; its ``image`` key is ignored in favour of ``image_data``)
+        applied to the image. A pure function of its arguments (bytes in, grid or
+        :class:`MapError` out), so it can run in any process. ``yaml_name`` and
+        ``image_name`` name the parts in messages; ``field_prefix`` prefixes the YAML keys'
+        ``field`` (``yaml.origin``)."""
+        keys = parse_ros_yaml(
+            yaml_data, source=f"yaml {echo_text(yaml_name, 100)}", field_prefix=field_prefix
+        )
+        return cls.from_ros_keys(
+            image_data, keys, max_cells=max_cells, source=f"image {echo_text(image_name, 100)}"
+        )
+
+    @classmethod
+    def from_ros_keys(
+        cls,
+        image_data: bytes,
+        keys: RosMapKeys,
+        *,
+        max_cells: int = DEFAULT_MAX_CELLS,
+        source: str = "the map image",
+    ) -> OccupancyGrid:
+        """The grid of an encoded image read with a map YAML's validated keys."""
         return cls.from_image(
-            data,
-            resolution=doc["resolution"],
-            origin=tuple(origin),
-            negate=bool(negate),
-            occupied_thresh=doc.get("occupied_thresh", 0.65),
-            free_thresh=doc.get("free_thresh", 0.196),
-            mode=mode,
+            image_data,
+            resolution=keys.resolution,
+            origin=keys.origin,
+            negate=keys.negate,
+            occupied_thresh=keys.occupied_thresh,
+            free_thresh=keys.free_thresh,
+            mode=keys.mode,
             max_cells=max_cells,
-            source=str(image_path),
+            source=source,
         )
 
     @classmethod
@@ -285,7 +302,8 @@ class OccupancyGrid:
             )
         if mode not in MAP_MODES:
             raise MapError(
-                f"unsupported map mode {mode!r}: use one of {', '.join(MAP_MODES)}", field="mode"
+                f"unsupported map mode {echo(mode)}: use one of {', '.join(MAP_MODES)}",
+                field="mode",
             )
         occupied_thresh, free_thresh = _check_thresholds(occupied_thresh, free_thresh)
         resolution = _check_resolution(resolution)
@@ -301,11 +319,19 @@ class OccupancyGrid:
                 img = Image.open(io.BytesIO(data))
             except Image.DecompressionBombError as exc:
                 raise MapTooLarge(
-                    f"{source} is too large to decode: {exc}", cells=-1, limit=max_cells
+                    f"{source} is too large to decode: {_image_reason(exc)}", cells=-1,
+                    limit=max_cells,
                 ) from exc
-            except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+            except UnidentifiedImageError as exc:
+                # Pillow's message names its file object (a heap address), never the part.
                 raise MapError(
-                    f"cannot read {source}: not a PNG or PGM image Pillow can decode ({exc})",
+                    f"cannot read {source}: not a PNG or PGM image Pillow can decode",
+                    field="image",
+                ) from exc
+            except (OSError, ValueError, SyntaxError) as exc:
+                raise MapError(
+                    f"cannot read {source}: not a PNG or PGM image Pillow can decode "
+                    f"({_image_reason(exc)})",
                     field="image",
                 ) from exc
             width, height = img.size
@@ -317,7 +343,8 @@ class OccupancyGrid:
                 raise
             except (OSError, ValueError, SyntaxError, EOFError) as exc:
                 raise MapError(
-                    f"cannot read {source}: the image data is damaged or truncated ({exc})",
+                    f"cannot read {source}: the image data is damaged or truncated "
+                    f"({_image_reason(exc)})",
                     field="image",
                 ) from exc
         occupied, unknown = classify_pixels(
@@ -382,18 +409,19 @@ class OccupancyGrid:
                 ) from None
             except ValueError:
                 raise MapError(
-                    f"MovingAI map {str(path)!r}: {key} {header[key]!r} is not an integer",
+                    f"MovingAI map {str(path)!r}: {key} {echo(header[key])} is not an integer",
                     field="map",
                 ) from None
             if dims[key] <= 0:
                 raise MapError(
-                    f"MovingAI map {str(path)!r}: {key} must be positive, got {dims[key]}",
+                    f"MovingAI map {str(path)!r}: {key} must be positive, got {echo(dims[key])}",
                     field="map",
                 )
         height, width = dims["height"], dims["width"]
         if header.get("type", "octile") != "octile":
             raise MapError(
-                f"MovingAI map {str(path)!r}: unsupported type {header['type']!r} (want octile)",
+                f"MovingAI map {str(path)!r}: unsupported type {echo(header['type'])} "
+                "(want octile)",
                 field="map",
             )
         _check_cells(height, width, max_cells, f"MovingAI map {str(path)!r}")
@@ -453,6 +481,249 @@ class OccupancyGrid:
             origin=origin,
             unknown=np.ascontiguousarray(unknown[::-1]),
         )
+
+
+# ------------------------------------------------------------------- map YAML
+#: Bounds of a map's resolution and origin, the same as the JSON forms' (docs/api.md): a
+#: resolution of 1e300 m per cell is a valid float but no map; everything downstream (the
+#: spline fitter, the costmap) computes in metres and would overflow.
+MAX_RESOLUTION = 1e3
+MAX_ORIGIN_XY = 1e6
+MAX_ORIGIN_YAW = 1e4
+#: Limits on a map YAML before it is parsed: its size, the nesting of its values and the
+#: length of any one scalar (map_server files are a few hundred bytes, two levels deep).
+MAX_YAML_BYTES = 64 * 1024
+MAX_YAML_DEPTH = 8
+MAX_YAML_SCALAR = 1024
+#: The keys map_server reads; any other key is ignored (never even constructed).
+ROS_YAML_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh",
+                 "mode")
+
+
+@dataclass(frozen=True)
+class RosMapKeys:
+    """The map_server keys of a map YAML, validated (:func:`parse_ros_yaml`).
+
+    image: the image file named (None when it was not asked for or absent); resolution: m per
+    pixel in (0, MAX_RESOLUTION]; origin: (x m, y m, yaw rad), finite, |x|, |y| <=
+    MAX_ORIGIN_XY, |yaw| <= MAX_ORIGIN_YAW; negate: bool; occupied_thresh, free_thresh: in
+    [0, 1], free <= occupied; mode: one of :data:`MAP_MODES`.
+    """
+
+    image: str | None
+    resolution: float
+    origin: tuple[float, float, float]
+    negate: bool = False
+    occupied_thresh: float = 0.65
+    free_thresh: float = 0.196
+    mode: str = "trinary"
+
+
+class _MapYamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that refuses anchors and aliases and deep nesting while it
+    composes the node graph, i.e. before any value is constructed or repeated: a nine-level
+    alias chain of 370 bytes stands for 10^9 list entries, and whoever walks or prints the
+    result expands it. A map_server YAML needs neither."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise _YamlRefused("uses an alias (*name); anchors and aliases are not accepted "
+                               "in a map YAML", event.start_mark)
+        event = self.peek_event()
+        if getattr(event, "anchor", None) is not None:
+            raise _YamlRefused("defines an anchor (&name); anchors and aliases are not "
+                               "accepted in a map YAML", event.start_mark)
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                raise _YamlRefused(f"nests values more than {MAX_YAML_DEPTH} levels deep",
+                                   event.start_mark)
+            if isinstance(event, yaml.ScalarEvent) and len(event.value) > MAX_YAML_SCALAR:
+                raise _YamlRefused(f"has a value of {len(event.value)} characters (at most "
+                                   f"{MAX_YAML_SCALAR})", event.start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+class _YamlRefused(Exception):
+    """The composer met something a map YAML may not contain (the message says what)."""
+
+    def __init__(self, reason: str, mark: Any) -> None:
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        super().__init__(reason + where)
+
+
+def parse_ros_yaml(
+    data: bytes | str,
+    *,
+    source: str = "map YAML",
+    field_prefix: str = "",
+    require_image: bool = False,
+) -> RosMapKeys:
+    """A map_server / nav2 map YAML's text -> its validated keys; raises :class:`MapError`
+    naming the key (``field`` is ``field_prefix + key``, or the prefix without its dot, else
+    ``"map"``, for the document as a whole).
+
+    The one reader of map YAML (the ROS upload of ``POST /v1/maps`` and
+    :meth:`OccupancyGrid.from_ros_yaml`): a pure function of its arguments. Before anything is
+    constructed it refuses texts over :data:`MAX_YAML_BYTES`, anchors and aliases, nesting
+    deeper than :data:`MAX_YAML_DEPTH` and scalars longer than :data:`MAX_YAML_SCALAR`; only
+    the keys of :data:`ROS_YAML_KEYS` are constructed, each with its type checked before
+    anything is formatted, and every value a message repeats is cut by :func:`echo`.
+    ``image`` is read only with ``require_image``. ``source`` names the text in messages.
+    """
+    doc_field = field_prefix.rstrip(".") or "map"
+
+    def fail(message: str, key: str | None = None) -> MapError:
+        return MapError(f"{source}: {message}",
+                        field=doc_field if key is None else field_prefix + key)
+
+    if isinstance(data, bytes | bytearray | memoryview):
+        if len(data) > MAX_YAML_BYTES:
+            raise fail(f"the YAML is {len(data)} bytes, more than the limit of {MAX_YAML_BYTES}")
+        try:
+            text = bytes(data).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise fail(f"not UTF-8 text (byte {exc.start})") from None
+    elif isinstance(data, str):
+        text = data
+    else:
+        raise fail(f"expected the YAML text, got {type(data).__name__}")
+    if len(text) > MAX_YAML_BYTES:
+        raise fail(f"the YAML is {len(text)} characters, more than the limit of "
+                   f"{MAX_YAML_BYTES}")
+    loader = _MapYamlLoader(text)
+    try:
+        root = loader.get_single_node()
+        if root is None or not isinstance(root, yaml.MappingNode):
+            kind = "nothing" if root is None else _node_kind(root)
+            raise fail(f"must be a mapping of map_server keys, got {kind}")
+        nodes: dict[str, Any] = {}
+        for key_node, value_node in root.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise fail("the top-level keys must be plain names, got a "
+                           f"{_node_kind(key_node)} as a key")
+            if key_node.value == "<<":
+                raise fail("merge keys (<<) are not accepted in a map YAML")
+            nodes[key_node.value] = value_node
+    except _YamlRefused as exc:
+        raise fail(str(exc)) from None
+    except yaml.YAMLError as exc:
+        raise fail(f"not valid YAML: {echo_text(exc, 300)}") from None
+    except RecursionError:
+        raise fail(f"nests values more than {MAX_YAML_DEPTH} levels deep") from None
+    finally:
+        loader.dispose()
+
+    def value(key: str, default: Any = _MISSING) -> Any:
+        node = nodes.get(key)
+        if node is None:
+            if default is _MISSING:
+                raise fail(f"missing the required key {key!r}", key)
+            return default
+        try:
+            return loader.construct_object(node, deep=True)
+        except (yaml.YAMLError, ValueError, OverflowError, RecursionError, TypeError) as exc:
+            raise fail(f"{field_prefix}{key} cannot be read: {echo_text(exc, 200)}", key) from None
+
+    for key in ("resolution", "origin") + (("image",) if require_image else ()):
+        if key not in nodes:
+            raise fail(f"missing the required key {key!r}", key)
+
+    image = None
+    if require_image:
+        image = value("image")
+        if not isinstance(image, str) or not image:
+            raise fail(f"{field_prefix}image must be a file name, got {echo(image)}", "image")
+
+    resolution = _yaml_number(value("resolution"), field_prefix + "resolution", fail,
+                              "resolution", "a number of m per cell")
+    if not 0.0 < resolution <= MAX_RESOLUTION:
+        raise fail(f"{field_prefix}resolution must be > 0 and <= {MAX_RESOLUTION:g} m per cell, "
+                   f"got {echo(resolution)}", "resolution")
+
+    origin = value("origin")
+    if not isinstance(origin, list) or len(origin) != 3:
+        raise fail(f"{field_prefix}origin must be [x, y, yaw], got {echo(origin)}", "origin")
+    xyz = tuple(_yaml_number(v, f"{field_prefix}origin[{i}]", fail, "origin", "a number")
+                for i, v in enumerate(origin))
+    for i, (v, bound) in enumerate(zip(xyz, (MAX_ORIGIN_XY, MAX_ORIGIN_XY, MAX_ORIGIN_YAW),
+                                       strict=True)):
+        if abs(v) > bound:
+            raise fail(f"{field_prefix}origin[{i}] must be within +-{bound:g} "
+                       f"({'m' if i < 2 else 'rad'}), got {echo(v)}", "origin")
+
+    negate = value("negate", 0)
+    if isinstance(negate, bool) or (type(negate) is int and negate in (0, 1)):
+        negate_flag = bool(negate)
+    else:
+        raise fail(f"{field_prefix}negate must be 0, 1, true or false, got {echo(negate)}",
+                   "negate")
+
+    thresholds = []
+    for key, default in (("occupied_thresh", 0.65), ("free_thresh", 0.196)):
+        v = _yaml_number(value(key, default), field_prefix + key, fail, key, "a number in [0, 1]")
+        if not 0.0 <= v <= 1.0:
+            raise fail(f"{field_prefix}{key} must be a number in [0, 1], got {echo(v)}", key)
+        thresholds.append(v)
+    occupied_thresh, free_thresh = thresholds
+    if free_thresh > occupied_thresh:
+        raise fail(f"{field_prefix}free_thresh {free_thresh:g} must not exceed "
+                   f"{field_prefix}occupied_thresh {occupied_thresh:g}", "free_thresh")
+
+    mode = value("mode", "trinary")
+    if not isinstance(mode, str) or mode not in MAP_MODES:
+        raise fail(f"unsupported map mode {echo(mode)} ({field_prefix}mode): use one of "
+                   f"{', '.join(MAP_MODES)}", "mode")
+    return RosMapKeys(image=image, resolution=resolution, origin=xyz,  # type: ignore[arg-type]
+                      negate=negate_flag, occupied_thresh=occupied_thresh,
+                      free_thresh=free_thresh, mode=mode)
+
+
+_MISSING = object()
+
+
+def _node_kind(node: Any) -> str:
+    if isinstance(node, yaml.MappingNode):
+        return "a mapping"
+    if isinstance(node, yaml.SequenceNode):
+        return "a list"
+    return "a single value"
+
+
+def _yaml_number(value: Any, name: str, fail: Any, key: str, what: str) -> float:
+    """A YAML int or float (not a bool, a string or a list) as a finite float; the checks
+    come before anything formats the value."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise fail(f"{name} must be {what}, got {_kind(value)} {echo(value)}", key)
+    try:
+        number = float(value)
+    except OverflowError:
+        raise fail(f"{name} must be {what}, got {echo(value)}, too large for a float",
+                   key) from None
+    if not math.isfinite(number):
+        raise fail(f"{name} must be finite, got {echo(value)}", key)
+    return number
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, str):
+        return "text"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "a mapping"
+    if value is None:
+        return "null"
+    return f"a {type(value).__name__}"
 
 
 # -------------------------------------------------------------------- helpers
@@ -581,7 +852,7 @@ def _pixel_channels(img: Image.Image, source: str) -> tuple[np.ndarray, np.ndarr
         arr = np.asarray(img.convert("RGB"))
         return arr, None, 255
     raise MapError(
-        f"{source}: unsupported image mode {mode!r} (use 8- or 16-bit grey, RGB, or RGBA)",
+        f"{source}: unsupported image mode {echo(mode)} (use 8- or 16-bit grey, RGB, or RGBA)",
         field="image",
     )
 
@@ -634,9 +905,17 @@ def _parse_rows(
     ch = rows[r][c]
     legend = "".join(sorted(allowed))
     raise MapError(
-        f"{what} row {r}, column {c}: unknown character {ch!r} (allowed: {legend!r})",
+        f"{what} row {r}, column {c}: unknown character {echo(ch)} (allowed: {legend!r})",
         field=f"map.rows[{r}]" if width is None else "map",
     )
+
+
+_HEAP_ADDRESS = re.compile(r"<[^<>]*? at 0x[0-9a-fA-F]+>")
+
+
+def _image_reason(exc: BaseException) -> str:
+    """Pillow's reason, without the repr of its file object (a heap address) and cut short."""
+    return echo_text(_HEAP_ADDRESS.sub("the image data", str(exc)), 200)
 
 
 def _bool_grid(arr: object, name: str) -> np.ndarray:
@@ -661,26 +940,34 @@ def _check_resolution(resolution: object) -> float:
         res = float(resolution)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise MapError(
-            f"resolution must be a number of m per cell, got {resolution!r}", field="resolution"
+            f"resolution must be a number of m per cell, got {echo(resolution)}",
+            field="resolution",
+        ) from None
+    except OverflowError:
+        raise MapError(
+            f"resolution must be finite and > 0, got {echo(resolution)}", field="resolution"
         ) from None
     if isinstance(resolution, bool) or not math.isfinite(res) or res <= 0:
-        raise MapError(f"resolution must be finite and > 0, got {resolution!r}", field="resolution")
+        raise MapError(
+            f"resolution must be finite and > 0, got {echo(resolution)}", field="resolution"
+        )
     return res
 
 
 def _check_origin(origin: Any) -> tuple[float, float, float]:
     try:
         values = tuple(float(v) for v in origin)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise MapError(
-            f"origin must be (x, y, yaw) numbers, got {origin!r}", field="origin"
+            f"origin must be (x, y, yaw) numbers, got {echo(origin)}", field="origin"
         ) from None
     if len(values) != 3:
         raise MapError(
-            f"origin must have 3 entries (x, y, yaw), got {len(values)}: {origin!r}", field="origin"
+            f"origin must have 3 entries (x, y, yaw), got {len(values)}: {echo(origin)}",
+            field="origin",
         )
     if not all(math.isfinite(v) for v in values):
-        raise MapError(f"origin must be finite, got {origin!r}", field="origin")
+        raise MapError(f"origin must be finite, got {echo(origin)}", field="origin")
     return values  # type: ignore[return-value]
 
 
@@ -689,17 +976,18 @@ def _check_thresholds(occupied_thresh: object, free_thresh: object) -> tuple[flo
     for name, value in (("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)):
         try:
             v = float(value)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise MapError(
-                f"{name} must be a number in [0, 1], got {value!r}", field=name
+                f"{name} must be a number in [0, 1], got {echo(value)}", field=name
             ) from None
         if isinstance(value, bool) or not (0.0 <= v <= 1.0):
-            raise MapError(f"{name} must be a number in [0, 1], got {value!r}", field=name)
+            raise MapError(f"{name} must be a number in [0, 1], got {echo(value)}", field=name)
         out.append(v)
     occ, free = out
     if free > occ:
         raise MapError(
-            f"free_thresh {free_thresh!r} must not exceed occupied_thresh {occupied_thresh!r}",
+            f"free_thresh {echo(free_thresh)} must not exceed occupied_thresh "
+            f"{echo(occupied_thresh)}",
             field="free_thresh",
         )
     return occ, free
@@ -709,10 +997,16 @@ def _check_cells(rows: int, cols: int, max_cells: int, what: str) -> None:
     cells = int(rows) * int(cols)
     if cells > max_cells:
         raise MapTooLarge(
-            f"{what} has {rows} x {cols} = {cells:,} cells, above the limit of {max_cells:,}",
+            f"{what} has {echo(rows)} x {echo(cols)} = {_count(cells)} cells, above the limit of "
+            f"{max_cells:,}",
             cells=cells,
             limit=int(max_cells),
         )
+
+
+def _count(n: int) -> str:
+    """``n`` with thousands separators, or its bounded echo when it is astronomically large."""
+    return f"{n:,}" if n.bit_length() <= 133 else echo(n)
 
 
 def _points(arr: object, name: str) -> np.ndarray:

@@ -18,18 +18,25 @@ thread, off the event loop.
 
 from __future__ import annotations
 
+import base64
+import binascii
+import json
 from pathlib import PurePath
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
-import yaml
-from fastapi import APIRouter, Path, Request, Response
+from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import TypeAdapter
 from starlette.datastructures import UploadFile
 from trackplan.app import schemas
-from trackplan.app.deps import SettingsDep, StoreDep
+from trackplan.app.deps import (
+    SettingsDep,
+    StoreDep,
+    is_json_media_type,
+    unsupported_media_type,
+)
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE, MapNotFound
-from trackplan.planner.errors import MapError
+from trackplan.planner.errors import InvalidInput, MapError, echo
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.app.store import MapRecord
@@ -40,7 +47,6 @@ router = APIRouter(tags=["maps"])
 _INLINE = TypeAdapter(schemas.InlineMapSpec)
 # The same bounds as PlanRequest's map.map_id; any such string is a valid id to look up.
 MapId = Annotated[str, Path(min_length=1, max_length=200, description="id from POST /v1/maps")]
-_ROS_KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
 
 
 def map_info(record: MapRecord) -> schemas.MapInfo:
@@ -94,49 +100,14 @@ _POST_BODY = {
 }
 
 
-def _parse_ros_yaml(text: bytes, source: str) -> dict[str, Any]:
-    """The map_server keys of an uploaded YAML, checked; raises MapError naming the key."""
-    try:
-        doc = yaml.safe_load(text.decode("utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise MapError(f"yaml: {source} is not valid UTF-8 YAML: {exc}", field="yaml") from None
-    if not isinstance(doc, dict):
-        raise MapError(f"yaml: {source} must be a mapping of map_server keys, got "
-                       f"{type(doc).__name__}", field="yaml")
-    for key in ("resolution", "origin"):
-        if key not in doc:
-            raise MapError(f"yaml: {source} is missing the required key {key!r}",
-                           field=f"yaml.{key}")
-    origin = doc["origin"]
-    if not isinstance(origin, list | tuple) or len(origin) != 3:
-        raise MapError(f"yaml.origin must be [x, y, yaw], got {origin!r}", field="yaml.origin")
-    negate = doc.get("negate", 0)
-    if isinstance(negate, float) or negate not in (0, 1):
-        raise MapError(f"yaml.negate must be 0, 1, true or false, got {negate!r}",
-                       field="yaml.negate")
-    mode = doc.get("mode", "trinary")
-    if not isinstance(mode, str):
-        raise MapError(f"yaml.mode must be trinary, scale or raw, got {mode!r}",
-                       field="yaml.mode")
-    return {
-        "resolution": doc["resolution"],
-        "origin": tuple(origin),
-        "negate": bool(negate),
-        "occupied_thresh": doc.get("occupied_thresh", 0.65),
-        "free_thresh": doc.get("free_thresh", 0.196),
-        "mode": mode,
-    }
-
-
 def _ros_grid(yaml_bytes: bytes, yaml_name: str, image: bytes, image_name: str,
               max_cells: int) -> OccupancyGrid:
+    """Decode an uploaded ROS map: :meth:`OccupancyGrid.from_ros_upload` (the library's one
+    map YAML reader), a pure function of picklable arguments."""
     from trackplan.planner.maps import OccupancyGrid
 
-    keys = _parse_ros_yaml(yaml_bytes, yaml_name)
-    return OccupancyGrid.from_image(
-        image, keys["resolution"], keys["origin"], keys["negate"], keys["occupied_thresh"],
-        keys["free_thresh"], mode=keys["mode"], max_cells=max_cells, source=f"image {image_name}",
-    )
+    return OccupancyGrid.from_ros_upload(yaml_bytes, image, max_cells=max_cells,
+                                         yaml_name=yaml_name, image_name=image_name)
 
 
 def _pick_parts(form) -> dict[str, object]:
@@ -188,31 +159,70 @@ async def _multipart(request: Request, max_cells: int) -> tuple[OccupancyGrid, s
     openapi_extra=_POST_BODY,
     responses={415: {"description": "neither application/json nor multipart/form-data",
                      "content": {PROBLEM_MEDIA_TYPE: {
+                         "schema": {"$ref": "#/components/schemas/ProblemDocument"}}}},
+               507: {"description": "store-full: a new map would take the store past "
+                                    "TRACKPLAN_STORE_MAX_BYTES (storing a map already there "
+                                    "is never refused)",
+                     "content": {PROBLEM_MEDIA_TYPE: {
                          "schema": {"$ref": "#/components/schemas/ProblemDocument"}}}}},
 )
 async def create_map(request: Request, store: StoreDep, settings: SettingsDep) -> Response:
-    content_type = request.headers.get("content-type", "application/json").lower()
-    if content_type.startswith("multipart/form-data"):
+    content_type = request.headers.get("content-type", "").strip() or "application/json"
+    if content_type.lower().startswith("multipart/form-data"):
         grid, name = await _multipart(request, settings.max_cells)
-    elif content_type.startswith("application/json") or content_type.endswith("+json"):
+    elif is_json_media_type(content_type):
         spec = _INLINE.validate_json(await request.body())
         name = spec.name
         grid = await run_in_threadpool(schemas.to_grid, spec, max_cells=settings.max_cells)
     else:
-        from starlette.exceptions import HTTPException
-
-        raise HTTPException(415, f"Content-Type {content_type!r}: send application/json (an "
-                                 "inline map) or multipart/form-data (yaml and image files)")
+        raise unsupported_media_type(content_type, "application/json (an inline map) or "
+                                     "multipart/form-data (yaml and image files)")
     record = await run_in_threadpool(store.put, grid, name)
     info = map_info(record)
     return Response(info.model_dump_json(), status_code=201, media_type="application/json",
                     headers={"Location": f"/v1/maps/{record.map_id}"})
 
 
-@router.get("/v1/maps", response_model=schemas.MapList, summary="List the stored maps")
-async def list_maps(store: StoreDep) -> schemas.MapList:
-    records = await run_in_threadpool(store.list)
-    return schemas.MapList(maps=[map_info(r) for r in records])
+#: ``GET /v1/maps`` pages: ``limit`` default and most.
+LIST_LIMIT_DEFAULT = 100
+LIST_LIMIT_MAX = 1000
+
+
+def encode_cursor(key: tuple[str, str]) -> str:
+    """The opaque ``next_cursor`` of a page's last key ``(created_at, map_id)``."""
+    raw = json.dumps(list(key), separators=(",", ":")).encode()
+    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
+
+
+def decode_cursor(cursor: str) -> tuple[str, str]:
+    """Inverse of :func:`encode_cursor`; raises InvalidInput naming ``cursor``."""
+    try:
+        raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4))
+        created, map_id = json.loads(raw)
+        if not (isinstance(created, str) and isinstance(map_id, str)):
+            raise ValueError("not two strings")
+    except (ValueError, TypeError, binascii.Error):
+        raise InvalidInput(f"cursor: {echo(cursor, 100)} is not a cursor this service gave "
+                           "(pass next_cursor from the previous page as it is)",
+                           field="cursor") from None
+    return created, map_id
+
+
+@router.get("/v1/maps", response_model=schemas.MapList, summary="List the stored maps",
+            description="Newest first, in pages of `limit` maps (default "
+                        f"{LIST_LIMIT_DEFAULT}, at most {LIST_LIMIT_MAX}); pass the answer's "
+                        "`next_cursor` as `cursor` for the next page (null: the last page).")
+async def list_maps(
+    store: StoreDep,
+    limit: Annotated[int, Query(ge=1, le=LIST_LIMIT_MAX,
+                                description="most maps in the page")] = LIST_LIMIT_DEFAULT,
+    cursor: Annotated[str | None, Query(max_length=1000, description="next_cursor of the "
+                                        "previous page; omit for the first page")] = None,
+) -> schemas.MapList:
+    after = decode_cursor(cursor) if cursor is not None else None
+    records, last = await run_in_threadpool(store.page, limit, after)
+    return schemas.MapList(maps=[map_info(r) for r in records],
+                           next_cursor=encode_cursor(last) if last is not None else None)
 
 
 @router.get("/v1/maps/{map_id}", response_model=schemas.MapInfo,
@@ -234,6 +244,6 @@ async def delete_map(map_id: MapId, store: StoreDep) -> Response:
 
 
 def _path_not_found(map_id: str) -> MapNotFound:
-    exc = MapNotFound(map_id, f"map_id: no stored map has map_id {map_id!r}")
+    exc = MapNotFound(map_id, f"map_id: no stored map has map_id {echo(map_id)}")
     exc.field = "map_id"  # the path parameter, not a body field
     return exc

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Body, Response
+from fastapi import APIRouter, Body, Depends, Response
 from trackplan.app import schemas, workers
-from trackplan.app.deps import PoolDep, StateDep
+from trackplan.app.deps import PoolDep, StateDep, require_json
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE
 
-router = APIRouter(tags=["plans"])
+# JSON bodies only (another Content-Type is a 415 naming what is taken); a request without a
+# Content-Type is read as JSON, as on POST /v1/maps.
+router = APIRouter(tags=["plans"], dependencies=[Depends(require_json)],
+                   strict_content_type=False)
 
 PLAN_EXAMPLES = {
     "wall": {

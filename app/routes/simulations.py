@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Body, Response
+from fastapi import APIRouter, Body, Depends, Response
 from trackplan.app import schemas, workers
-from trackplan.app.deps import PoolDep
+from trackplan.app.deps import PoolDep, require_json
 from trackplan.app.routes.plans import job_response
 
-router = APIRouter(tags=["simulations"])
+# JSON bodies only (another Content-Type is a 415 naming what is taken); a request without a
+# Content-Type is read as JSON, as on POST /v1/maps.
+router = APIRouter(tags=["simulations"], dependencies=[Depends(require_json)],
+                   strict_content_type=False)
 
 SIMULATION_EXAMPLES = {
     "paper_test1": {

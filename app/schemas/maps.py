@@ -218,8 +218,10 @@ class MapInfo(ResponseModel):
 
 
 class MapList(ResponseModel):
-    """Every stored map (``GET /v1/maps``)."""
+    """One page of the stored maps (``GET /v1/maps?limit=&cursor=``), newest first."""
 
-    model_config = example_config({"maps": [MAP_INFO_EXAMPLE]})
+    model_config = example_config({"maps": [MAP_INFO_EXAMPLE], "next_cursor": None})
 
     maps: list[MapInfo] = Field(default_factory=list, description="newest first")
+    next_cursor: str | None = Field(
+        None, description="pass as `cursor` for the next page; null: this is the last page")
