@@ -520,43 +520,53 @@ class RosMapKeys:
 
 
 class _MapYamlLoader(yaml.SafeLoader):
-    """PyYAML's safe loader that refuses anchors and aliases and deep nesting while it
-    composes the node graph, i.e. before any value is constructed or repeated: a nine-level
-    alias chain of 370 bytes stands for 10^9 list entries, and whoever walks or prints the
-    result expands it. A map_server YAML needs neither."""
+    """PyYAML's safe loader that refuses anchors and aliases, deep nesting and long scalars
+    while it composes the node graph, i.e. before any value is constructed or repeated: a
+    nine-level alias chain of 370 bytes stands for 10^9 list entries, and whoever walks or
+    prints the result expands it. A map_server YAML needs neither. A refusal names the
+    top-level key whose value it is in."""
 
     def __init__(self, stream: str) -> None:
         super().__init__(stream)
         self._depth = 0
+        self._key: str | None = None
 
     def compose_node(self, parent: Any, index: Any) -> Any:
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise _YamlRefused("uses an alias (*name); anchors and aliases are not accepted "
-                               "in a map YAML", event.start_mark)
-        event = self.peek_event()
-        if getattr(event, "anchor", None) is not None:
-            raise _YamlRefused("defines an anchor (&name); anchors and aliases are not "
-                               "accepted in a map YAML", event.start_mark)
         self._depth += 1
         try:
+            if self._depth == 2:
+                # A value of the top-level mapping is composed with its key node as index.
+                self._key = index.value if isinstance(index, yaml.ScalarNode) else None
+            event = self.peek_event()
+            if isinstance(event, yaml.AliasEvent):
+                raise self._refuse("uses an alias (*name); anchors and aliases are not "
+                                   "accepted in a map YAML", event)
+            if getattr(event, "anchor", None) is not None:
+                raise self._refuse("defines an anchor (&name); anchors and aliases are not "
+                                   "accepted in a map YAML", event)
             if self._depth > MAX_YAML_DEPTH:
-                raise _YamlRefused(f"nests values more than {MAX_YAML_DEPTH} levels deep",
-                                   event.start_mark)
+                raise self._refuse(f"nests values more than {MAX_YAML_DEPTH} levels deep",
+                                   event)
             if isinstance(event, yaml.ScalarEvent) and len(event.value) > MAX_YAML_SCALAR:
-                raise _YamlRefused(f"has a value of {len(event.value)} characters (at most "
-                                   f"{MAX_YAML_SCALAR})", event.start_mark)
+                raise self._refuse(f"has a value of {len(event.value)} characters (at most "
+                                   f"{MAX_YAML_SCALAR})", event)
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
 
+    def _refuse(self, reason: str, event: Any) -> _YamlRefused:
+        return _YamlRefused(reason, event.start_mark, self._key if self._depth >= 2 else None)
+
 
 class _YamlRefused(Exception):
-    """The composer met something a map YAML may not contain (the message says what)."""
+    """The composer met something a map YAML may not contain (the message says what);
+    ``key`` is the top-level key it is under (None: the document itself, or a key)."""
 
-    def __init__(self, reason: str, mark: Any) -> None:
+    def __init__(self, reason: str, mark: Any, key: str | None) -> None:
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
         super().__init__(reason + where)
+        self.reason = reason + where
+        self.key = key
 
 
 def parse_ros_yaml(
@@ -607,13 +617,16 @@ def parse_ros_yaml(
         nodes: dict[str, Any] = {}
         for key_node, value_node in root.value:
             if not isinstance(key_node, yaml.ScalarNode):
-                raise fail("the top-level keys must be plain names, got a "
+                raise fail("the top-level keys must be plain names, got "
                            f"{_node_kind(key_node)} as a key")
             if key_node.value == "<<":
                 raise fail("merge keys (<<) are not accepted in a map YAML")
             nodes[key_node.value] = value_node
     except _YamlRefused as exc:
-        raise fail(str(exc)) from None
+        if exc.key is None:
+            raise fail(exc.reason) from None
+        key = echo_text(exc.key, 100)
+        raise fail(f"{field_prefix}{key} {exc.reason}", key) from None
     except yaml.YAMLError as exc:
         raise fail(f"not valid YAML: {echo_text(exc, 300)}") from None
     except RecursionError:
@@ -697,9 +710,17 @@ def _node_kind(node: Any) -> str:
     return "a single value"
 
 
+# A number as YAML 1.2 (and so map_server's yaml-cpp) writes it; PyYAML's YAML 1.1 reads
+# "1e-3" or "5E2" (no dot) as text, and those are numbers in a map YAML.
+_YAML12_NUMBER = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+
+
 def _yaml_number(value: Any, name: str, fail: Any, key: str, what: str) -> float:
-    """A YAML int or float (not a bool, a string or a list) as a finite float; the checks
-    come before anything formats the value."""
+    """A YAML int or float (or text that YAML 1.2 reads as a number; not a bool or a list)
+    as a finite float; the checks come before anything formats the value."""
+    given = value
+    if isinstance(value, str) and _YAML12_NUMBER.fullmatch(value.strip()):
+        value = float(value)
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise fail(f"{name} must be {what}, got {_kind(value)} {echo(value)}", key)
     try:
@@ -708,7 +729,7 @@ def _yaml_number(value: Any, name: str, fail: Any, key: str, what: str) -> float
         raise fail(f"{name} must be {what}, got {echo(value)}, too large for a float",
                    key) from None
     if not math.isfinite(number):
-        raise fail(f"{name} must be finite, got {echo(value)}", key)
+        raise fail(f"{name} must be finite, got {echo(given)}", key)
     return number
 
 

@@ -17,6 +17,8 @@ from trackplan.app.errors import (
     Overloaded,
     PayloadTooLarge,
     RequestDeadline,
+    StoreFull,
+    UnreadableBody,
     format_loc,
     problem_for,
     problem_headers,
@@ -61,6 +63,10 @@ CASES = [
     (PayloadTooLarge(limit=1024, size=4096), "payload-too-large", 413, "1024", {"limit": 1024}),
     (Overloaded(retry_after=2.5), "overloaded", 503, "capacity", {"retry_after": 2.5}),
     (NotReady(), "unavailable", 503, "not ready", {"retry_after": 1.0}),
+    (StoreFull(limit=4096, used=4000, size=200), "store-full", 507, "TRACKPLAN_STORE_MAX_BYTES",
+     {"limit": 4096, "used": 4000, "size": 200}),
+    (UnreadableBody("it is not UTF-8 text (byte 7)"), "invalid-request", 422, "UTF-8",
+     {"field": "body"}),
 ]
 
 
