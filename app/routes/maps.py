@@ -8,12 +8,18 @@
   and ``image`` (its PGM or PNG), and an optional ``name`` (default: the YAML file's stem).
   Two files under other field names are accepted too when exactly one is named ``*.yaml``.
   The YAML's ``resolution``, ``origin``, ``negate``, ``occupied_thresh``, ``free_thresh`` and
-  ``mode`` are read as map_server reads them; its ``image:`` key is ignored in favour of the
-  uploaded image.
+  ``mode`` are read as map_server reads them, by the library's one map YAML reader
+  (:func:`trackplan.planner.maps.parse_ros_yaml`: the JSON forms' bounds, no anchors or
+  aliases, bounded size and nesting); its ``image:`` key is ignored in favour of the uploaded
+  image.
 
 Both answer 201 with the :class:`~trackplan.app.schemas.MapInfo`; storing the same map again
 answers the same id (maps are content-addressed). Decoding, hashing and compressing run in a
-thread, off the event loop.
+thread, off the event loop. A new map that would take the store past
+``TRACKPLAN_STORE_MAX_BYTES`` is 507 store-full.
+
+``GET /v1/maps`` is paged: ``limit`` (default 100, at most 1000) and the opaque ``cursor``,
+the previous answer's ``next_cursor``.
 """
 
 from __future__ import annotations
@@ -201,7 +207,7 @@ def decode_cursor(cursor: str) -> tuple[str, str]:
         created, map_id = json.loads(raw)
         if not (isinstance(created, str) and isinstance(map_id, str)):
             raise ValueError("not two strings")
-    except (ValueError, TypeError, binascii.Error):
+    except (ValueError, TypeError, RecursionError, binascii.Error):
         raise InvalidInput(f"cursor: {echo(cursor, 100)} is not a cursor this service gave "
                            "(pass next_cursor from the previous page as it is)",
                            field="cursor") from None
