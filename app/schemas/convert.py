@@ -21,7 +21,7 @@ from trackplan.app.schemas.common import DEFAULT_MAX_CELLS, MAX_SIM_STEPS
 from trackplan.app.schemas.maps import MapRef, PngMap, RowsMap
 from trackplan.app.schemas.plans import PlanRequest, PlanResponse
 from trackplan.app.schemas.simulations import SimulationRequest, SimulationResponse, TrajectoryIn
-from trackplan.planner.errors import InvalidInput, MapTooLarge
+from trackplan.planner.errors import InvalidInput, MapTooLarge, echo
 from trackplan.planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
 from trackplan.planner.trajectory import Trajectory
 
@@ -55,7 +55,7 @@ def to_grid(
     if isinstance(map_spec, MapRef):
         if resolve_map is None:
             raise MapNotFound(map_spec.map_id,
-                              f"map.map_id {map_spec.map_id!r}: no map store is configured")
+                              f"map.map_id {echo(map_spec.map_id)}: no map store is configured")
         return resolve_map(map_spec.map_id)
     if isinstance(map_spec, RowsMap):
         cells = len(map_spec.rows) * len(map_spec.rows[0])
