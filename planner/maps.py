@@ -490,11 +490,14 @@ class OccupancyGrid:
 MAX_RESOLUTION = 1e3
 MAX_ORIGIN_XY = 1e6
 MAX_ORIGIN_YAW = 1e4
-#: Limits on a map YAML before it is parsed: its size, the nesting of its values and the
-#: length of any one scalar (map_server files are a few hundred bytes, two levels deep).
+#: Limits on a map YAML before it is parsed: its size, the nesting of its values, the length
+#: of any one scalar and the count of values (map_server files are a few hundred bytes, two
+#: levels deep, some twenty values); refusing at the first value past a limit also stops
+#: the (pure Python) scanner early.
 MAX_YAML_BYTES = 64 * 1024
 MAX_YAML_DEPTH = 8
 MAX_YAML_SCALAR = 1024
+MAX_YAML_NODES = 1000
 #: The keys map_server reads; any other key is ignored (never even constructed).
 ROS_YAML_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh",
                  "mode")
@@ -529,6 +532,7 @@ class _MapYamlLoader(yaml.SafeLoader):
     def __init__(self, stream: str) -> None:
         super().__init__(stream)
         self._depth = 0
+        self._nodes = 0
         self._key: str | None = None
 
     def compose_node(self, parent: Any, index: Any) -> Any:
@@ -544,6 +548,9 @@ class _MapYamlLoader(yaml.SafeLoader):
             if getattr(event, "anchor", None) is not None:
                 raise self._refuse("defines an anchor (&name); anchors and aliases are not "
                                    "accepted in a map YAML", event)
+            self._nodes += 1
+            if self._nodes > MAX_YAML_NODES:
+                raise self._refuse(f"has more than {MAX_YAML_NODES} values", event)
             if self._depth > MAX_YAML_DEPTH:
                 raise self._refuse(f"nests values more than {MAX_YAML_DEPTH} levels deep",
                                    event)
@@ -583,7 +590,8 @@ def parse_ros_yaml(
     The one reader of map YAML (the ROS upload of ``POST /v1/maps`` and
     :meth:`OccupancyGrid.from_ros_yaml`): a pure function of its arguments. Before anything is
     constructed it refuses texts over :data:`MAX_YAML_BYTES`, anchors and aliases, nesting
-    deeper than :data:`MAX_YAML_DEPTH` and scalars longer than :data:`MAX_YAML_SCALAR`; only
+    deeper than :data:`MAX_YAML_DEPTH`, scalars longer than :data:`MAX_YAML_SCALAR` and more
+    than :data:`MAX_YAML_NODES` values; only
     the keys of :data:`ROS_YAML_KEYS` are constructed, each with its type checked before
     anything is formatted, and every value a message repeats is cut by :func:`echo`.
     ``image`` is read only with ``require_image``. ``source`` names the text in messages.

@@ -78,6 +78,23 @@ def test_refusals_name_the_key(text: str, field: str) -> None:
     assert len(str(info.value)) < 600
 
 
+@pytest.mark.parametrize("filler", [
+    "x: [" + "1," * 30000 + "1]\n",  # one long flow list
+    "x:\n" + "- 1\n" * 15000,  # one long block list
+    "#" * 60000 + "\n",  # a long comment
+    "".join(f'k{i}: "{"a" * 1000}"\n' for i in range(60)),  # many long strings
+])
+def test_any_text_within_the_size_limit_is_read_or_refused_quickly(filler: str) -> None:
+    text = "resolution: 1\norigin: [0, 0, 0]\n" + filler
+    assert len(text) <= MAX_YAML_BYTES
+    t0 = time.monotonic()
+    try:
+        parse_ros_yaml(text)
+    except MapError as exc:
+        assert "more than 1000 values" in str(exc) and exc.field == "x"
+    assert time.monotonic() - t0 < 1.5
+
+
 def test_size_and_type_limits() -> None:
     with pytest.raises(MapError, match="more than the limit"):
         parse_ros_yaml(b"#" * (MAX_YAML_BYTES + 1))
