@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from trackplan.app import schemas
 from trackplan.planner.errors import InvalidInput
+from trackplan.planner.maps import check_map_bounds
 
 from trackplan import planner
 
@@ -50,6 +51,9 @@ def plan_request(
     resolve = store.load if store is not None else None
     problem = schemas.to_problem(request, resolve_map=resolve, max_cells=max_cells)
     costmap = None
+    if isinstance(request.map, schemas.MapRef):
+        # A map stored before the ROS upload applied the bounds would fail deep in the fitter.
+        check_map_bounds(problem.grid, field="map.map_id")
     if store is not None and isinstance(request.map, schemas.MapRef):
         # stored maps keep their inflation cached by map_id (TRACKPLAN_COSTMAP_CACHE)
         costmap = store.costmap(request.map.map_id, problem.robot, problem.options)

@@ -710,6 +710,23 @@ def parse_ros_yaml(
 _MISSING = object()
 
 
+def check_map_bounds(grid: OccupancyGrid, *, field: str = "map") -> None:
+    """Raise :class:`MapError` naming ``field`` when ``grid``'s resolution or origin is outside
+    the bounds every map form applies (:data:`MAX_RESOLUTION`, :data:`MAX_ORIGIN_XY`,
+    :data:`MAX_ORIGIN_YAW`): for grids that did not come through a loader, such as maps stored
+    before the ROS upload applied them."""
+    x, y, yaw = grid.origin
+    if not (grid.resolution <= MAX_RESOLUTION and abs(x) <= MAX_ORIGIN_XY
+            and abs(y) <= MAX_ORIGIN_XY and abs(yaw) <= MAX_ORIGIN_YAW):
+        raise MapError(
+            f"{field}: the map's resolution {echo(grid.resolution)} m or origin "
+            f"{echo(grid.origin)} is outside the bounds (resolution <= {MAX_RESOLUTION:g} m, "
+            f"|x|, |y| <= {MAX_ORIGIN_XY:g} m, |yaw| <= {MAX_ORIGIN_YAW:g} rad); store it again "
+            "with corrected values",
+            field=field,
+        )
+
+
 def _node_kind(node: Any) -> str:
     if isinstance(node, yaml.MappingNode):
         return "a mapping"

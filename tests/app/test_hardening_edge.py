@@ -24,7 +24,13 @@ import pytest
 from PIL import Image
 from trackplan.app.schemas import ANGLE_BOUND, COORD_BOUND, MAX_SAMPLES
 from trackplan.app.schemas.maps import RowsMap
-from trackplan.planner.maps import MAX_ORIGIN_XY, MAX_ORIGIN_YAW, MAX_RESOLUTION
+from trackplan.app.store import MapStore
+from trackplan.planner.maps import (
+    MAX_ORIGIN_XY,
+    MAX_ORIGIN_YAW,
+    MAX_RESOLUTION,
+    OccupancyGrid,
+)
 
 from tests.app.test_server import Server
 
@@ -207,6 +213,28 @@ def test_the_bounds_agree_and_the_edges_are_accepted(c: httpx.Client) -> None:
     r = upload(c, "resolution: 5e-2\norigin: [1e1, -2E0, 0]\n")
     assert r.status_code == 201, r.text
     assert r.json()["resolution"] == 0.05 and r.json()["origin"]["x"] == 10.0
+
+
+def test_a_map_stored_before_the_bounds_is_refused_by_name(served: Server,
+                                                          c: httpx.Client) -> None:
+    # As an older version stored it: written straight into the server's store file.
+    legacy = OccupancyGrid(np.zeros((10, 10), bool), 1.0e300)
+    store = MapStore(served.env["TRACKPLAN_DB"])
+    try:
+        map_id = store.put(legacy, "legacy").map_id
+    finally:
+        store.close()
+    r = c.post("/v1/plans", json={
+        "map": {"map_id": map_id}, "start": {"x": 1e300, "y": 1e300},
+        "goal": {"x": 5e300, "y": 5e300},
+        "robot": {"radius": 0.0, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}})
+    assert r.status_code == 422, r.text
+    # The coordinates are out of the schema's range first; in range, the map is named.
+    r = c.post("/v1/plans", json={
+        "map": {"map_id": map_id}, "start": {"x": 0.0, "y": 0.0}, "goal": {"x": 1.0, "y": 1.0},
+        "robot": {"radius": 0.0, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}})
+    assert r.status_code == 422, r.text
+    assert slug(r) == "map-invalid" and r.json()["field"] == "map.map_id"
 
 
 def test_messages_echo_at_most_a_few_hundred_characters(c: httpx.Client) -> None:
