@@ -338,7 +338,7 @@ def _openapi(app: FastAPI) -> dict:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The trackplan service with ``settings`` (default:
     :func:`trackplan.app.settings.get_settings`)."""
-    from trackplan.app.routes import health, maps, plans, simulations
+    from trackplan.app.routes import health, maps, plans, simulations, viewer
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)
@@ -362,7 +362,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=_lifespan,
     )
     app.state.service = state
-    for module in (plans, simulations, maps, health):
+    for module in (plans, simulations, maps, health, viewer):
         app.include_router(module.router)
     _install_handlers(app)
     app.add_middleware(RequestContext, state=state, fastapi_app=app)

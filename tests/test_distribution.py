@@ -122,6 +122,8 @@ def test_wheel_holds_only_the_trackplan_namespace(tmp_path: Path) -> None:
         for py in (REPO / folder).rglob("*.py"):
             rel = py.relative_to(REPO / folder).as_posix()
             assert f"trackplan/{folder}/{rel}" in names, rel
+    for data in (REPO / "app" / "viewer").iterdir():  # the viewer's page, script and style
+        assert f"trackplan/app/viewer/{data.name}" in names, data.name
 
 
 @pytest.mark.slow

@@ -1,0 +1,340 @@
+"""The browser viewer (``/viewer``) driven in a real headless Chromium against a live
+``trackplan serve`` on loopback.
+
+The browser is Debian's ``chromium`` with its ``chromium-driver`` (``.ci/run`` installs both),
+driven by selenium from the dev extra with that driver: nothing is downloaded. Without them
+the browser tests skip, saying why. Assertions read the page's DOM and data attributes (the
+viewer mirrors what it drew there), not pixels. Every console error and every failed or 4xx/5xx
+request fails the test, except the ones a step expects (a deliberately blocked goal).
+
+The screenshot goes to the test's tmp_path; with ``TRACKPLAN_UPDATE_SCREENSHOT=1`` it is also
+copied to docs/img/viewer.png (the README's picture).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.app.test_server import Server
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[2]
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+ROSMAP = REPO / "tests" / "data" / "rosmaps"
+WAIT = 120.0  # s, bounded waits (a cold worker on a busy 2-core machine)
+# Chromium as root in a container, and nothing that reaches another host.
+CHROMIUM_FLAGS = (
+    "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--disable-dev-shm-usage", "--disable-extensions", "--disable-default-apps",
+    "--window-size=1440,960", "--force-device-scale-factor=1",
+    # No name resolves but loopback: the page cannot reach another host even by mistake.
+    "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
+)
+
+
+def _browser_missing() -> str | None:
+    if not Path(CHROMIUM).is_file():
+        return f"no Chromium at {CHROMIUM} (apt-get install chromium chromium-driver; .ci/run does)"
+    if not Path(CHROMEDRIVER).is_file():
+        return f"no chromedriver at {CHROMEDRIVER} (apt-get install chromium-driver)"
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        return "selenium is not installed (pip install -e '.[dev]')"
+    return None
+
+
+class Page:
+    """A Chromium session with its console and network logs checked step by step."""
+
+    def __init__(self, tmp: Path) -> None:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+
+        options = webdriver.ChromeOptions()
+        options.binary_location = CHROMIUM
+        for flag in CHROMIUM_FLAGS:
+            options.add_argument(flag)
+        profile = tmp / "chromium-profile"
+        profile.mkdir()
+        options.add_argument(f"--user-data-dir={profile}")
+        options.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
+        self.driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
+        self.driver.set_page_load_timeout(60)
+        self.driver.set_script_timeout(60)
+        self.urls: dict[str, str] = {}  # request id -> URL, from the performance log
+        # The browser's own start page (its new-tab page tries a search engine's URL, which
+        # fails here) is not the viewer's doing: leave it, then forget its log.
+        self.driver.get("about:blank")
+        self.driver.get_log("browser")
+        self.driver.get_log("performance")
+
+    def problems(self, expected: tuple[str, ...] = ()) -> list[str]:
+        """Console errors and failed requests since the last call, except those whose text or
+        URL contains one of ``expected``."""
+        found = []
+        urls = self.urls
+        for entry in self.driver.get_log("browser"):
+            if entry["level"] in ("SEVERE", "ERROR"):
+                found.append(f"console: {entry['message']}")
+        for entry in self.driver.get_log("performance"):
+            message = json.loads(entry["message"])["message"]
+            params = message.get("params", {})
+            if message["method"] == "Network.requestWillBeSent":
+                urls[params["requestId"]] = params["request"]["url"]
+            elif message["method"] == "Network.responseReceived":
+                response = params["response"]
+                if response["status"] >= 400:
+                    found.append(f"HTTP {response['status']} {response['url']}")
+            elif message["method"] == "Network.loadingFailed":
+                if not params.get("canceled"):
+                    url = urls.get(params.get("requestId"), "?")
+                    found.append(f"failed request: {params.get('errorText')} {url}")
+        return [f for f in found if not any(e in f for e in expected)]
+
+    def wait(self, script: str, what: str, timeout: float = WAIT):
+        """Poll ``script`` (a JS expression) until it is truthy; its value."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = self.driver.execute_script(f"return ({script});")
+            if value:
+                return value
+            time.sleep(0.1)
+        status = self.driver.execute_script(
+            "return document.getElementById('status').textContent + ' | ' + "
+            "document.getElementById('problem').innerText")
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}: {status}")
+
+    def attr(self, selector: str, name: str) -> str:
+        return self.driver.execute_script(
+            "return document.querySelector(arguments[0]).getAttribute(arguments[1]);",
+            selector, name)
+
+    def click_world(self, x: float, y: float) -> None:
+        """A real mouse click at the map canvas point showing world (x, y)."""
+        from selenium.webdriver.common.action_chains import ActionChains
+
+        cx, cy = self.driver.execute_script(
+            "return window.trackplanViewer.worldToClient(arguments[0], arguments[1]);", x, y)
+        actions = ActionChains(self.driver)
+        actions.w3c_actions.pointer_action.move_to_location(int(round(cx)), int(round(cy)))
+        actions.w3c_actions.pointer_action.click()
+        actions.perform()
+
+    def click(self, element_id: str) -> None:
+        self.driver.find_element("id", element_id).click()
+
+    def type(self, element_id: str, text: str) -> None:
+        el = self.driver.find_element("id", element_id)
+        el.clear()
+        el.send_keys(text)
+
+    def close(self) -> None:
+        self.driver.quit()
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    missing = _browser_missing()
+    if missing:
+        pytest.skip(f"browser test skipped: {missing}")
+    tmp = tmp_path_factory.mktemp("viewer")
+    server = Server(tmp, tmp / "maps.db").start()
+    try:
+        page = Page(tmp)
+    except Exception as exc:  # a broken browser install: skip, do not hang or fail the suite
+        server.stop()
+        pytest.skip(f"browser test skipped: Chromium did not start ({exc.__class__.__name__}: "
+                    f"{str(exc).splitlines()[0] if str(exc) else ''})")
+    try:
+        yield server, page
+    finally:
+        page.close()
+        server.stop()
+
+
+def test_make_a_plan_by_clicking_play_it_and_replay_it(live, tmp_path: Path) -> None:
+    server, page = live
+    d = page.driver
+    started = time.monotonic()
+    d.get(server.url + "/")
+    assert d.current_url.rstrip("/").endswith("/viewer"), d.current_url  # GET / leads here
+    page.wait("document.body.dataset.ready === 'true'", "the page to start")
+    assert page.problems() == []
+
+    # Upload the ROS YAML + PGM pair through the page's own form (multipart POST /v1/maps).
+    d.find_element("css selector", "#upload summary").click()  # opens the <details>
+    d.find_element("id", "upload-yaml").send_keys(str(ROSMAP / "corridor.yaml"))
+    d.find_element("id", "upload-image").send_keys(str(ROSMAP / "corridor.pgm"))
+    page.click("upload-btn")
+    page.wait("document.getElementById('map-canvas').dataset.mapLoaded === 'true'", "the map")
+    assert page.attr("#map-canvas", "data-map-size") == "80x40"
+    page.wait("document.getElementById('map-canvas').dataset.inflation === '0.1'",
+              "the inflation image for the default radius")
+
+    # A blocked goal first: the problem's title and detail show, and its place is marked.
+    page.type("robot-a_max", "0.5")
+    page.type("robot-alpha_max", "1.0")
+    page.click("tool-start")
+    page.click_world(-0.5, -0.2)
+    page.click("tool-goal")
+    page.click_world(-0.15, 0.4)  # inside the small square obstacle
+    page.click("plan-btn")
+    page.wait("!document.getElementById('problem').hidden", "the problem box")
+    assert page.attr("#problem", "data-type").endswith("/goal-blocked")
+    assert d.find_element("id", "problem-title").text == "Goal blocked"
+    assert "goal" in d.find_element("id", "problem-detail").text
+    assert int(page.attr("#map-canvas", "data-problem-places")) >= 1
+    assert page.problems(expected=("/v1/plans",)) == []  # the 422 was expected, nothing else
+
+    # Start, one key point over the wall, goal; Plan.
+    page.click("tool-goal")
+    page.click_world(2.5, -0.2)
+    page.click("tool-key")
+    page.click_world(1.0, 1.2)
+    assert page.attr("#map-canvas", "data-key-points") == "1"
+    page.click("plan-btn")
+    page.wait("document.getElementById('map-canvas').dataset.planShown === 'true'", "the plan")
+    assert d.find_element("id", "problem").get_attribute("hidden") is not None
+    canvas = {k: page.attr("#map-canvas", f"data-{k}") for k in (
+        "path-points", "grid-points", "smoothed-points", "key-points", "key-status",
+        "footprints", "duration", "plan-render-ms")}
+    assert int(canvas["path-points"]) > 20, canvas
+    assert int(canvas["grid-points"]) > 10 and int(canvas["smoothed-points"]) > 10, canvas
+    assert canvas["key-points"] == "1" and canvas["key-status"] == "passed", canvas
+    assert int(canvas["footprints"]) >= 4, canvas
+    assert float(canvas["plan-render-ms"]) < 1000, canvas
+    rows = d.find_elements("css selector", "#key-table tbody tr")
+    assert [r.get_attribute("data-status") for r in rows] == ["passed"]
+    assert float(rows[0].get_attribute("data-deviation")) < 0.05
+    n = int(canvas["path-points"])
+    charts = {c.get_attribute("data-series"): c for c in d.find_elements("css selector", ".chart")}
+    assert set(charts) == {"v", "omega", "kappa", "a", "alpha", "error"}
+    for name in ("v", "omega", "kappa"):
+        assert charts[name].get_attribute("data-drawn") == "true", name
+        assert int(charts[name].get_attribute("data-points")) == n, name
+    for name in ("a", "alpha"):  # finite differences: one per segment
+        assert charts[name].get_attribute("data-drawn") == "true", name
+        assert int(charts[name].get_attribute("data-points")) == n - 1, name
+    limits = {k: [float(v) for v in charts[k].get_attribute("data-limits").split(",")]
+              for k in ("v", "omega", "kappa", "a", "alpha")}
+    assert limits["v"] == [0.1, 1.0] and limits["omega"] == [0.785, -0.785]
+    assert limits["a"] == [0.5, -0.5] and limits["alpha"] == [1.0, -1.0]
+    assert limits["kappa"][0] == pytest.approx(7.85)
+    assert charts["error"].get_attribute("data-drawn") == "false"  # until Replay
+
+    # Play: time advances; pause; the scrub control moves to the end.
+    duration = float(canvas["duration"])
+    assert duration > 1.0
+    page.click("play-btn")
+    page.wait("parseFloat(document.getElementById('time').dataset.t) > 0.3", "the animation")
+    page.click("play-btn")  # pause
+    assert page.attr("#play-btn", "data-playing") == "false"
+    paused = float(page.attr("#time", "data-t"))
+    time.sleep(0.3)
+    assert float(page.attr("#time", "data-t")) == paused
+    from selenium.webdriver.common.keys import Keys
+
+    d.find_element("id", "scrub").send_keys(Keys.END)
+    assert float(page.attr("#time", "data-t")) == pytest.approx(duration, abs=1e-3)
+
+    # Replay with a little position noise: the tracked path and the error chart appear.
+    page.type("dist-position_noise", "0.005")
+    page.click("replay-btn")
+    page.wait("parseInt(document.getElementById('map-canvas').dataset.trackedPoints) > 10",
+              "the replay")
+    assert charts["error"].get_attribute("data-drawn") == "true"
+    assert int(charts["error"].get_attribute("data-points")) > 10
+    assert "tracked" in charts["v"].get_attribute("data-lines")
+    assert float(page.attr("#sim-metrics", "data-rms")) < 0.1
+    page.driver.execute_script("window.trackplanViewer.setTime(arguments[0]);", duration * 0.45)
+
+    shot = tmp_path / "viewer.png"
+    assert d.save_screenshot(str(shot)) and shot.stat().st_size > 10_000
+    if os.environ.get("TRACKPLAN_UPDATE_SCREENSHOT") == "1":
+        shutil.copy2(shot, REPO / "docs" / "img" / "viewer.png")
+    assert page.problems() == []
+    assert time.monotonic() - started < 4 * WAIT
+
+
+def test_a_5000_sample_trajectory_draws_in_under_a_second(live) -> None:
+    """A synthetic plan of 5000 samples (a spiral over the map) drawn by the page's own
+    showPlan; its drawing time is what the page measured, and a frame after a zoom is cheap."""
+    server, page = live
+    d = page.driver
+    if d.execute_script("return !window.trackplanViewer || !window.trackplanViewer.state.map"):
+        pytest.skip("needs the map of the previous test")
+    ms = d.execute_script("""
+        const n = 5000, samples = [];
+        for (let i = 0; i < n; i++) {
+          const t = i * 0.05, a = i / n * 6 * Math.PI, r = 0.2 + 0.6 * i / n;
+          samples.push({t, x: 0.8 + r * Math.cos(a), y: 0.5 + 0.5 * r * Math.sin(a),
+                        theta: a + Math.PI / 2, v: 0.1 + 0.9 * (0.5 + 0.5 * Math.sin(i / 200)),
+                        omega: 0.3 * Math.cos(i / 150), kappa: 0.5, s: i * 0.01});
+        }
+        const plan = {trajectory: {samples},
+                      path: {grid: samples.filter((_, i) => i % 10 === 0).map(s => [s.x, s.y]),
+                             smoothed: samples.map(s => [s.x, s.y])},
+                      key_points: [], report: {length: 50, duration: (n - 1) * 0.05,
+                      kappa_max: 7.85, timing: {}, stage_times: {}, warnings: []}};
+        const request = {start: {x: samples[0].x, y: samples[0].y}, goal: {x: 1, y: 1},
+                         key_points: [], robot: {radius: 0.1, v_min: 0.1, v_max: 1.0,
+                         omega_max: 0.785, a_max: null, alpha_max: null}};
+        return window.trackplanViewer.showPlan(plan, request);
+    """)
+    assert ms < 1000, f"showPlan took {ms:.0f} ms"
+    assert page.attr("#map-canvas", "data-path-points") == "5000"
+    d.find_element("id", "zoom-in").click()
+    page.wait("parseFloat(document.getElementById('map-canvas').dataset.zoom) > 0", "a frame")
+    assert float(page.attr("#map-canvas", "data-render-ms")) < 250
+    assert page.problems() == []
+
+
+def test_a_stored_plan_link_says_clearly_when_the_plan_is_not_there(live) -> None:
+    server, page = live
+    d = page.driver
+    d.get(server.url + "/viewer?plan=no-such-plan")
+    page.wait("document.body.dataset.ready === 'true'", "the page to start")
+    message = d.find_element("id", "plan-message")
+    assert message.get_attribute("data-state") == "error"
+    assert "no-such-plan" in message.text or "stored plans" in message.text
+    assert "Make a plan on this page" in message.text
+    # The two documented reads were tried; their 404s are the only failures.
+    assert page.problems(expected=("/v1/plans/no-such-plan", "404")) == []
+
+
+def test_the_viewer_on_the_aws_warehouse_map(live, shared_data: Path) -> None:
+    """The 1536 x 1504 AWS map: it loads, a frame after zooming stays cheap, and a plan made
+    through the API is drawn."""
+    server, page = live
+    folder = shared_data / "rosmaps" / "aws_small_warehouse_002"
+    with httpx.Client(base_url=server.url, timeout=120) as c:
+        r = c.post("/v1/maps", files={"yaml": ("map.yaml", (folder / "map.yaml").read_bytes()),
+                                      "image": ("map.pgm", (folder / "map.pgm").read_bytes())})
+        assert r.status_code == 201, r.text
+        map_id = r.json()["map_id"]
+        image = c.get(f"/v1/maps/{map_id}/image")
+        assert image.status_code == 200 and image.headers["content-type"] == "image/png"
+    d = page.driver
+    d.get(f"{server.url}/viewer?map={map_id}")
+    page.wait("document.getElementById('map-canvas').dataset.mapLoaded === 'true'", "the map")
+    assert page.attr("#map-canvas", "data-map-size") == "1536x1504"
+    page.wait("document.getElementById('map-canvas').dataset.inflation !== 'none'",
+              "the inflation image")
+    frames = []
+    for _ in range(5):
+        d.find_element("id", "zoom-in").click()
+        time.sleep(0.05)
+        frames.append(float(page.attr("#map-canvas", "data-render-ms")))
+    assert max(frames) < 250, frames
+    assert page.problems() == []
