@@ -536,6 +536,7 @@
     try {
       const info = await (await api('POST', 'v1/maps', form)).json();
       hideProblem();
+      $('upload').open = false;
       await refreshMaps(info.map_id);
       $('map-select').value = info.map_id;
       await loadMap(info.map_id);
@@ -1296,15 +1297,17 @@
       g.fillStyle = '#5b6475';
       g.strokeStyle = '#e3e6eb';
       g.lineWidth = 1;
-      for (const v of ticks(lo, hi, 4)) {
+      const yt = ticks(lo, hi, 4);
+      for (const v of yt.values) {
         const y = Y(v);
         g.beginPath(); g.moveTo(x0, y); g.lineTo(x1, y); g.stroke();
-        g.fillText(tickText(v), 2, y + 3);
+        g.fillText(v.toFixed(yt.decimals), 2, y + 3);
       }
-      for (const t of ticks(t0, t1, 6)) {
+      const xt = ticks(t0, t1, 6);
+      for (const t of xt.values) {
         const x = X(t);
         g.beginPath(); g.moveTo(x, y0); g.lineTo(x, y1); g.stroke();
-        g.fillText(tickText(t), x - 6, h - 4);
+        g.fillText(t.toFixed(xt.decimals), x - 6, h - 4);
       }
       if (lo < 0 && hi > 0) {
         g.strokeStyle = '#9aa1ad';
@@ -1360,20 +1363,18 @@
     }
   }
 
+  /** About n round tick values in [lo, hi] and the decimals that print them. */
   function ticks(lo, hi, n) {
     const span = hi - lo;
-    if (!(span > 0)) return [];
+    if (!(span > 0)) return { values: [], decimals: 0 };
     const raw = span / n;
     const mag = 10 ** Math.floor(Math.log10(raw));
     const step = [1, 2, 5, 10].map((m) => m * mag).find((s) => s >= raw) || raw;
-    const out = [];
-    for (let v = Math.ceil(lo / step) * step; v <= hi + 1e-12; v += step) out.push(Math.abs(v) < step * 1e-9 ? 0 : v);
-    return out;
-  }
-
-  function tickText(v) {
-    const a = Math.abs(v);
-    return a >= 100 || a === 0 ? v.toFixed(0) : a >= 1 ? v.toFixed(1) : v.toPrecision(2);
+    const values = [];
+    for (let k = Math.ceil(lo / step); k * step <= hi + 1e-12 && values.length < 50; k++) {
+      values.push(k === 0 ? 0 : k * step);
+    }
+    return { values, decimals: Math.max(0, -Math.floor(Math.log10(step) + 1e-9)) };
   }
 
   const CHARTS = new Map([...document.querySelectorAll('.chart')].map((fig) => [fig.dataset.series, new Chart(fig)]));

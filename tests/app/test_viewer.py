@@ -257,7 +257,9 @@ def test_make_a_plan_by_clicking_play_it_and_replay_it(live, tmp_path: Path) -> 
     assert int(charts["error"].get_attribute("data-points")) > 10
     assert "tracked" in charts["v"].get_attribute("data-lines")
     assert float(page.attr("#sim-metrics", "data-rms")) < 0.1
-    page.driver.execute_script("window.trackplanViewer.setTime(arguments[0]);", duration * 0.45)
+    d.execute_script("window.trackplanViewer.setTime(arguments[0]);"
+                     "document.getElementById('panel').scrollTop = 0;", duration * 0.45)
+    time.sleep(0.2)  # a frame
 
     shot = tmp_path / "viewer.png"
     assert d.save_screenshot(str(shot)) and shot.stat().st_size > 10_000
@@ -294,9 +296,30 @@ def test_a_5000_sample_trajectory_draws_in_under_a_second(live) -> None:
     """)
     assert ms < 1000, f"showPlan took {ms:.0f} ms"
     assert page.attr("#map-canvas", "data-path-points") == "5000"
-    d.find_element("id", "zoom-in").click()
-    page.wait("parseFloat(document.getElementById('map-canvas').dataset.zoom) > 0", "a frame")
-    assert float(page.attr("#map-canvas", "data-render-ms")) < 250
+    # The wheel zooms about the cursor and a drag pans; neither places a point, and a frame
+    # with the 5000 samples stays cheap.
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
+
+    canvas = d.find_element("id", "map-canvas")
+    zoom = float(page.attr("#map-canvas", "data-zoom"))
+    ActionChains(d).scroll_from_origin(ScrollOrigin.from_element(canvas), 0, -300).perform()
+    page.wait(f"parseFloat(document.getElementById('map-canvas').dataset.zoom) > {zoom * 1.2}",
+              "the wheel to zoom in")
+    before = d.execute_script("return window.trackplanViewer.worldToClient(0.8, 0.5);")
+    start = page.attr("#map-canvas", "data-start")
+    ActionChains(d).click_and_hold(canvas).move_by_offset(60, 0).move_by_offset(60, 30) \
+        .release().perform()
+    after = d.execute_script("return window.trackplanViewer.worldToClient(0.8, 0.5);")
+    assert after[0] - before[0] == pytest.approx(120, abs=2)
+    assert after[1] - before[1] == pytest.approx(30, abs=2)
+    assert page.attr("#map-canvas", "data-start") == start  # a drag is not a click
+    frames = []
+    for _ in range(5):
+        d.execute_script("window.trackplanViewer.setTime(Math.random() * 200);")
+        time.sleep(0.05)
+        frames.append(float(page.attr("#map-canvas", "data-render-ms")))
+    assert max(frames) < 250, frames
     assert page.problems() == []
 
 
