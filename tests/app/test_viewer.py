@@ -27,8 +27,10 @@ from tests.app.test_server import Server
 pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[2]
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+# Debian's paths by default; TRACKPLAN_CHROMIUM / TRACKPLAN_CHROMEDRIVER point elsewhere.
+CHROMIUM = os.environ.get("TRACKPLAN_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = (os.environ.get("TRACKPLAN_CHROMEDRIVER") or shutil.which("chromedriver")
+                or "/usr/bin/chromedriver")
 ROSMAP = REPO / "tests" / "data" / "rosmaps"
 WAIT = 120.0  # s, bounded waits (a cold worker on a busy 2-core machine)
 # Chromium as root in a container, and nothing that reaches another host.
@@ -334,6 +336,69 @@ def test_a_stored_plan_link_says_clearly_when_the_plan_is_not_there(live) -> Non
     assert "Make a plan on this page" in message.text
     # The two documented reads were tried; their 404s are the only failures.
     assert page.problems(expected=("/v1/plans/no-such-plan", "404")) == []
+
+
+def _corridor_plan(server: Server) -> tuple[dict, dict]:
+    """A real plan on the corridor map (stored through the API) and its request."""
+    with httpx.Client(base_url=server.url, timeout=WAIT) as c:
+        r = c.post("/v1/maps", files={
+            "yaml": ("corridor.yaml", (ROSMAP / "corridor.yaml").read_bytes()),
+            "image": ("corridor.pgm", (ROSMAP / "corridor.pgm").read_bytes())})
+        assert r.status_code == 201, r.text
+        request = {"map": {"map_id": r.json()["map_id"]},
+                   "start": {"x": -0.5, "y": -0.2, "theta": 0.0},
+                   "goal": {"x": 2.5, "y": -0.2, "theta": None},
+                   "key_points": [{"x": 1.0, "y": 1.2}],
+                   "robot": {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}}
+        plan = c.post("/v1/plans", json=request)
+        assert plan.status_code == 200, plan.text
+    return plan.json(), request
+
+
+@pytest.mark.parametrize("form", ["map_id", "inline rows"])
+def test_a_stored_plan_is_shown_from_its_documented_reads(live, form: str) -> None:
+    """``/viewer?plan=<id>`` reads ``GET /v1/plans/{id}`` and ``/v1/plans/{id}/request``
+    (docs/api.md, reserved names). This server does not serve them yet, so the page's fetch
+    answers those two URLs from a stub installed before the page's own script runs; the rest
+    (map, image, inflation) is the live server's."""
+    server, page = live
+    d = page.driver
+    plan, request = _corridor_plan(server)
+    if form == "inline rows":  # a stored request may carry its map inline
+        request = {**request, "map": {"resolution": 0.5, "origin": {"x": -1.0, "y": -0.5},
+                                      "rows": ["........", "..@@....", "........", "...?...."]}}
+    request["robot"] = {**request["robot"],  # a footprint polygon wins over the radius
+                        "footprint": [[0.15, 0.0], [-0.1, 0.1], [-0.1, -0.1]]}
+    answers = json.dumps({"/v1/plans/stored-1": plan, "/v1/plans/stored-1/request": request})
+    stub = "const answers = " + answers + ";" + """
+      const real = window.fetch.bind(window);
+      window.fetch = (url, options) => {
+        const path = new URL(String(url), window.location.href).pathname;
+        if (path in answers) {
+          return Promise.resolve(new Response(JSON.stringify(answers[path]),
+            {status: 200, headers: {'Content-Type': 'application/json'}}));
+        }
+        return real(url, options);
+      };
+    """
+    added = d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": stub})
+    try:
+        d.get(server.url + "/viewer?plan=stored-1")
+        page.wait("document.getElementById('map-canvas').dataset.planShown === 'true'",
+                  "the stored plan")
+    finally:
+        d.execute_cdp_cmd("Page.removeScriptToEvaluateOnNewDocument",
+                          {"identifier": added["identifier"]})
+    assert page.attr("#plan-message", "data-state") == "ok"
+    n = len(plan["trajectory"]["samples"])
+    assert page.attr("#map-canvas", "data-path-points") == str(n)
+    assert page.attr("#map-canvas", "data-grid-points") == str(len(plan["path"]["grid"]))
+    assert page.attr("#map-canvas", "data-key-status") == "passed"
+    assert int(page.attr("#map-canvas", "data-footprints")) >= 4
+    assert page.attr("#map-canvas", "data-map-size") == ("80x40" if form == "map_id" else "8x4")
+    assert d.find_element("id", "robot-radius").get_attribute("value") == "0.1"
+    assert d.find_element("id", "start-theta").get_attribute("value") == "0"
+    assert page.problems() == []
 
 
 def test_the_viewer_on_the_aws_warehouse_map(live, shared_data: Path) -> None:
