@@ -14,7 +14,8 @@
   ``cost_scaling`` and ``unknown_is_free`` mean what they mean in ``PlanRequest.options``
   (docs/api.md).
 
-Decoding, inflating and encoding run in a thread, off the event loop. Maps are
+Decoding, inflating and encoding run in a thread, off the event loop, at most two at a time;
+the encoded images are kept in a small per-process LRU (16 images, 64 MiB). Maps are
 content-addressed, so an image is cacheable: the ETag names the map and the query.
 """
 
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import threading
 from pathlib import Path as FilePath
 from typing import Annotated
 
@@ -29,6 +31,7 @@ import numpy as np
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import RedirectResponse
+from trackplan.app.caches import LRU
 from trackplan.app.deps import StoreDep
 from trackplan.app.errors import MapNotFound
 from trackplan.planner.errors import InvalidInput
@@ -49,6 +52,10 @@ FREE_GREY, OCCUPIED_GREY, UNKNOWN_GREY = 254, 0, 205
 LETHAL_RGB = (232, 96, 96)
 BAND_RGB = (255, 170, 60)
 BAND_ALPHA = 0.55  # at cost 1 (the band's inner edge); fades with the cost outwards
+# Encoded images by (map_id, query): maps are content-addressed, so an entry never goes stale
+# (a deleted map is caught by the store lookup before the cache is asked).
+_IMAGES = LRU(16, max_bytes=64 * 2**20, getsizeof=len)
+_RENDERS = threading.BoundedSemaphore(2)
 
 @router.get("/", include_in_schema=False)
 async def root() -> RedirectResponse:
@@ -95,14 +102,16 @@ def map_png(occupied: np.ndarray, unknown: np.ndarray, costmap=None) -> bytes:
     if costmap is None:
         image = Image.fromarray(grey, mode="L")
     else:
-        rgb = np.repeat(grey[:, :, None], 3, axis=2).astype(np.float32)
+        # uint8 throughout (3 bytes per cell); only the band's cells are blended in floats.
+        rgb = np.repeat(grey[:, :, None], 3, axis=2)
         lethal = costmap.lethal[::-1] & ~occ & ~unk
         rgb[lethal] = LETHAL_RGB
-        cost = np.asarray(costmap.cost[::-1], dtype=np.float32)
+        cost = costmap.cost[::-1]
         band = cost > 0
-        alpha = (BAND_ALPHA * cost[band])[:, None]
-        rgb[band] = rgb[band] * (1 - alpha) + np.asarray(BAND_RGB, np.float32) * alpha
-        image = Image.fromarray(np.clip(rgb + 0.5, 0, 255).astype(np.uint8), mode="RGB")
+        alpha = (BAND_ALPHA * cost[band].astype(np.float32))[:, None]
+        blended = rgb[band] * (1 - alpha) + np.asarray(BAND_RGB, np.float32) * alpha
+        rgb[band] = np.clip(blended + 0.5, 0, 255).astype(np.uint8)
+        image = Image.fromarray(rgb, mode="RGB")
     out = io.BytesIO()
     image.save(out, format="PNG", compress_level=3)
     return out.getvalue()
@@ -110,14 +119,23 @@ def map_png(occupied: np.ndarray, unknown: np.ndarray, costmap=None) -> bytes:
 
 def _render(store, map_id: str, radius: float | None, inflation_radius: float | None,
             cost_scaling: float, unknown_is_free: bool) -> bytes:
-    grid = store.load(map_id)
-    costmap = None
-    if radius is not None:
-        from trackplan.planner.costmap import inflate_grid
+    key = (map_id, radius, inflation_radius, cost_scaling, unknown_is_free)
+    grid = store.load(map_id)  # raises MapNotFound, also for a map deleted since it was cached
+    cached = _IMAGES.get(key)
+    if cached is not None:
+        return cached
+    # A site map's inflation holds about 14 bytes per cell while it is built: a few renders
+    # at a time, the rest wait in their threadpool threads.
+    with _RENDERS:
+        costmap = None
+        if radius is not None:
+            from trackplan.planner.costmap import inflate_grid
 
-        costmap = inflate_grid(grid, radius, unknown_is_free=unknown_is_free,
-                               inflation_radius=inflation_radius, cost_scaling=cost_scaling)
-    return map_png(np.asarray(grid.occupied), np.asarray(grid.unknown), costmap)
+            costmap = inflate_grid(grid, radius, unknown_is_free=unknown_is_free,
+                                   inflation_radius=inflation_radius, cost_scaling=cost_scaling)
+        png = map_png(np.asarray(grid.occupied), np.asarray(grid.unknown), costmap)
+    _IMAGES.put(key, png)
+    return png
 
 
 def _not_found(map_id: str) -> MapNotFound:
