@@ -1232,7 +1232,7 @@
       setTime(this.range[0] + f * (this.range[1] - this.range[0]));
     }
 
-    plotX(width) { return [44, width - 8]; }
+    plotX(width) { return [44, width - 14]; }
 
     set(series, limits) {
       this.series = series;
