@@ -966,6 +966,10 @@
     try {
       const plan = await (await api('POST', 'v1/plans', request)).json();
       const ms = showPlan(plan, request);
+      if (typeof plan.plan_id === 'string' && plan.plan_id) {
+        // A stored plan (docs/api.md, reserved names): its link opens it again.
+        window.history.replaceState(null, '', `viewer?plan=${encodeURIComponent(plan.plan_id)}`);
+      }
       setStatus(`planned: ${fmt(plan.report && plan.report.duration)} s, ${plan.trajectory.samples.length} samples (drawn in ${ms.toFixed(0)} ms)`);
     } catch (err) {
       clearPlanKeepRoute();
@@ -1446,7 +1450,11 @@
   }
 
   // ------------------------------------------------------------------ wiring
-  $('map-select').addEventListener('change', (e) => loadMap(e.target.value));
+  $('map-select').addEventListener('change', (e) => {
+    const id = e.target.value;
+    window.history.replaceState(null, '', id ? `viewer?map=${encodeURIComponent(id)}` : 'viewer');
+    loadMap(id);
+  });
   $('map-refresh').addEventListener('click', () => refreshMaps());
   $('upload-form').addEventListener('submit', upload);
   for (const b of document.querySelectorAll('.tool')) b.addEventListener('click', () => setTool(b.dataset.tool));
@@ -1510,5 +1518,16 @@
     document.body.dataset.ready = 'true';
   }
 
-  init();
+  document.addEventListener('keydown', (e) => {
+    const tag = (e.target && e.target.tagName) || '';
+    if (e.key === ' ' && !['INPUT', 'SELECT', 'TEXTAREA', 'BUTTON', 'SUMMARY'].includes(tag) && S.traj) {
+      e.preventDefault();
+      if (S.playing) pause(); else play();
+    }
+  });
+
+  init().catch((err) => {
+    reportError(err, 'starting the page');
+    document.body.dataset.ready = 'true';
+  });
 })();
