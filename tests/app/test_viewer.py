@@ -325,6 +325,36 @@ def test_a_5000_sample_trajectory_draws_in_under_a_second(live) -> None:
     assert page.problems() == []
 
 
+def test_problem_places_come_from_extensions_or_the_detail(live) -> None:
+    """Where a problem has a place it is marked: ``x``, ``y`` (and a ``nearest_free`` point),
+    else the ``(x, y)`` pairs of its detail; route points it names get a ring."""
+    server, page = live
+    d = page.driver
+    if d.execute_script("return !window.trackplanViewer || !window.trackplanViewer.state.map"):
+        pytest.skip("needs the map of the first test")
+    places = d.execute_script("""
+        const v = window.trackplanViewer, out = [];
+        const show = (doc) => { v.showProblem(doc); out.push([
+          document.getElementById('map-canvas').dataset.problemPlaces,
+          document.getElementById('problem-title').textContent,
+          document.getElementById('problem-detail').textContent]); };
+        show({type: 'https://trackplan.dev/problems/goal-unreachable', title: 'Goal unreachable',
+              status: 422, detail: 'no path from the start at (-0.50, -0.20) to key_points[0] '
+              + 'at (1.00, 1.20)', leg: 0, field: 'key_points[0]'});
+        show({type: 'https://trackplan.dev/problems/path-collision', title: 'Path collides',
+              status: 422, detail: 'the curve hits an obstacle', x: 0.9, y: 0.4});
+        show({type: 'https://trackplan.dev/problems/key-point-blocked', title: 'Key point blocked',
+              status: 422, detail: 'key_points[0] at (1.00, 1.20) is blocked', x: 1.0, y: 1.2,
+              index: 0, nearest_free: {x: 1.1, y: 1.25}});
+        show({type: 'https://trackplan.dev/problems/invalid-request', title: 'Invalid request',
+              status: 422, detail: 'robot.v_min: must be > 0', field: 'robot.v_min'});
+        return out;
+    """)
+    assert [p[0] for p in places] == ["2", "1", "2", "0"], places
+    assert places[0][1] == "Goal unreachable" and "(1.00, 1.20)" in places[0][2]
+    assert page.problems() == []
+
+
 def test_a_stored_plan_link_says_clearly_when_the_plan_is_not_there(live) -> None:
     server, page = live
     d = page.driver
