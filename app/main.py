@@ -370,7 +370,7 @@ def _openapi(app: FastAPI) -> dict:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The trackplan service with ``settings`` (default:
     :func:`trackplan.app.settings.get_settings`)."""
-    from trackplan.app.routes import health, maps, plans, simulations
+    from trackplan.app.routes import health, maps, plans, simulations, viewer
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)
@@ -396,7 +396,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = state
     # Trailing-slash redirects come from _slash_redirect (a relative Location) instead.
     app.router.redirect_slashes = False
-    for module in (plans, simulations, maps, health):
+    for module in (plans, simulations, maps, health, viewer):
         app.include_router(module.router)
     _install_handlers(app)
     app.add_middleware(RequestContext, state=state, fastapi_app=app)
