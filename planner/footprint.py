@@ -75,11 +75,13 @@ class Footprint:
         the origin inside the polygon.
     circumscribed_radius: m, distance from the origin to the farthest vertex: the smallest
         disc about the origin holding the polygon.
+    convex: whether the polygon is convex (the checks then take a faster path).
     """
 
     vertices: np.ndarray
     inscribed_radius: float
     circumscribed_radius: float
+    convex: bool
 
     @property
     def area(self) -> float:
@@ -124,7 +126,11 @@ def make_footprint(points: object, *, field: str = FIELD) -> Footprint:
     verts = np.ascontiguousarray(verts, dtype=np.float64)
     verts.setflags(write=False)
     circum = float(np.hypot(verts[:, 0], verts[:, 1]).max())
-    return Footprint(vertices=verts, inscribed_radius=inscribed, circumscribed_radius=circum)
+    turns = _cross(verts, np.roll(verts, 1, axis=0), np.roll(verts, -1, axis=0))
+    # counter-clockwise: (prev - v) x (next - v) <= 0 at every vertex of a convex polygon
+    convex = bool(np.all(turns <= 0))
+    return Footprint(vertices=verts, inscribed_radius=inscribed, circumscribed_radius=circum,
+                     convex=convex)
 
 
 def rectangle_footprint(length: float, width: float, *, x_offset: float = 0.0) -> Footprint:
@@ -251,8 +257,8 @@ class BlockedGrid:
     resolution: m per cell. origin: (x m, y m, yaw rad) of the lower-left corner of [0, 0].
     row_counts: np.ndarray int32 (rows, cols + 1), blocked cells in [r, :c] (row prefix
         sums), so whether cells c0..c1 of row r hold a blocked one is one subtraction.
-    Build with :meth:`build` or :meth:`from_occupancy`, once per map (about 10 ms for the
-    2.3 M cells of the AWS warehouse) and reuse it across checks.
+    Build with :meth:`build` or :meth:`from_occupancy` once per map and reuse it across
+    checks (a few ms for the 2.3 M cells of the AWS warehouse).
     """
 
     blocked: np.ndarray
@@ -275,8 +281,8 @@ class BlockedGrid:
         if len(org) != 3 or not all(_is_number(o) and math.isfinite(o) for o in org):
             raise InvalidInput(f"origin must be 3 finite numbers (x, y, yaw), got {origin!r}",
                                field="map.origin")
-        counts = np.zeros((arr.shape[0], arr.shape[1] + 1), dtype=np.int32)
-        np.cumsum(arr, axis=1, dtype=np.int32, out=counts[:, 1:])
+        counts = np.empty((arr.shape[0], arr.shape[1] + 1), dtype=np.int32)
+        _row_prefix(np.ascontiguousarray(arr), counts)
         counts.setflags(write=False)
         return cls(blocked=arr, resolution=float(resolution),
                    origin=(float(org[0]), float(org[1]), float(org[2])), row_counts=counts)
@@ -287,6 +293,18 @@ class BlockedGrid:
         ``unknown_is_free``, as the search treats them)."""
         return cls.build(grid.blocked(unknown_is_free=unknown_is_free), grid.resolution,
                          grid.origin)
+
+
+@njit(cache=True)
+def _row_prefix(blocked, counts):
+    """counts[r, c] = blocked cells in blocked[r, :c] (numpy's cumsum over a bool axis is
+    several times slower)."""
+    for r in range(blocked.shape[0]):
+        total = 0
+        counts[r, 0] = 0
+        for c in range(blocked.shape[1]):
+            total += blocked[r, c]
+            counts[r, c + 1] = total
 
 
 def _pose_array(poses: object, name: str = "poses") -> np.ndarray:
@@ -311,8 +329,8 @@ def colliding_poses(footprint: Footprint, poses: object, grid: BlockedGrid, *,
     """
     arr = _pose_array(poses)
     out = np.zeros(len(arr), dtype=np.bool_)
-    px, py, ox, oy, yaw, inv_res, pad_cells, counts = _kernel_args(footprint, grid, pad)
-    _poses_kernel(px, py, ox, oy, yaw, inv_res, pad_cells, counts, arr, out, False)
+    verts, convex, params, counts = _kernel_args(footprint, grid, pad)
+    _poses_kernel(verts, convex, params, counts, arr, out, False)
     return out
 
 
@@ -326,8 +344,8 @@ def check_poses(footprint: Footprint, poses: object, grid: BlockedGrid, *,
     """
     arr = _pose_array(poses)
     out = np.zeros(len(arr), dtype=np.bool_)
-    px, py, ox, oy, yaw, inv_res, pad_cells, counts = _kernel_args(footprint, grid, pad)
-    return int(_poses_kernel(px, py, ox, oy, yaw, inv_res, pad_cells, counts, arr, out, True))
+    verts, convex, params, counts = _kernel_args(footprint, grid, pad)
+    return int(_poses_kernel(verts, convex, params, counts, arr, out, True))
 
 
 def motion_steps(poses: object, circumscribed_radius: float, tolerance: float) -> np.ndarray:
@@ -380,8 +398,8 @@ def check_trajectory(footprint: Footprint, poses: object, grid: BlockedGrid, *,
             f"than {MAX_MOTION_STEPS}; use a larger tolerance", field="tolerance")
     if len(arr) == 1:
         return check_poses(footprint, arr, grid, pad=tol)
-    px, py, ox, oy, yaw, inv_res, pad_cells, counts = _kernel_args(footprint, grid, tol)
-    return int(_motion_kernel(px, py, ox, oy, yaw, inv_res, pad_cells, counts, arr, steps))
+    verts, convex, params, counts = _kernel_args(footprint, grid, tol)
+    return int(_motion_kernel(verts, convex, params, counts, arr, steps))
 
 
 def check_turn(footprint: Footprint, x: float, y: float, theta0: float, theta1: float,
@@ -402,13 +420,19 @@ def _tolerance(tolerance: float | None, grid: BlockedGrid) -> float:
     return float(tolerance)
 
 
-def _kernel_args(footprint: Footprint, grid: BlockedGrid, pad: float):
+def _kernel_args(footprint: Footprint, grid: BlockedGrid,
+                 pad: float) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
+    """(vertices, convex, params, row_counts) for the kernels; params = (origin x, origin y,
+    yaw, 1 / resolution, pad in cells, scratch rows)."""
     if not (_is_number(pad) and math.isfinite(pad) and pad >= 0):
         raise InvalidInput(f"pad must be finite and >= 0 m, got {pad!r}", field="pad")
     ox, oy, yaw = grid.origin
-    v = footprint.vertices
-    return (np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]), ox, oy, yaw,
-            1.0 / grid.resolution, float(pad) / grid.resolution, grid.row_counts)
+    pad_cells = float(pad) / grid.resolution
+    # rows one pose can span: the polygon's height (<= 2 R) grown by the pad, plus the
+    # partial rows at both ends
+    rows = math.ceil(2.0 * footprint.circumscribed_radius / grid.resolution + 2 * pad_cells) + 4
+    params = np.array([ox, oy, yaw, 1.0 / grid.resolution, pad_cells, float(rows)])
+    return footprint.vertices, footprint.convex, params, grid.row_counts
 
 
 @njit(cache=True)
@@ -424,10 +448,49 @@ def _run_blocked(counts, r, c_lo, c_hi):
 
 
 @njit(cache=True)
+def _convex_hits(u, v, r0, r1, pad, counts, lo, hi):
+    """A convex polygon (u, v in cell units) against rows r0..r1 grown by pad: its part in a
+    row's band is convex, so its x-extent there is one interval, the hull of its edges'
+    clipped extents; every cell meeting that interval meets the polygon."""
+    k = u.size
+    nr = r1 - r0 + 1
+    for i in range(nr):
+        lo[i] = math.inf
+        hi[i] = -math.inf
+    for j in range(k):
+        j2 = j + 1 if j + 1 < k else 0
+        ax, ay, bx, by = u[j], v[j], u[j2], v[j2]
+        ya, yb = min(ay, by), max(ay, by)
+        slope = 0.0 if ay == by else (bx - ax) / (by - ay)
+        # rows whose band [r - pad, r + 1 + pad] meets [ya, yb]
+        for r in range(max(r0, math.ceil(ya - pad) - 1), min(r1, math.floor(yb + pad)) + 1):
+            y0 = max(ya, r - pad)
+            y1 = min(yb, r + 1.0 + pad)
+            if y0 > y1:
+                continue
+            if ay == by:
+                xa, xb = ax, bx
+            else:
+                xa = ax + (y0 - ay) * slope
+                xb = ax + (y1 - ay) * slope
+            i = r - r0
+            lo[i] = min(lo[i], xa, xb)
+            hi[i] = max(hi[i], xa, xb)
+    for i in range(nr):
+        if lo[i] <= hi[i]:
+            # closed squares [c, c + 1] meeting [lo - pad, hi + pad]
+            if _run_blocked(counts, r0 + i, math.ceil(lo[i] - pad) - 1,
+                            math.floor(hi[i] + pad)):
+                return True
+    return False
+
+
+@njit(cache=True)
 def _row_hits(u, v, r, pad, counts, xs):
-    """Whether the polygon (u, v in cell units, grid frame) meets a cell of row r grown by
-    pad: an edge clipped to the row's band reaches a cell's column range, or a cell centre of
-    the row lies inside the polygon (even-odd crossings of the row's centre line)."""
+    """Any simple polygon (u, v in cell units) against row r grown by pad: an edge clipped
+    to the row's band reaches a cell's column range, or a cell centre of the row lies inside
+    the polygon (even-odd crossings of the row's centre line; then no edge meets the cell,
+    so the whole cell is inside)."""
     k = u.size
     ylo = r - pad
     yhi = r + 1.0 + pad
@@ -472,18 +535,21 @@ def _row_hits(u, v, r, pad, counts, xs):
 
 
 @njit(cache=True)
-def _pose_hits(px, py, ox, oy, yaw, inv_res, pad, counts, x, y, theta, u, v, xs):
-    """Whether the footprint (px, py, m) at pose (x, y, theta) meets a blocked cell grown by
-    pad cells. u, v, xs: scratch arrays of the vertex count."""
+def _pose_hits(verts, convex, params, counts, x, y, theta, work):
+    """Whether the footprint (verts (k, 2), m) at pose (x, y, theta) meets a blocked cell
+    grown by params[4] cells. work: scratch (5, >= max(k, scratch rows))."""
+    ox, oy, yaw, inv_res, pad = params[0], params[1], params[2], params[3], params[4]
+    u, v, xs, lo, hi = work[0], work[1], work[2], work[3], work[4]
+    k = verts.shape[0]
     cy, sy = math.cos(yaw), math.sin(yaw)
     cu = (cy * (x - ox) + sy * (y - oy)) * inv_res
     cv = (-sy * (x - ox) + cy * (y - oy)) * inv_res
     c, s = math.cos(theta - yaw) * inv_res, math.sin(theta - yaw) * inv_res
     umin = vmin = math.inf
     umax = vmax = -math.inf
-    for j in range(px.size):
-        u[j] = cu + c * px[j] - s * py[j]
-        v[j] = cv + s * px[j] + c * py[j]
+    for j in range(k):
+        u[j] = cu + c * verts[j, 0] - s * verts[j, 1]
+        v[j] = cv + s * verts[j, 0] + c * verts[j, 1]
         umin, umax = min(umin, u[j]), max(umax, u[j])
         vmin, vmax = min(vmin, v[j]), max(vmax, v[j])
     rows = counts.shape[0]
@@ -491,24 +557,30 @@ def _pose_hits(px, py, ox, oy, yaw, inv_res, pad, counts, x, y, theta, u, v, xs)
     # a vertex on or beyond the map's edge touches the blocked outside (and bounds the loop)
     if umin - pad <= 0.0 or vmin - pad <= 0.0 or umax + pad >= cols or vmax + pad >= rows:
         return True
-    for r in range(math.ceil(vmin - pad) - 1, math.floor(vmax + pad) + 1):
-        if _row_hits(u, v, r, pad, counts, xs):
+    r0 = math.ceil(vmin - pad) - 1
+    r1 = math.floor(vmax + pad)
+    if convex:
+        return _convex_hits(u[:k], v[:k], r0, r1, pad, counts, lo, hi)
+    for r in range(r0, r1 + 1):
+        if _row_hits(u[:k], v[:k], r, pad, counts, xs):
             return True
     return False
 
 
 @njit(cache=True)
-def _poses_kernel(px, py, ox, oy, yaw, inv_res, pad, counts, poses, out, first_only):
+def _scratch(verts, params):
+    return np.empty((5, max(verts.shape[0], int(params[5]))))
+
+
+@njit(cache=True)
+def _poses_kernel(verts, convex, params, counts, poses, out, first_only):
     """Fill out[i] for each pose; with first_only stop at the first hit. Returns the first
     hit's index or -1."""
-    k = px.size
-    u = np.empty(k)
-    v = np.empty(k)
-    xs = np.empty(k)
+    work = _scratch(verts, params)
     first = -1
     for i in range(poses.shape[0]):
-        hit = _pose_hits(px, py, ox, oy, yaw, inv_res, pad, counts,
-                         poses[i, 0], poses[i, 1], poses[i, 2], u, v, xs)
+        hit = _pose_hits(verts, convex, params, counts, poses[i, 0], poses[i, 1], poses[i, 2],
+                         work)
         out[i] = hit
         if hit and first < 0:
             first = i
@@ -518,15 +590,11 @@ def _poses_kernel(px, py, ox, oy, yaw, inv_res, pad, counts, poses, out, first_o
 
 
 @njit(cache=True)
-def _motion_kernel(px, py, ox, oy, yaw, inv_res, pad, counts, poses, steps):
+def _motion_kernel(verts, convex, params, counts, poses, steps):
     """The first interval i whose step poses (pose i, the m_i - 1 inner steps, pose i + 1)
-    meet a blocked cell grown by pad, or -1. The inner poses lie on the interval's arc."""
-    k = px.size
-    u = np.empty(k)
-    v = np.empty(k)
-    xs = np.empty(k)
-    if _pose_hits(px, py, ox, oy, yaw, inv_res, pad, counts,
-                  poses[0, 0], poses[0, 1], poses[0, 2], u, v, xs):
+    meet a blocked cell grown by the pad, or -1. The inner poses lie on the interval's arc."""
+    work = _scratch(verts, params)
+    if _pose_hits(verts, convex, params, counts, poses[0, 0], poses[0, 1], poses[0, 2], work):
         return 0
     for i in range(poses.shape[0] - 1):
         x0, y0, t0 = poses[i, 0], poses[i, 1], poses[i, 2]
@@ -551,6 +619,6 @@ def _motion_kernel(px, py, ox, oy, yaw, inv_res, pad, counts, poses, steps):
                 x = x0 + d * ratio * math.cos(ang)
                 y = y0 + d * ratio * math.sin(ang)
                 th = t0 + f * turn
-            if _pose_hits(px, py, ox, oy, yaw, inv_res, pad, counts, x, y, th, u, v, xs):
+            if _pose_hits(verts, convex, params, counts, x, y, th, work):
                 return i
     return -1

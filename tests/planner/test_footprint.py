@@ -9,6 +9,7 @@ delta the sample spacing, so a pose the check flags must be flagged by the oracl
 sample also claims the cells within delta of it. The check is sandwiched between the two.
 """
 
+import dataclasses
 import math
 import time
 import zlib
@@ -492,3 +493,22 @@ def test_rectangle_on_the_aws_map_is_fast(shared_data):
     check = time.perf_counter() - t0
     assert 0 < hits.sum() < 2000
     assert build < 1.0 and check < 0.5, (build, check)
+
+
+def test_convex_fast_path_agrees_with_the_general_sweep():
+    rng = np.random.default_rng(5)
+    res = 0.05
+    occ, origin = random_map(rng, density=0.004, yaw=-0.4)
+    grid = BlockedGrid.build(occ, res, origin)
+    poses = world_to_robot_map(rng, occ, res, origin, 400)
+    for pts in (FOOTPRINTS["rectangle"], FOOTPRINTS["triangle"],
+                [(0.3, 0.0), (0.2, 0.2), (-0.1, 0.25), (-0.3, 0.0), (-0.1, -0.2), (0.25, -0.15)]):
+        fp = make_footprint(pts)
+        assert fp.convex
+        general = dataclasses.replace(fp, convex=False)
+        for pad in (0.0, 0.3 * res):
+            fast = colliding_poses(fp, poses, grid, pad=pad)
+            slow = colliding_poses(general, poses, grid, pad=pad)
+            assert np.array_equal(fast, slow)
+            assert 0 < fast.sum() < len(poses)
+    assert not make_footprint(FOOTPRINTS["L shape"]).convex

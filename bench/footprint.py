@@ -1,0 +1,159 @@
+"""``python -m bench footprint``: what a polygon footprint costs beside the circle.
+
+The case: the AWS small-warehouse plan request of ``../shared/data/scenarios`` planned as the
+circle of a 1.2 x 0.8 m rectangle's inscribed radius (0.4 m, what the search runs on when a
+footprint is given), its trajectory resampled to 2000 poses evenly in time. On those poses:
+
+- the polygon check (``planner.footprint.colliding_poses``, exact, every pose tested, no early
+  exit) against the map's blocked cells;
+- the circle check of the inscribed radius: the costmap's exact clearance at the poses
+  (``Costmap.clearance_at``) compared with the radius; the costmap itself is built by the plan
+  anyway, so it is not counted (its build time is a row of its own);
+- the whole trajectory's motion check (``check_trajectory``, every sample interval cut by the
+  spacing rule, default tolerance a quarter cell), which is what a plan with a footprint adds,
+  timed on the map (it stops at the first hit) and on a clear map of the same size (every
+  step tested: the cost of a plan that passes);
+- building the blocked-cell table (``BlockedGrid``), once per map.
+
+The issue's target is that the rectangle costs at most 30 % more than the circle on the whole
+plan; the last rows put the footprint's added work (table + motion check) against the plan's
+own wall time. Medians of ``--runs`` runs after one warm-up (numba compile or cache load not
+timed); the plan is timed ``--plan-runs`` times. Skips, saying so, when the shared data is
+absent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from trackplan.app import schemas, service
+from trackplan.planner.footprint import (
+    BlockedGrid,
+    check_trajectory,
+    colliding_poses,
+    motion_steps,
+    rectangle_footprint,
+)
+from trackplan.planner.pipeline import build_costmap, inflated_costmap
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+SCENARIO = SHARED / "scenarios" / "aws_small_warehouse.json"
+LENGTH, WIDTH = 1.2, 0.8  # m
+POSES = 2000
+TARGET = 0.30  # the footprint may add at most 30 % to the circle's plan
+
+
+def median_ms(fn: Callable[[], object], runs: int) -> float:
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def resample(traj, count: int) -> np.ndarray:
+    """(count, 3) poses evenly in time along a trajectory (x, y, theta interpolated)."""
+    t = np.linspace(traj.t[0], traj.t[-1], count)
+    return np.column_stack([np.interp(t, traj.t, traj.x), np.interp(t, traj.t, traj.y),
+                            np.interp(t, traj.t, traj.theta)])
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench footprint", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", type=int, default=15, help="timed runs per check")
+    parser.add_argument("--plan-runs", type=int, default=3, help="timed runs of the plan")
+    args = parser.parse_args(argv)
+    if not SCENARIO.is_file():
+        print(f"<!-- bench footprint skipped: {SCENARIO} is absent -->")
+        return 0
+
+    fp = rectangle_footprint(LENGTH, WIDTH)
+    body = json.loads(SCENARIO.read_text())
+    body = copy.deepcopy(body)
+    body["robot"]["radius"] = fp.inscribed_radius
+    request = schemas.PlanRequest.model_validate(body)
+    problem, result = service.plan_request(request)  # warm-up (compiles, solver cache)
+    plan_ms = median_ms(lambda: service.plan_request(request), args.plan_runs)
+    traj = result.trajectory
+    grid = problem.grid
+    costmap = inflated_costmap(problem)
+    blocked = BlockedGrid.from_occupancy(grid, unknown_is_free=problem.options.unknown_is_free)
+    poses = resample(traj, POSES)
+    samples = np.column_stack([traj.x, traj.y, traj.theta])
+    r_in = fp.inscribed_radius
+
+    def circle() -> np.ndarray:
+        return costmap.clearance_at(poses[:, :2]) < r_in
+
+    def polygon() -> np.ndarray:
+        return colliding_poses(fp, poses, blocked)
+
+    def motion() -> int:
+        return check_trajectory(fp, samples, blocked)
+
+    # the same work on a clear map of the same size: every step tested (a plan whose motion
+    # collides stops at the first hit, which is cheaper)
+    clear = BlockedGrid.build(np.zeros_like(blocked.blocked), grid.resolution, grid.origin)
+
+    def motion_full() -> int:
+        return check_trajectory(fp, samples, clear)
+
+    def table() -> BlockedGrid:
+        return BlockedGrid.from_occupancy(grid, unknown_is_free=problem.options.unknown_is_free)
+
+    def fresh_costmap() -> object:
+        return build_costmap(grid, problem.robot, problem.options)
+
+    for fn in (circle, polygon, motion, motion_full):
+        fn()
+    circle_ms = median_ms(circle, args.runs)
+    polygon_ms = median_ms(polygon, args.runs)
+    motion_ms = median_ms(motion, args.runs)
+    full_ms = median_ms(motion_full, args.runs)
+    table_ms = median_ms(table, max(3, args.runs // 3))
+    costmap_ms = median_ms(fresh_costmap, 3)
+    tested = int(motion_steps(samples, fp.circumscribed_radius,
+                              0.25 * grid.resolution).sum()) + 1
+    hit = motion()
+    circle_hits = int(circle().sum())
+    polygon_hits = int(polygon().sum())
+    added = table_ms + full_ms
+
+    print(f"AWS small warehouse, {grid.rows} x {grid.cols} cells of {grid.resolution} m; the "
+          f"plan as a circle of r = {r_in:g} m: {traj.length:.1f} m, {traj.duration:.1f} s, "
+          f"{len(traj)} samples. Footprint {LENGTH} x {WIDTH} m (R = "
+          f"{fp.circumscribed_radius:.3f} m).\n")
+    print("| case | median ms | per pose us | notes |")
+    print("|---|---:|---:|---|")
+    print(f"| circle check, r = {r_in:g} m, {POSES} poses (clearance_at) | {circle_ms:.2f} | "
+          f"{1e3 * circle_ms / POSES:.2f} | {circle_hits} poses closer than r |")
+    print(f"| polygon check, {POSES} poses (exact, no early exit) | {polygon_ms:.2f} | "
+          f"{1e3 * polygon_ms / POSES:.2f} | {polygon_hits} poses touch a blocked cell |")
+    print(f"| polygon / circle, same poses | {polygon_ms / circle_ms:.2f} x | | |")
+    print(f"| motion check of the whole trajectory, every step ({len(traj)} samples, "
+          f"{tested} poses) | {full_ms:.2f} | {1e3 * full_ms / tested:.2f} | on a clear map "
+          "of the same size |")
+    print(f"| motion check of the whole trajectory on the map | {motion_ms:.2f} | | first "
+          f"hit: {'none' if hit < 0 else f'interval {hit} of {len(traj) - 1}'} |")
+    print(f"| blocked-cell table, once per map | {table_ms:.2f} | | |")
+    print(f"| inflated costmap, built afresh (the plan caches it per map) | {costmap_ms:.2f} | | |")
+    print(f"| the whole plan as a circle (service.plan_request, costmap cached) | "
+          f"{plan_ms:.0f} | | {args.plan_runs} runs |")
+    share = added / plan_ms
+    print(f"| footprint added to the plan (table + full motion check) | {added:.2f} | | "
+          f"{100 * share:.1f} % of the plan (target <= {100 * TARGET:.0f} %) |")
+    return 0 if share <= TARGET else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
