@@ -10,7 +10,13 @@
    command, saturated to the robot's limits (``control.tracking``) and held until the next
    control instant t_j; the law's feedforward (v_r, omega_r) is the reference's at the middle
    of that interval, (t_i + t_j) / 2 (the sampled-data reading of the continuous law: without
-   error the robot then follows the reference to O(dt^3) per step instead of lagging by dt/2);
+   error the robot then follows the reference to O(dt^3) per step instead of lagging by dt/2).
+   The law follows what the reference does over that interval (``control.motion``, derived
+   from its v and omega): forward, law (11); reverse, law (11) in the mirrored frame; turn in
+   place or stop, v = 0 and omega = omega_r + c3 sin(theta_e / 2) (docs/paper.md, "Tracking
+   turns in place, stops and reverse legs"). With the robot's optional a_max / alpha_max the
+   command then moves from the previous one (the first from the reference's first v, omega)
+   towards the saturated target as far as the limits allow over the time between them;
 3. the robot moves along the exact arc of the command (``control.unicycle``), with the
    disturbances below applied to the true pose.
 
@@ -45,8 +51,11 @@ does not change another's realisation:
 Metrics (:class:`SimMetrics`, docs/api.md, SimulationResponse): position error |p_r - p| per
 sample, its rms, max and final value, the settling time (first time after which the error stays
 below 0.05 m), the fraction of samples whose command was saturated, and bound violations
-(samples whose commanded v or omega lies outside the limits, checked independently of the
-saturation step: always 0).
+(samples whose commanded v or omega lies outside the limits of their motion, checked
+independently of the saturation step: |v| in [v_floor, v_max] with the motion's sign while
+driving, v = 0 allowed on turns and stops, |omega| <= omega_max, the wheel limit, and the
+acceleration limits between consecutive commands; 0 unless the reference accelerates faster
+than the robot can, which a warning then says).
 """
 
 from __future__ import annotations
@@ -56,20 +65,22 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from trackplan.control.motion import FORWARD, MOTIONS, REVERSE, motion_at
 from trackplan.control.tracking import (
     Gains,
     SimRobot,
+    command_scalar,
     gains_within_limits,
     is_real,
-    law_scalar,
-    saturate_scalar,
-    speed_floor,
+    motion_floor,
+    rate_limit_scalar,
 )
 from trackplan.control.unicycle import arc_step
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.trajectory import Trajectory
 
 __all__ = [
+    "MOTIONS",
     "Disturbance",
     "Gains",
     "SETTLING_THRESHOLD",
@@ -161,7 +172,10 @@ class SimResult:
     x_ref, y_ref: m, theta_ref: rad, the reference at t. error: m, the position error.
     v_ref: m/s, omega_ref: rad/s, the law's feedforward for the command of sample i (the
         reference's velocities at the middle of the interval the command is held over).
-    saturated: bool, whether sample i's command was saturated.
+    saturated: bool, whether sample i's command was saturated (or held back by an
+        acceleration limit).
+    motion: np.int8, the motion code the command of sample i was computed for (an index into
+        ``control.motion.MOTIONS``: forward, reverse, turn, stop).
     metrics: the summary; warnings: human-readable notes (gain check, held reference, ...).
     """
 
@@ -180,6 +194,7 @@ class SimResult:
     omega_ref: np.ndarray
     metrics: SimMetrics
     warnings: tuple[str, ...]
+    motion: np.ndarray
 
 
 def reference_at(reference: Trajectory, t: np.ndarray):
@@ -274,12 +289,16 @@ def disturbance_streams(seed: int) -> list[np.random.Generator]:
 
 
 @njit(cache=True)
-def _closed_loop(dts, xr, yr, thr, vr, wr, lo, x0, y0, th0, c1, c2, c3, v_max, omega_max,
-                 half_b, wheel_lin_max, hold, slip_a, slip_b, slip_wheels,
-                 kick_x, kick_y, kick_th, terrain_amp, wavenumber, phase):
-    """The step loop: n = dts.size steps, n + 1 samples. slip_a/slip_b are the retained
-    fractions of the right/left wheel (or of v/omega when slip_wheels is False); kick_* are
-    the noise added after each step; the terrain displacement follows the driven distance."""
+def _closed_loop(dts, xr, yr, thr, vr, wr, lo, mode, x0, y0, th0, c1, c2, c3, v_max, omega_max,
+                 half_b, wheel_lin_max, a_max, alpha_max, v_start, w_start, hold,
+                 slip_a, slip_b, slip_wheels, kick_x, kick_y, kick_th, terrain_amp,
+                 wavenumber, phase):
+    """The step loop: n = dts.size steps, n + 1 samples. mode: the motion code of each
+    command (``control/motion.py``); lo its speed floor. a_max / alpha_max (inf: none) limit
+    the change between consecutive commands, starting from (v_start, w_start). slip_a/slip_b
+    are the retained fractions of the right/left wheel (or of v/omega when slip_wheels is
+    False); kick_* are the noise added after each step; the terrain displacement follows the
+    driven distance."""
     n = dts.size
     x = np.empty(n + 1)
     y = np.empty(n + 1)
@@ -290,21 +309,33 @@ def _closed_loop(dts, xr, yr, thr, vr, wr, lo, x0, y0, th0, c1, c2, c3, v_max, o
     x[0] = x0
     y[0] = y0
     th[0] = th0
-    vc = 0.0
-    wc = 0.0
+    vc = v_start
+    wc = w_start
     sat = False
     sigma = 0.0
     d_x = 0.0
     d_y = 0.0
+    limited = a_max < math.inf or alpha_max < math.inf
+    since = 0.0  # s since the last command
     for i in range(n + 1):
         if i % hold == 0:
-            v, w = law_scalar(x[i], y[i], th[i], xr[i], yr[i], thr[i], vr[i], wr[i], c1, c2, c3)
-            vc, wc, sat = saturate_scalar(v, w, lo[i], v_max, omega_max, half_b, wheel_lin_max)
+            v, w, sat = command_scalar(mode[i], x[i], y[i], th[i], xr[i], yr[i], thr[i], vr[i],
+                                       wr[i], lo[i], c1, c2, c3, v_max, omega_max, half_b,
+                                       wheel_lin_max)
+            if limited:
+                # the first command is held over the first interval like every other
+                span = since if i > 0 else dts[0] * min(hold, n)
+                v, w, clipped = rate_limit_scalar(v, w, vc, wc, span, a_max, alpha_max)
+                sat = sat or clipped
+            vc = v
+            wc = w
+            since = 0.0
         v_out[i] = vc
         w_out[i] = wc
         sat_out[i] = sat
         if i == n:
             break
+        since += dts[i]
         if slip_wheels:
             right = (vc + wc * half_b) * slip_a[i]
             left = (vc - wc * half_b) * slip_b[i]
@@ -410,8 +441,12 @@ def simulate(
     # reference to O(dt^3) per step, where the start-time values would lag it by dt / 2
     # (a lag the weak along-track gain c1 corrects only slowly).
     ends = times[np.minimum(np.arange(n + 1) + hold, n)]
-    _, _, _, vr, wr = reference_at(reference, 0.5 * (times + ends))
-    lo = speed_floor(robot, vr)
+    mid = 0.5 * (times + ends)
+    _, _, _, vr, wr = reference_at(reference, mid)
+    # what the reference does over each command's interval: forward, reverse, turn or stop
+    mode = motion_at(reference, mid)
+    lo = motion_floor(robot, vr, mode)
+    warnings.extend(acceleration_warnings(reference, robot))
 
     d = disturbance
     streams = disturbance_streams(d.seed)
@@ -437,30 +472,57 @@ def simulate(
             )
     wavenumber, phase = terrain_modes(streams[3])
 
+    a_max, alpha_max = robot.accel_limits
     x, y, th, v, w, sat = _closed_loop(
-        dts, xr, yr, thr, vr, wr, lo, pose0[0], pose0[1], pose0[2],
+        dts, xr, yr, thr, vr, wr, lo, mode, pose0[0], pose0[1], pose0[2],
         float(gains.c1), float(gains.c2), float(gains.c3),
         float(robot.v_max), float(robot.omega_max), float(robot.half_track),
-        float(robot.wheel_ground_speed_max), hold, slip_a, slip_b, slip_wheels,
+        float(robot.wheel_ground_speed_max), a_max, alpha_max,
+        float(reference.v[0]), float(reference.omega[0]), hold, slip_a, slip_b, slip_wheels,
         kick_x, kick_y, kick_th, float(d.terrain_amplitude), wavenumber, phase,
     )
 
     error = np.hypot(xr - x, yr - y)
     # The bound of a held command is the one at the instant it was computed.
-    lo_cmd = lo[(np.arange(n + 1) // hold) * hold]
+    computed = (np.arange(n + 1) // hold) * hold
+    lo_cmd = lo[computed]
+    mode_cmd = mode[computed]
     metrics = SimMetrics(
         rms_error=float(np.sqrt(np.mean(error * error))),
         max_error=float(error.max()),
         final_error=float(error[-1]),
         settling_time=_settling_time(times - t0, error),
         saturation_fraction=float(np.mean(sat)),
-        bound_violations=count_bound_violations(v, w, robot, lo_cmd),
+        bound_violations=count_bound_violations(v, w, robot, lo_cmd, motion=mode_cmd,
+                                                t=times, hold=hold),
     )
     arrays = dict(t=times, x=x, y=y, theta=th, v=v, omega=w, x_ref=xr, y_ref=yr,
-                  theta_ref=thr, v_ref=vr, omega_ref=wr, error=error, saturated=sat)
+                  theta_ref=thr, v_ref=vr, omega_ref=wr, error=error, saturated=sat,
+                  motion=mode_cmd.astype(np.int8))
     for arr in arrays.values():
         arr.setflags(write=False)
     return SimResult(**arrays, metrics=metrics, warnings=tuple(warnings))
+
+
+def acceleration_warnings(reference: Trajectory, robot: SimRobot) -> list[str]:
+    """Notes when the reference itself changes v or omega faster than the robot's a_max or
+    alpha_max allow between samples (the robot then lags it: no real robot could follow)."""
+    out = []
+    dt = np.diff(reference.t)
+    for name, values, limit, unit in (("a_max", reference.v, robot.a_max, "m/s^2"),
+                                      ("alpha_max", reference.omega, robot.alpha_max,
+                                       "rad/s^2")):
+        if limit is None:
+            continue
+        rate = np.abs(np.diff(values)) / dt
+        i = int(np.argmax(rate))
+        if rate[i] > limit * (1 + 1e-6):
+            out.append(
+                f"the reference changes {'v' if name == 'a_max' else 'omega'} at up to "
+                f"{rate[i]:.4g} {unit} (near t = {reference.t[i]:.4g} s) > {name} = "
+                f"{limit:.4g} {unit}: the robot's commands are held to the limit and it lags"
+            )
+    return out
 
 
 def _settling_time(t: np.ndarray, error: np.ndarray) -> float | None:
@@ -475,12 +537,36 @@ def _settling_time(t: np.ndarray, error: np.ndarray) -> float | None:
 
 
 def count_bound_violations(v: np.ndarray, omega: np.ndarray, robot: SimRobot,
-                           v_floor: np.ndarray) -> int:
-    """Samples whose commanded (v, omega) are outside [v_floor, v_max] x [-omega_max,
-    omega_max] or exceed the wheel-speed limit, with a relative slack of 1e-9."""
+                           v_floor: np.ndarray, *, motion: np.ndarray | None = None,
+                           t: np.ndarray | None = None, hold: int = 1) -> int:
+    """Samples whose commanded (v, omega) break the robot's limits for their motion, with a
+    relative slack of 1e-9.
+
+    The speed set follows the motion code of each sample (``control/motion.py``; without
+    ``motion`` every sample is forward): forward [v_floor, v_max]; reverse [-v_max,
+    -v_floor]; turn and stop |v| <= v_max (v = 0 allowed; with an acceleration limit v may
+    still be ramping to 0). Everywhere |omega| <= omega_max and the wheel-speed limit. With
+    ``t`` (s, the sample times) and the robot's a_max / alpha_max, a command computed every
+    ``hold`` samples must also differ from the previous one by at most a_max (alpha_max)
+    times the time between them.
+    """
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    motion = np.full(v.shape, FORWARD) if motion is None else np.asarray(motion)
     tol_v = BOUND_RTOL * max(robot.v_max, 1.0)
-    bad = (v < v_floor - tol_v) | (v > robot.v_max + tol_v)
+    forward = (v < v_floor - tol_v) | (v > robot.v_max + tol_v)
+    reverse = (v > -v_floor + tol_v) | (v < -robot.v_max - tol_v)
+    rest = np.abs(v) > robot.v_max + tol_v
+    bad = np.where(motion == FORWARD, forward, np.where(motion == REVERSE, reverse, rest))
     bad |= np.abs(omega) > robot.omega_max * (1 + BOUND_RTOL)
+    if t is not None and v.size > 1:
+        a_max, alpha_max = robot.accel_limits
+        at = np.arange(0, v.size, hold)
+        span = np.diff(np.asarray(t, dtype=float)[at])
+        jump = np.zeros(v.size, dtype=bool)
+        jump[at[1:]] = (np.abs(np.diff(v[at])) > a_max * span * (1 + BOUND_RTOL) + 1e-12) \
+            | (np.abs(np.diff(omega[at])) > alpha_max * span * (1 + BOUND_RTOL) + 1e-12)
+        bad |= jump
     if robot.wheel_speed_max is not None:
         fast = (np.abs(v) + np.abs(omega) * robot.half_track) / robot.wheel_radius
         bad |= fast > robot.wheel_speed_max * (1 + BOUND_RTOL)

@@ -6,9 +6,16 @@ The law uses sin(theta_e / 2), which has period 4 pi, so wrapping would change t
 a robot that has turned a full extra circle relative to the reference is driven to unwind it,
 which is the paper's reading of heading continuity.
 
+Law (11) needs v_r >= v_min > 0. Along the other motions of a reference (``control/motion.py``)
+the command comes from documented variants (docs/paper.md, "Tracking turns in place, stops and
+reverse legs"): on a reverse leg, law (11) in the mirrored frame (theta + pi, v -> -v); on a
+turn in place or a stop, v = 0 and omega = omega_r + c3 sin(theta_e / 2), the heading part of
+(11) with v_r = 0. Optional acceleration limits then move the command from the previous one
+towards the saturated target as far as a_max and alpha_max allow (:func:`rate_limit_scalar`).
+
 The public functions are vectorised numpy (scalars work too). The simulator's compiled loop
-uses the scalar twins :func:`law_scalar` and :func:`saturate_scalar`; the tests check that the
-two agree.
+uses the scalar twins :func:`law_scalar`, :func:`saturate_scalar`, :func:`command_scalar` and
+:func:`rate_limit_scalar`; the tests check that the twins agree.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
+from trackplan.control.motion import FORWARD, REVERSE, TURN, sample_motion
 from trackplan.planner.errors import InvalidInput
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -61,6 +69,9 @@ class SimRobot:
     per-wheel slip). wheel_speed_max: rad/s, optional limit on each wheel's angular speed;
     it needs wheel_radius and track_width, and wheel_radius * wheel_speed_max >= v_min
     (otherwise the robot cannot drive at v_min at all).
+    a_max: m/s^2, alpha_max: rad/s^2, optional limits on how fast the commanded v and omega
+    change (None: unlimited, the paper's robot). Consecutive commands then differ by at most
+    a_max and alpha_max times the time between them.
     """
 
     v_min: float
@@ -69,13 +80,15 @@ class SimRobot:
     wheel_radius: float | None = None
     track_width: float | None = None
     wheel_speed_max: float | None = None
+    a_max: float | None = None
+    alpha_max: float | None = None
 
     def __post_init__(self) -> None:
         _check("robot.v_min", self.v_min, self.v_min >= 0, ">= 0")
         _check("robot.v_max", self.v_max, self.v_max >= self.v_min and self.v_max > 0,
                f"> 0 and >= v_min ({self.v_min})")
         _check("robot.omega_max", self.omega_max, self.omega_max > 0, "> 0")
-        for name in ("wheel_radius", "track_width", "wheel_speed_max"):
+        for name in ("wheel_radius", "track_width", "wheel_speed_max", "a_max", "alpha_max"):
             value = getattr(self, name)
             if value is not None:
                 _check(f"robot.{name}", value, value > 0, "> 0 or null")
@@ -98,6 +111,13 @@ class SimRobot:
         if self.wheel_speed_max is None or self.wheel_radius is None:
             return math.inf  # __post_init__ allows no wheel_speed_max without a wheel_radius
         return self.wheel_radius * self.wheel_speed_max
+
+    @property
+    def accel_limits(self) -> tuple[float, float]:
+        """(a_max m/s^2, alpha_max rad/s^2), inf where unlimited."""
+        a = math.inf if self.a_max is None else float(self.a_max)
+        alpha = math.inf if self.alpha_max is None else float(self.alpha_max)
+        return a, alpha
 
     @property
     def half_track(self) -> float:
@@ -143,6 +163,48 @@ def speed_floor(robot: SimRobot, v_r):
     """Lower bound of the commanded speed, m/s: v_min, or v_r where v_r < v_min (on a
     reference's start and stop ramps, docs/api.md, SimulationRequest)."""
     return np.minimum(robot.v_min, v_r)
+
+
+def motion_floor(robot: SimRobot, v_r, motion):
+    """The lower bound of |v| per motion code (``control/motion.py``), m/s: min(v_min, v_r)
+    forward, min(v_min, -v_r) in reverse (the mirrored frame's forward floor), 0 on turns and
+    stops (v = 0 allowed). Arrays broadcast."""
+    v_r = np.asarray(v_r, dtype=float)
+    motion = np.asarray(motion)
+    forward = np.minimum(robot.v_min, v_r)
+    reverse = np.minimum(robot.v_min, -v_r)
+    out = np.where(motion == REVERSE, reverse, np.where(motion == FORWARD, forward, 0.0))
+    return float(out) if out.ndim == 0 else out
+
+
+def motion_command(motion, pose, ref, v_r, omega_r, gains: Gains, robot: SimRobot):
+    """The saturated command for one motion code (scalars or equal-shape arrays).
+
+    forward: law (11), saturated (:func:`saturate`). reverse: law (11) in the mirrored frame,
+    headings + pi and v_r -> -v_r, saturated there, v mirrored back (-v). turn, stop: v = 0,
+    omega = omega_r + c3 sin(theta_e / 2), saturated. pose = (x, y, theta), ref = (x_r, y_r,
+    theta_r). Returns (v, omega, saturated). The acceleration limits are not applied here
+    (they need the previous command: :func:`rate_limit_scalar`).
+    """
+    motion = np.asarray(motion)
+    x, y, th = (np.asarray(p, dtype=float) for p in pose)
+    x_r, y_r, th_r = (np.asarray(p, dtype=float) for p in ref)
+    v_r = np.asarray(v_r, dtype=float)
+    omega_r = np.asarray(omega_r, dtype=float)
+    rev = motion == REVERSE
+    flip = np.where(rev, math.pi, 0.0)
+    vr_m = np.where(rev, -v_r, v_r)
+    x_e, y_e, th_e = tracking_error((x, y, th + flip), (x_r, y_r, th_r + flip))
+    v, w = control_law(x_e, y_e, th_e, vr_m, omega_r, gains)
+    rest = (motion != FORWARD) & ~rev
+    v = np.where(rest, 0.0, v)
+    w = np.where(rest, omega_r + gains.c3 * np.sin(0.5 * (th_r - th)), w)
+    lo = np.where(rest, 0.0, speed_floor(robot, vr_m))
+    vs, ws, sat = saturate(v, w, robot, lo)
+    vs = np.where(rev, -np.asarray(vs), vs)
+    if np.ndim(vs) == 0:
+        return float(vs), float(ws), bool(sat)
+    return vs, ws, sat
 
 
 def saturate(v, omega, robot: SimRobot, v_r):
@@ -214,28 +276,72 @@ def saturate_scalar(v, omega, lo, v_max, omega_max, half_b, wheel_lin_max):
     return vs, ws, sat
 
 
+@njit(cache=True)
+def command_scalar(motion, x, y, theta, x_r, y_r, theta_r, v_r, omega_r, lo, c1, c2, c3,
+                   v_max, omega_max, half_b, wheel_lin_max):
+    """:func:`motion_command` for scalars; lo is the motion's floor (:func:`motion_floor`).
+
+    Returns (v, omega, saturated). The forward branch is exactly law (11) followed by
+    :func:`saturate_scalar`, as before motions existed.
+    """
+    if motion == FORWARD:
+        v, w = law_scalar(x, y, theta, x_r, y_r, theta_r, v_r, omega_r, c1, c2, c3)
+        return saturate_scalar(v, w, lo, v_max, omega_max, half_b, wheel_lin_max)
+    if motion == REVERSE:
+        v, w = law_scalar(x, y, theta + math.pi, x_r, y_r, theta_r + math.pi, -v_r, omega_r,
+                          c1, c2, c3)
+        vs, ws, sat = saturate_scalar(v, w, lo, v_max, omega_max, half_b, wheel_lin_max)
+        return -vs, ws, sat
+    w = omega_r + c3 * math.sin(0.5 * (theta_r - theta))
+    return saturate_scalar(0.0, w, 0.0, v_max, omega_max, half_b, wheel_lin_max)
+
+
+@njit(cache=True)
+def rate_limit_scalar(v, omega, v_prev, omega_prev, dt, a_max, alpha_max):
+    """Move from the previous command (v_prev, omega_prev) towards (v, omega) as far as the
+    acceleration limits allow over dt s (inf: unlimited).
+
+    The step is scaled as a whole (v and omega by the same fraction), so the result lies on
+    the segment between the two commands and stays inside every convex limit both satisfy
+    (speed, turn rate, wheel speeds). Returns (v, omega, limited)."""
+    dv = v - v_prev
+    dw = omega - omega_prev
+    f = 1.0
+    if abs(dv) > a_max * dt:
+        f = a_max * dt / abs(dv)
+    if abs(dw) > alpha_max * dt:
+        f = min(f, alpha_max * dt / abs(dw))
+    if f >= 1.0:
+        return v, omega, False
+    return v_prev + f * dv, omega_prev + f * dw, True
+
+
 def gains_within_limits(reference: Trajectory, gains: Gains, robot: SimRobot) -> tuple[bool, str]:
     """Whether law (11) stays inside the robot's limits by itself along ``reference``.
 
     docs/paper.md, note 8: the law keeps v in (v_r - c1, v_r + c1) and |omega| below
     |omega_r| + c2 |v_r| + c3 whatever the error, so these bounds, taken over the reference's
     samples, are compared with [min(v_min, v_r), v_max], omega_max and (if given) the wheel
-    limit. Returns (ok, message); the message says which bound is exceeded and by how much,
-    or that the gains fit. When not ok the simulator's saturation does the bounding instead.
+    limit. Reverse samples count with |v_r| (the law runs mirrored there); samples at rest
+    (turns, stops) command v = 0 and only the omega bound |omega_r| + c3 applies. Returns
+    (ok, message); the message says which bound is exceeded and by how much, or that the gains
+    fit. When not ok the simulator's saturation does the bounding instead.
     """
-    v_r = np.asarray(reference.v, dtype=float)
+    speed = np.abs(np.asarray(reference.v, dtype=float))
     w_r = np.asarray(reference.omega, dtype=float)
-    v_hi = v_r + gains.c1
-    v_lo = v_r - gains.c1
-    w_hi = np.abs(w_r) + gains.c2 * np.abs(v_r) + gains.c3
+    driving = sample_motion(reference) < TURN
+    v_hi = np.where(driving, speed + gains.c1, 0.0)
+    v_lo = speed - gains.c1
+    w_hi = np.abs(w_r) + gains.c2 * speed + gains.c3
     problems = []
     if v_hi.max() > robot.v_max:
         problems.append(
             f"v_r + c1 reaches {v_hi.max():.4g} m/s > v_max = {robot.v_max:.4g} m/s"
         )
-    floor = speed_floor(robot, v_r)
-    if np.any(v_lo < floor):
-        i = int(np.argmin(v_lo - floor))
+    floor = speed_floor(robot, speed)
+    low = driving & (v_lo < floor)
+    if np.any(low):
+        i = int(np.argmin(np.where(driving, v_lo - floor, np.inf)))
         problems.append(
             f"v_r - c1 falls to {v_lo[i]:.4g} m/s < the lower speed bound "
             f"{floor[i]:.4g} m/s"
