@@ -365,6 +365,8 @@ def _interval_arcs(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Arc length (m) and heading change (rad) of each interval's arc, each (n - 1,)."""
     d = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
     turn = np.diff(poses[:, 2])
+    # turning on the spot by more than a full turn sweeps no more than one full turn
+    turn = np.where(d == 0, np.clip(turn, -2 * math.pi, 2 * math.pi), turn)
     moving_full_turn = (d > 0) & (np.abs(turn) >= 2 * math.pi * (1 - 1e-9))
     if moving_full_turn.any():
         i = int(np.flatnonzero(moving_full_turn)[0])
@@ -405,8 +407,9 @@ def check_trajectory(footprint: Footprint, poses: object, grid: BlockedGrid, *,
 def check_turn(footprint: Footprint, x: float, y: float, theta0: float, theta1: float,
                grid: BlockedGrid, *, tolerance: float | None = None) -> bool:
     """Whether the area the footprint sweeps turning on the spot at (x, y) from heading
-    theta0 to theta1 (rad, unwrapped: 0 to 3 pi is one and a half turns) may meet a blocked
-    cell. Conservative as :func:`check_trajectory` (steps of R |dtheta| <= 2 tolerance)."""
+    theta0 to theta1 (rad, unwrapped: 0 to 3 pi is one and a half turns, which sweeps the same
+    disc as one) may meet a blocked cell. Conservative as :func:`check_trajectory` (steps of
+    R |dtheta| <= 2 tolerance)."""
     poses = np.array([[x, y, theta0], [x, y, theta1]], dtype=np.float64)
     return check_trajectory(footprint, poses, grid, tolerance=tolerance) >= 0
 
@@ -600,6 +603,9 @@ def _motion_kernel(verts, convex, params, counts, poses, steps):
         x0, y0, t0 = poses[i, 0], poses[i, 1], poses[i, 2]
         dx, dy = poses[i + 1, 0] - x0, poses[i + 1, 1] - y0
         turn = poses[i + 1, 2] - t0
+        if dx == 0.0 and dy == 0.0:
+            # on the spot, more than a full turn sweeps what one full turn does
+            turn = max(-2.0 * math.pi, min(2.0 * math.pi, turn))
         m = steps[i]
         # the arc through both positions turning by `turn`: its chord to fraction f has length
         # |d| sin(f turn / 2) / sin(turn / 2) and direction chord - turn / 2 + f turn / 2

@@ -457,8 +457,12 @@ def test_bad_check_arguments_are_named():
         check_trajectory(fp, [(0.5, 0.5, 0.0)], grid, tolerance=0.0)
     assert e.value.field == "tolerance"
     with pytest.raises(InvalidInput) as e:
-        check_trajectory(fp, [(0.5, 0.5, 0.0), (0.5, 0.5, 1e3)], grid, tolerance=1e-9)
+        check_trajectory(fp, [(0.5, 0.5, 0.0), (0.6, 0.5, 1.0)], grid, tolerance=1e-9)
     assert e.value.field == "tolerance"
+    # many turns on the spot sweep one turn's disc: answered, not refused
+    assert check_turn(fp, 0.5, 0.5, 0.0, 1e6, grid) is False
+    assert motion_steps(np.array([[0.5, 0.5, 0.0], [0.5, 0.5, 1e6]]), 0.2, 0.01)[0] == \
+        math.ceil(0.2 * 2 * math.pi / 0.02)
     with pytest.raises(InvalidInput) as e:
         BlockedGrid.build(np.zeros((10, 10)), 0.1, (0.0, 0.0, 0.0))
     assert e.value.field == "map"
