@@ -312,6 +312,11 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         # node_count allows: count the path as the length the weights make it
         n = node_count(0.5 * robot.v_max * float(weight[-1]), grid.resolution,
                        _arc_model_dkappa(problem, path))
+        if robot.a_max is None:
+            # Without an acceleration limit the speed follows u(s) from node to node: nodes
+            # crowded into a dip make the drop within one sample too sharp for the samples
+            # to replay (drift warnings), for under 0.03 % of time. Evenly spaced, as many.
+            weight = s_dense
         s_nodes = timing_nodes(s_dense, weight, n)
         nodes = timing.TimingPath.from_curve(path, s_nodes)
         start_speed, end_speed = opts.boundary_speeds(robot)

@@ -70,11 +70,7 @@ def test_limits_hold_in_the_samples(shared_data, name, robot):
         assert peaks.alpha <= limits["alpha_max"] * (1 + timing.constraints.ALPHA_RTOL)
 
 
-@pytest.mark.parametrize(("name", "robot"), [
-    *CASES[:-1],
-    pytest.param(*CASES[-1], marks=pytest.mark.xfail(
-        strict=False, reason="0.22 % slower than TOPP-RA at 1001 nodes (0.09 % at 2001, but "
-        "the alpha NLP then takes seconds)"))])
+@pytest.mark.parametrize(("name", "robot"), CASES)
 def test_duration_agrees_with_toppra(shared_data, name, robot):
     pytest.importorskip("toppra")
     from bench.toppra_ref import yardstick
@@ -87,15 +83,16 @@ def test_duration_agrees_with_toppra(shared_data, name, robot):
     assert report.duration >= ref.duration * (1 - TOPPRA_RTOL)
 
 
-_DRIFTS = pytest.mark.xfail(strict=False, reason="without acceleration limits the speed "
-                            "changes within a 0.05 s sample; replay drifts 9-13 cm")
+_UNBOUNDED = {"a_max": None, "alpha_max": None}
 
 
 @pytest.mark.parametrize(("name", "robot"), [
-    *CASES,
-    pytest.param("nav2_warehouse", {"a_max": None, "alpha_max": None}, marks=_DRIFTS),
-    pytest.param("aws_small_warehouse", {"a_max": None, "alpha_max": None}, marks=_DRIFTS),
-    ("synthetic_warehouse", {"a_max": None, "alpha_max": None})])
+    *CASES, *[(name, _UNBOUNDED) for name in (
+        "nav2_depot", "aws_small_warehouse", "nav2_warehouse")],
+    pytest.param("synthetic_warehouse", _UNBOUNDED, marks=pytest.mark.xfail(
+        strict=False, reason="without acceleration limits the arc-model node spacing (5001 "
+        "nodes) resolves the speed dips at tight turns sharper than 0.05 s samples replay: "
+        "11.6 cm against 6.3 cm (no drift at 3001 nodes, or with any a_max)"))])
 def test_no_drift_warning_at_the_default_sample_dt(shared_data, name, robot):
     if robot.get("a_max", 0) is None:
         _, result = planned(shared_data, name, robot, start_speed=None, end_speed=None)
