@@ -51,6 +51,9 @@ Clearance = Callable[[np.ndarray], np.ndarray]
 
 VISIBILITY_STEP_CELLS = 0.25
 """Line-of-sight and circle checks sample the clearance this many cells apart."""
+SIZING_STEP_CELLS = 0.5
+"""The circles are sized on samples this many cells apart (the spline stage then checks the
+fitted curve every 1/8 cell, exactly)."""
 CORNER_TOUCH_CELLS = 3.0
 """A taut vertex hugs an obstacle when its clearance is within this many cells of the radius."""
 EASE = 1.0
@@ -149,29 +152,81 @@ def _farthest_visible(clearance: Clearance, pts: np.ndarray, i: int, need: float
     return lo
 
 
+FREE, ROUTE_POINT, KEPT = 0, 1, 2
+"""Vertex kinds: a taut corner; a route point (start, key point, goal), passed exactly; a grid
+cell kept as it is (around a dead end, where the spline stage's teardrop logic wants the
+grid route's own geometry)."""
+
+
+def dead_ends(route_xy: np.ndarray, waypoint_index: np.ndarray, reach: float) -> np.ndarray:
+    """(n+2,) bool: the route points where the route turns back on itself, the cells
+    ``reach`` m of route before and after them (or the leg's end) lying on the same side
+    within 30 degrees. Start and goal are never dead ends."""
+    out = np.zeros(len(waypoint_index), dtype=bool)
+    step = np.hypot(*np.diff(route_xy, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(step)])
+    for j in range(1, len(waypoint_index) - 1):
+        w, lo, hi = waypoint_index[j], waypoint_index[j - 1], waypoint_index[j + 1]
+        a = int(np.clip(np.searchsorted(s, s[w] - reach), lo, w))
+        b = int(np.clip(np.searchsorted(s, s[w] + reach), w, hi))
+        if a == w or b == w:
+            continue
+        back, ahead = _unit(route_xy[a] - route_xy[w]), _unit(route_xy[b] - route_xy[w])
+        out[j] = float(back @ ahead) > math.cos(math.radians(30.0))
+    return out
+
+
+def _leg_vertices(pts: np.ndarray, keep_head: int, keep_tail: int, clearance: Clearance,
+                  need: float, step: float) -> tuple[list[np.ndarray], list[int]]:
+    """One leg's vertices after its first point: its first ``keep_head`` and last
+    ``keep_tail`` cells as they are, the rest pulled taut; the last is the leg's end."""
+    k = len(pts)
+    head, tail = min(keep_head, k - 1), max(k - 1 - keep_tail, 0)
+    tail = max(tail, head)
+    verts, kinds = [], []
+    for i in range(1, head + 1):
+        verts.append(pts[i])
+        kinds.append(KEPT)
+    i = head
+    while i < tail:
+        sub = pts[i:tail + 1]
+        i += _farthest_visible(clearance, sub, 0, need, step)
+        verts.append(pts[i])
+        kinds.append(KEPT if i >= tail and tail < k - 1 else FREE)
+    for i in range(tail + 1, k):
+        verts.append(pts[i])
+        kinds.append(KEPT)
+    kinds[-1] = ROUTE_POINT
+    return verts, kinds
+
+
 def taut_vertices(route_xy: np.ndarray, waypoint_index: np.ndarray, exact: np.ndarray,
-                  clearance: Clearance, radius: float,
-                  resolution: float) -> tuple[np.ndarray, np.ndarray]:
+                  clearance: Clearance, radius: float, resolution: float,
+                  dead_end_reach: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The taut string of the route, leg by leg.
 
     route_xy (k, 2) m: the grid route's cell centres; waypoint_index (n+2,): the route
     points' indices into it; exact (n+2, 2) m: the route points themselves (they replace
-    their cells). Returns (vertices (m, 2) m, fixed (m,) bool: True at route points).
+    their cells). Around a dead-end key point (:func:`dead_ends`) the cells within
+    ``dead_end_reach`` m of route are kept as they are. Returns (vertices (m, 2) m, kind
+    (m,) int8: FREE, ROUTE_POINT or KEPT; nonzero kinds are passed exactly).
     """
     need = radius + 1e-3 * resolution  # the route's own cells may be exactly at the radius
     step = VISIBILITY_STEP_CELLS * resolution
-    verts, fixed = [exact[0]], [True]
+    turns_back = (dead_ends(route_xy, waypoint_index, dead_end_reach) if dead_end_reach > 0
+                  else np.zeros(len(waypoint_index), dtype=bool))
+    keep = int(math.ceil(dead_end_reach / resolution))
+    verts, kinds = [exact[0]], [ROUTE_POINT]
     for leg in range(len(waypoint_index) - 1):
         pts = np.array(route_xy[waypoint_index[leg]:waypoint_index[leg + 1] + 1], dtype=float)
         if len(pts) < 2:
             continue  # a zero-length leg: the route point is already a vertex
         pts[0], pts[-1] = exact[leg], exact[leg + 1]
-        i = 0
-        while i < len(pts) - 1:
-            i = _farthest_visible(clearance, pts, i, need, step)
-            verts.append(pts[i])
-            fixed.append(i == len(pts) - 1)
-    return _drop_straight(np.array(verts), np.array(fixed))
+        v, k = _leg_vertices(pts, keep if turns_back[leg] else 0,
+                             keep if turns_back[leg + 1] else 0, clearance, need, step)
+        verts += v
+        kinds += k
+    return _drop_straight(np.array(verts), np.array(kinds, dtype=np.int8))
 
 
 def _drop_straight(verts: np.ndarray, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -326,6 +381,8 @@ def _corner_plans(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, ra
     for i in range(len(verts)):
         if i == 0 or i == len(verts) - 1:
             plans.append(None)
+        elif fixed[i] == KEPT:
+            plans.append(None)
         elif fixed[i]:
             room = min(np.hypot(*(verts[i] - verts[i - 1])), np.hypot(*(verts[i + 1] - verts[i])))
             plans.append(_PointPlan(verts[i], min(KEY_POINT_WINDOW * largest, 0.45 * float(room)),
@@ -455,14 +512,15 @@ def eased(samples: Samples, eases: dict[int, float]) -> np.ndarray:
     integral = np.concatenate([[0.0], np.cumsum(theta * ds)])  # of the heading over s
     out = xy.copy()
     for a, b in zip(samples.breaks[:-1], samples.breaks[1:], strict=True):
-        if b - a < 2:
-            continue
+        if b - a < 2 or not window[a:b].any():
+            continue  # nothing to ease on this leg (a straight run, or kept grid cells)
         m = mid[a:b]
         half = np.minimum(0.5 * window[a:b], np.minimum(m - s[a], s[b] - m))
         wide = half > 1e-12
         avg = theta[a:b].copy()
         lo, hi = m[wide] - half[wide], m[wide] + half[wide]
-        avg[wide] = (np.interp(hi, s, integral) - np.interp(lo, s, integral)) / (hi - lo)
+        sl, il = s[a:b + 1], integral[a:b + 1]  # the windows stay inside the leg
+        avg[wide] = (np.interp(hi, sl, il) - np.interp(lo, sl, il)) / (hi - lo)
         leg = xy[a] + np.concatenate([[[0.0, 0.0]], np.cumsum(
             ds[a:b, None] * np.column_stack([np.cos(avg), np.sin(avg)]), axis=0)])
         miss = leg[-1] - xy[b]
@@ -550,7 +608,7 @@ def size_corners(verts: np.ndarray, fixed: np.ndarray, clearance: Clearance, rad
     even sharp corners are not clear."""
     verts, fixed = _one_per_obstacle(verts, fixed, clearance, radius, resolution)
     plans = _corner_plans(verts, fixed, clearance, radius, resolution, largest, smallest)
-    step = VISIBILITY_STEP_CELLS * resolution
+    step = SIZING_STEP_CELLS * resolution
     for _ in range(MAX_ROUNDS):
         corners = [Corner(v, 0.0, 1.0) if p is None else p.corner()
                    for v, p in zip(verts, plans, strict=True)]
@@ -592,8 +650,8 @@ class AnyAngleRoute:
 
 
 def anyangle_route(found: Route, exact: np.ndarray, clearance: Clearance, *, radius: float,
-                   resolution: float, largest_turn: float,
-                   smallest_turn: float) -> AnyAngleRoute | None:
+                   resolution: float, largest_turn: float, smallest_turn: float,
+                   dead_end_reach: float = 0.0) -> AnyAngleRoute | None:
     """The grid route ``found`` as taut runs and clear circles, sampled about a cell apart.
 
     exact (n+2, 2) m: start, key points, goal (they stay on the route, exactly).
@@ -603,7 +661,7 @@ def anyangle_route(found: Route, exact: np.ndarray, clearance: Clearance, *, rad
     """
     exact = np.asarray(exact, dtype=float).reshape(-1, 2)
     verts, fixed = taut_vertices(found.xy, found.waypoint_index, exact, clearance, radius,
-                                 resolution)
+                                 resolution, dead_end_reach=dead_end_reach)
     sized = size_corners(verts, fixed, clearance, radius, resolution, largest_turn,
                          smallest_turn)
     if sized is None:
@@ -613,6 +671,6 @@ def anyangle_route(found: Route, exact: np.ndarray, clearance: Clearance, *, rad
     keep[::SITE_EVERY] = True
     keep[samples.breaks] = True  # the route points (and sharp corners) exactly
     index = np.cumsum(keep) - 1
-    route_points = samples.breaks[sized.fixed[samples.break_corner]]
+    route_points = samples.breaks[sized.fixed[samples.break_corner] == ROUTE_POINT]
     return AnyAngleRoute(xy=dense[keep], waypoint_index=index[route_points].astype(np.int64),
                          vertices=sized.vertices)

@@ -48,6 +48,11 @@ ARC_MODEL_BOUND = 8.5e-3
 # The search keeps this many cells beyond the robot radius where the map allows, so the
 # smoothing spline can cut the grid path's corners without coming closer than the radius.
 SEARCH_MARGIN_CELLS = 2.0
+# Around a key point where the route turns back, the any-angle route keeps this much of the
+# grid route (the larger of: turn radii 1 / kappa_max, cells): the teardrop loop of radius
+# 1.3 / kappa_max and the spur cut at 3 / kappa_max are found on the grid route's cells.
+DEAD_END_REACH_TURNS = 8.0
+DEAD_END_REACH_CELLS = 20.0
 # The smoothed path reported to clients is sampled this many cells apart.
 SMOOTHED_SPACING_CELLS = 1.0
 # Tolerances of the self-consistency check (docs/paper.md, note 10): the open-loop replay of
@@ -185,6 +190,9 @@ def _sites(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
         # wider than v_max / omega_max buys no speed (omega_max * rho >= v_max there)
         largest_turn=max(robot.v_max / robot.omega_max, 1.0 / robot.kappa_max),
         smallest_turn=1.0 / robot.kappa_max,
+        # around a dead end the spline stage's teardrop and spur logic reads the grid route
+        dead_end_reach=max(DEAD_END_REACH_TURNS / robot.kappa_max,
+                           DEAD_END_REACH_CELLS * problem.grid.resolution),
     )
     if sites is None:
         return None
@@ -203,16 +211,24 @@ def _geometry(problem: Problem, cmap: costmap_stage.Costmap, key_xy: list[tuple[
         found = _route_with_margin(problem, cmap, key_xy, SEARCH_MARGIN_CELLS * res)
     with timer("anyangle"):
         sites = _sites(problem, cmap, found, key_xy)
+    fit: spline.SplineFit | None = None
     if sites is not None:
         try:
             with timer("smoothing"):
-                return found, _fit(problem, cmap, sites, key_xy)
+                fit = _fit(problem, cmap, sites, key_xy)
         except (CurvatureInfeasible, PathCollision):
             pass  # the grid route's own fit below decides
+    if fit is not None and _passed(fit) == len(key_xy):
+        return found, fit
     try:
         with timer("smoothing"):
-            return found, _fit(problem, cmap, found, key_xy)
+            grid_fit = _fit(problem, cmap, found, key_xy)
+        # the any-angle route only ever adds: it must pass as many key points
+        return found, (fit if fit is not None and _passed(fit) >= _passed(grid_fit)
+                       else grid_fit)
     except (CurvatureInfeasible, PathCollision) as first:
+        if fit is not None:
+            return found, fit
         # A route hugging obstacles can leave a turn no room; search once more keeping a
         # turn radius (1 / kappa_max) of clearance where the map allows, and fit that.
         roomy_margin = max(1.0 / robot.kappa_max, 2 * SEARCH_MARGIN_CELLS * res)
@@ -228,6 +244,11 @@ def _geometry(problem: Problem, cmap: costmap_stage.Costmap, key_xy: list[tuple[
             f"{roomy_margin:.2f} m more clearance instead"
         )
         return found, fit
+
+
+def _passed(fit: spline.SplineFit) -> int:
+    """How many key points ``fit`` passes."""
+    return sum(k.status == "passed" for k in fit.key_points)
 
 
 def _arc_model_dkappa(problem: Problem, path: spline.SmoothPath) -> float:

@@ -89,9 +89,10 @@ def _alpha_error(path: TimingPath, limits: TimingLimits, node: int) -> InvalidIn
     why = (f"|dkappa/ds| = {dk:.4g} 1/m^2 there needs |alpha| >= {at_v_min:.4g} rad/s^2 "
            f"even at v_min = {limits.v_min} m/s" if at_v_min > limits.alpha_max
            else "the turn rate cannot change fast enough between the speed limits there")
+    x, y = path.xy_at(node)
     return InvalidInput(
-        f"robot.alpha_max = {limits.alpha_max} rad/s^2 cannot hold near s = {s:.4f} m: {why}",
-        field="robot.alpha_max")
+        f"robot.alpha_max = {limits.alpha_max} rad/s^2 cannot hold near ({x:.3f}, {y:.3f}) "
+        f"(s = {s:.4f} m along the path): {why}", field="robot.alpha_max")
 
 
 def warm_start(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
@@ -129,14 +130,15 @@ def jerk_scaled(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
 # With alpha_max the NLP is first solved carrying alpha rows only at each segment's two ends
 # and the interior point where alpha is largest at the warm start (nlp.sparse_alpha_rows):
 # IPOPT's time per iteration grows with the rows, and that is 3 of the segment's 8 points.
-# alpha at the points it does not carry may then exceed alpha_max by SPARSE_ALPHA_RTOL
+# alpha at the points it does not carry may then exceed alpha_max by SPARSE_ALPHA_RTOL (a fifth
+# of the samples' 1e-3, as the samples fall between the points)
 # (relative, the samples' tolerance); a solution that exceeds it more is solved again with
 # every row. Measured on the scenario files: the sparse solve holds on AWS, the depot and
 # nav2_warehouse with alpha_max (at most 4e-4 over, half the CPU time of the full solve); on
 # the synthetic warehouse's alpha variant it is 5e-3 over and the full solve follows. A
 # middle round that adds the broken points did not pay (the slots per segment follow the
 # segment that needs most).
-SPARSE_ALPHA_RTOL = 1e-3
+SPARSE_ALPHA_RTOL = 2e-4
 
 
 def _solve(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, v_warm: np.ndarray,

@@ -159,6 +159,7 @@ class TimingPath:
     kappa_pts: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
     dkappa_pts: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
     kappa_abs_pts: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
+    start_xy: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         s = np.asarray(self.s, dtype=float)
@@ -176,6 +177,12 @@ class TimingPath:
         for name in ("dx", "dy"):
             object.__setattr__(self, name, _node_array(name, getattr(self, name), (s.size - 1,)))
         self._set_points()
+
+    def xy_at(self, node: int) -> tuple[float, float]:
+        """World position (m) of timing node ``node``: start_xy plus the chords before it, so
+        errors can name the place on the map."""
+        return (float(self.start_xy[0] + np.sum(self.dx[:node])),
+                float(self.start_xy[1] + np.sum(self.dy[:node])))
 
     def _set_points(self) -> None:
         """Validate (or default) lam, kappa_pts and dkappa_pts."""
@@ -217,7 +224,8 @@ class TimingPath:
                    dx=np.diff(x), dy=np.diff(y), lam=lam,
                    kappa_pts=np.column_stack([kappa[:-1], k_in, kappa[1:]]),
                    dkappa_pts=np.column_stack([dkappa[:-1], dk_in, dkappa[1:]]),
-                   kappa_abs_pts=_kappa_bounds(curve, s_nodes, lam))
+                   kappa_abs_pts=_kappa_bounds(curve, s_nodes, lam),
+                   start_xy=(float(x[0]), float(y[0])))
 
     @classmethod
     def from_arcs(cls, s: np.ndarray, kappa: np.ndarray, theta0: float = 0.0) -> TimingPath:
