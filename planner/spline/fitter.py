@@ -9,7 +9,8 @@ coefficients), optional clamped end tangents (unit speed in u), and the pinned i
 (the key points) exactly, optionally with a tangent. With w = 1 and lambda = h^4 the fit is a
 smoothing spline whose equivalent kernel has the half-width h (m), the smoothing length; a
 local weight w makes the local smoothing length h w^(-1/4). (S) is banded: one banded Cholesky
-solve per round, the few interior constraints by their Schur complement.
+solve per round, or with interior constraints (the key points) one banded KKT system
+(:mod:`.kkt`); either way time and memory linear in the sites and in the key points.
 """
 
 from __future__ import annotations
@@ -17,14 +18,17 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import scipy.sparse as sparse
 from scipy.interpolate import BSpline
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+from trackplan.planner.spline.kkt import solve_constrained
 from trackplan.planner.spline.piecewise import clamped_knots, derivative_operator
 from trackplan.planner.spline.sites import Sites
 
 __all__ = ["DEGREE", "Fitter", "band_matvec"]
 
 DEGREE = 3
+_RELAX = 1e-10  # contradicting constraints: weight 1e10 of the data's (scaled rows)
 
 
 def band_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -95,7 +99,7 @@ class Fitter:
         self.p_idx = ((3 - (qb - qa))[None, :] * n + np.arange(m - 1)[:, None] + qb).ravel()
         self.p_val = E[:, qa, qb].ravel()
         self.npair = qa.size
-        self.kp_rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.kp_rows: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
 
     def band(self, wd: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """(4, n) upper band of the normal matrix for weights wd (m,) and lambda (m - 1,)."""
@@ -104,23 +108,40 @@ class Fitter:
         flat += np.bincount(self.p_idx, self.p_val * np.repeat(lam, self.npair), minlength=4 * n)
         return flat.reshape(4, n)
 
-    def basis_rows(self, sites: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """Values and first derivatives (each (len(sites), n)) of the basis at the sites."""
-        rows = [j for j in sites if j not in self.kp_rows]
+    def basis_rows(self, sites: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The basis at the sites, four coefficients wide: first (r,) the first column,
+        values and first derivatives (each (r, 4)) on columns first .. first + 3 (every other
+        column is zero there). Cached per site: the pinned sites recur round after round."""
+        rows = sorted({j for j in sites if j not in self.kp_rows})
         if rows:
             x = self.sites.u[rows]
-            dm = BSpline.design_matrix(x, self.t, DEGREE).toarray()
-            # B'_{i,3} = 3 (B_{i,2} / (t[i+3] - t[i]) - B_{i+1,2} / (t[i+4] - t[i+1]))
-            d2 = BSpline.design_matrix(x, self.t, DEGREE - 1).toarray()  # (r, n + 1)
+            dm = BSpline.design_matrix(x, self.t, DEGREE).tocsr()
+            dm.sort_indices()
+            first = dm.indices[dm.indptr[:-1]]
+            V = np.zeros((len(rows), 5))
+            local = dm.indices - np.repeat(first, np.diff(dm.indptr))
+            V[np.repeat(np.arange(len(rows)), np.diff(dm.indptr)), local] = dm.data
+            # B'_{i,3} = 3 (B_{i,2} / (t[i+3] - t[i]) - B_{i+1,2} / (t[i+4] - t[i+1])), the
+            # degree-2 basis (n + 1 columns) on the same four-column window and the next
+            d2m = BSpline.design_matrix(x, self.t, DEGREE - 1).tocsr()
+            W = np.zeros((len(rows), 6))
+            cnt = np.diff(d2m.indptr)
+            W[np.repeat(np.arange(len(rows)), cnt),
+              d2m.indices - np.repeat(first, cnt)] = d2m.data
             t, n = self.t, self.n
-            span_a = t[3 : n + 3] - t[0:n]
-            span_b = t[4 : n + 4] - t[1 : n + 1]
+            cols = np.minimum(first[:, None] + np.arange(4), n - 1)
+            span_a = t[cols + 3] - t[cols]
+            span_b = t[cols + 4] - t[cols + 1]
             inv_a = np.where(span_a > 0, 1.0 / np.where(span_a > 0, span_a, 1.0), 0.0)
             inv_b = np.where(span_b > 0, 1.0 / np.where(span_b > 0, span_b, 1.0), 0.0)
-            dd = 3.0 * (d2[:, :n] * inv_a - d2[:, 1 : n + 1] * inv_b)
-            self.kp_rows.update(zip(rows, zip(dm, dd, strict=True), strict=True))
-        return (np.array([self.kp_rows[j][0] for j in sites]),
-                np.array([self.kp_rows[j][1] for j in sites]))
+            dd = 3.0 * (W[:, :4] * inv_a - W[:, 1:5] * inv_b)
+            for q, j in enumerate(rows):
+                self.kp_rows[j] = (int(first[q]), V[q, :4].copy(), dd[q].copy())
+        if not sites:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros((0, 4))
+        return (np.array([self.kp_rows[j][0] for j in sites], dtype=np.int64),
+                np.array([self.kp_rows[j][1] for j in sites]),
+                np.array([self.kp_rows[j][2] for j in sites]))
 
     def _fixed_ends(self, start_dir: np.ndarray | None, goal_dir: np.ndarray | None
                     ) -> tuple[np.ndarray, int, int]:
@@ -154,43 +175,52 @@ class Fitter:
             return c + self.origin
         rhs_f = (rhs - band_matvec(ab, c))[a:b]
         abf = ab[:, a:b]
-        cb = cholesky_banded(abf, lower=False)
-        x = cho_solve_banded((cb, False), rhs_f)
         if pinned_dirs is None:
             pinned_dirs = [None] * len(pinned_sites)
-        keep = [i for i, j in enumerate(pinned_sites) if 0 < j < self.m - 1]
-        pinned_sites = [pinned_sites[i] for i in keep]
-        pinned_dirs = [pinned_dirs[i] for i in keep]
-        if pinned_sites:
-            x = self._constrained(x, c, a, b, abf, cb, rhs_f, pinned_sites, pinned_dirs)
-        c[a:b] = x
+        C, target = self._constraints(c, a, b, pinned_sites, pinned_dirs)
+        if C.shape[0] == 0:
+            cb = cholesky_banded(abf, lower=False)
+            c[a:b] = cho_solve_banded((cb, False), rhs_f)
+            return c + self.origin
+        try:
+            c[a:b] = solve_constrained(abf, rhs_f, C, target)
+        except LinAlgError:
+            # constraints that contradict one another (a tangent and two values on too few
+            # free coefficients next to a clamped end): met in the least-squares sense
+            c[a:b] = solve_constrained(abf, rhs_f, C, target, delta=_RELAX)
         return c + self.origin
 
-    def _constrained(self, x: np.ndarray, c: np.ndarray, a: int, b: int, abf: np.ndarray,
-                     cb: np.ndarray, rhs_f: np.ndarray, pinned_sites: list[int],
-                     pinned_dirs: Sequence[np.ndarray | None]) -> np.ndarray:
-        """The free coefficients x (b - a, 2) corrected to interpolate the pinned sites (and
-        their tangents) through the KKT system's Schur complement; cb the Cholesky factor of
-        the free block abf of the normal matrix, rhs_f its right-hand side."""
-        n = self.n
-        Bk, Dk = self.basis_rows(pinned_sites)
-        tangent = [i for i, d in enumerate(pinned_dirs) if d is not None]
-        rows = np.vstack((Bk, Dk[tangent]))
-        goal = np.vstack((self.p[pinned_sites],
-                          np.array([pinned_dirs[i] for i in tangent]).reshape(-1, 2)))
-        C = rows[:, a:b]
-        fixed = np.r_[0:a, b:n]
-        target = goal - rows[:, fixed] @ c[fixed]
-        Y = cho_solve_banded((cb, False), C.T)
-        S = C @ Y
-        try:
-            mu = np.linalg.solve(S, C @ x - target)
-        except LinAlgError:
-            mu = np.linalg.lstsq(S, C @ x - target, rcond=None)[0]
-        x = x - Y @ mu
-        # one step of iterative refinement of the KKT system (weights span many decades)
-        r1 = rhs_f - band_matvec(abf, x) - C.T @ mu
-        r2 = target - C @ x
-        dx0 = cho_solve_banded((cb, False), r1)
-        dmu = np.linalg.lstsq(S, C @ dx0 - r2, rcond=None)[0]
-        return x + dx0 - Y @ dmu
+    def _constraints(self, c: np.ndarray, a: int, b: int, pinned_sites: Sequence[int],
+                     pinned_dirs: Sequence[np.ndarray | None]
+                     ) -> tuple[sparse.csr_matrix, np.ndarray]:
+        """The interpolation constraints on the free coefficients a:b: C (r, b - a) sparse,
+        four nonzeros a row, and their targets (r, 2) (relative to the start), the fixed
+        coefficients c (n, 2) moved to the target's side.
+
+        A value row r(u_j) = p_j at every interior pinned site and a tangent row r'(u_j) =
+        dir where it has one; a site pinned twice (two key points on one cell) is one
+        constraint (the same row twice would make the system singular)."""
+        dirs: dict[int, np.ndarray | None] = {}
+        for j, d in zip(pinned_sites, pinned_dirs, strict=True):
+            if 0 < j < self.m - 1 and (j not in dirs or dirs[j] is None):
+                dirs[j] = d
+        sites = list(dirs)
+        tan = [j for j in sites if dirs[j] is not None]
+        first, V, _ = self.basis_rows(sites)
+        tfirst, _, D = self.basis_rows(tan)
+        first = np.concatenate((first, tfirst))
+        vals = np.vstack((V, D))
+        goal = np.vstack((self.p[sites].reshape(-1, 2),
+                          np.array([dirs[j] for j in tan], dtype=float).reshape(-1, 2)))
+        cols = first[:, None] + np.arange(4)
+        free = (cols >= a) & (cols < b)
+        fixed = ~free & (vals != 0.0)
+        q, e = np.nonzero(fixed)
+        np.subtract.at(goal, q, vals[q, e][:, None] * c[cols[q, e]])
+        keep = free & (vals != 0.0)
+        live = keep.any(axis=1)  # a row on fixed coefficients only constrains nothing free
+        idx = np.cumsum(live) - 1
+        q, e = np.nonzero(keep & live[:, None])
+        C = sparse.csr_matrix((vals[q, e], (idx[q], cols[q, e] - a)),
+                              shape=(int(live.sum()), b - a))
+        return C, goal[live]

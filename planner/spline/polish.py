@@ -27,8 +27,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sparse
 from scipy.interpolate import BSpline
-from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+from scipy.linalg import LinAlgError
 from trackplan.planner.errors import CurvatureInfeasible
+from trackplan.planner.spline.kkt import solve_constrained
 from trackplan.planner.spline.path import SmoothPath
 from trackplan.planner.spline.piecewise import (
     PiecewisePolynomial,
@@ -78,16 +79,13 @@ def quintic_polish(t: np.ndarray, c: np.ndarray, u_val: np.ndarray, u_tan: np.nd
     W = sparse.diags(wq)
     A = (B.T @ W @ B + hp**6 * (B3.T @ W @ B3)).tocsr()
     rhs = B.T @ (wq[:, None] * r)
-    # A is banded (bandwidth k): banded Cholesky, the few constraints by their Schur complement
-    cb = cholesky_banded(_banded_upper(A, k), lower=False)
+    # A is banded (bandwidth k), and so is its KKT system with the constraints (:mod:`.kkt`)
     Cv = BSpline.design_matrix(u_val, tq, k).tocsr()
     Ct = BSpline.design_matrix(u_tan, tq[1:-1], k - 1).tocsr() @ D1
-    C = sparse.vstack((Cv, Ct)).toarray()
+    C = sparse.vstack((Cv, Ct)).tocsr()
+    C.eliminate_zeros()
     g = np.vstack((cubic(u_val) - origin, cubic(u_tan, 1)))
-    x = cho_solve_banded((cb, False), rhs)
-    Y = cho_solve_banded((cb, False), C.T)
-    mu = np.linalg.solve(C @ Y, C @ x - g)
-    return tq, x - Y @ mu + origin
+    return tq, solve_constrained(_banded_upper(A, k), rhs, C, g) + origin
 
 
 def _clear_enough(t: np.ndarray, c: np.ndarray, uu: np.ndarray,
