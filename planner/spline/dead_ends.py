@@ -15,6 +15,7 @@ obstacle), so the remaining half turn needs at most 2/3 kappa_max.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 from trackplan.planner.spline.sites import (
     Sites,
     leave_out,
@@ -35,10 +36,11 @@ def settle_dead_ends(sites: Sites, keys: KeyPointState, cfg: FitSettings,
     fits, left out (the key point given up in ``keys``)."""
     u = sites.u
     clear_min = cfg.radius + cfg.soft_margin
+    tree = cKDTree(sites.xy)  # one tree for every key point's spur test (rebuilt on an edit)
     for i in np.flatnonzero(keys.pinned):
         k = int(sites.kp_site[i])
         spur_gap = max(3 * cfg.resolution, cfg.u_turn)
-        lo, hi = spur(sites.xy, k, spur_gap)
+        lo, hi = spur(sites.xy, k, spur_gap, tree=tree)
         if min(u[k] - u[lo], u[hi] - u[k]) <= 2.0 * spur_gap:
             continue
         loop = None if loops is None else teardrop(
@@ -52,6 +54,7 @@ def settle_dead_ends(sites: Sites, keys: KeyPointState, cfg: FitSettings,
             lo, hi, loop_xy, at = loop
             sites = replace_sites(sites, lo, hi, loop_xy, k, lo + 1 + at)
             u = sites.u
+            tree = cKDTree(sites.xy)
             x, y = keys.xy[i]
             warnings.append(
                 f"key point key_points[{i}] at ({x:.3f}, {y:.3f}) is at the end "
@@ -66,4 +69,5 @@ def settle_dead_ends(sites: Sites, keys: KeyPointState, cfg: FitSettings,
                           cfg.cut_gaps, cfg.step)
         sites, _ = leave_out(sites, lo, hi, sites.kp_site[keys.pinned])
         u = sites.u
+        tree = cKDTree(sites.xy)
     return sites

@@ -115,7 +115,7 @@ def _fit(grid_xy: np.ndarray, waypoint_index: np.ndarray, key_points_xy: np.ndar
                       {"start": start_heading, "goal": goal_heading}, warnings)
     refiner.run()
     path, max_abs_kappa = _final_path(refiner)
-    fits = [_key_point_fit(path, refiner, i, warnings) for i in range(kps.shape[0])]
+    fits = _key_point_fits(path, refiner, warnings)
     return SplineFit(
         path=path,
         key_points=tuple(fits),
@@ -160,22 +160,37 @@ def _removed_reason(keys: KeyPointState, i: int, cfg: FitSettings) -> str:
             f"{cfg.kappa_max:.4g} 1/m")
 
 
+def _key_point_fits(path: SmoothPath, refiner: Refiner,
+                    warnings: list[str]) -> list[KeyPointFit]:
+    """What became of every key point on the final path (warnings appended where one is
+    missed); the passed ones located on the path in one vectorised call."""
+    keys = refiner.keys
+    passed = np.flatnonzero(np.isnan(keys.removed_kappa))
+    at: dict[int, tuple[float, float, float]] = {}
+    if passed.size:
+        s_passed = path.s_at_u(refiner.u[refiner.sites.kp_site[passed]])
+        px, py, _, _ = path.evaluate(s_passed)
+        at = {int(i): (float(s_passed[q]), px[q], py[q]) for q, i in enumerate(passed)}
+    return [_key_point_fit(path, refiner, i, at.get(i), warnings)
+            for i in range(keys.xy.shape[0])]
+
+
 def _key_point_fit(path: SmoothPath, refiner: Refiner, i: int,
+                   at: tuple[float, float, float] | None,
                    warnings: list[str]) -> KeyPointFit:
-    """What became of key point i on the final path (a warning appended where it is missed)."""
+    """What became of key point i on the final path (a warning appended where it is missed);
+    ``at`` (s m, x m, y m) the path's point at its site, None when it was given up."""
     keys = refiner.keys
     x, y = keys.xy[i]
-    if not np.isnan(keys.removed_kappa[i]):
+    if at is None:
         dev, s = path.closest((x, y))
         warnings.append(
             f"key point key_points[{i}] at ({x:.3f}, {y:.3f}) removed: "
             f"{_removed_reason(keys, i, refiner.cfg)}; the path misses it by {dev:.3f} m"
         )
         return KeyPointFit(i, float(x), float(y), "removed", dev, s)
-    j = int(refiner.sites.kp_site[i])
-    s = float(path.s_at_u(refiner.u[j : j + 1])[0])
-    px, py, _, _ = path.evaluate(np.array([s]))
-    dev = float(math.hypot(px[0] - x, py[0] - y))
+    s, px, py = at
+    dev = float(math.hypot(px - x, py - y))
     if dev <= _KP_TOLERANCE:
         return KeyPointFit(i, float(x), float(y), "passed", dev, s)
     # cannot happen by construction; never report it passed

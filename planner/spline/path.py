@@ -10,9 +10,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
+from scipy.spatial import cKDTree
 from trackplan.planner.errors import CurvatureInfeasible, InvalidInput
 from trackplan.planner.spline.piecewise import (
     PiecewisePolynomial,
@@ -244,18 +246,49 @@ class SmoothPath:
         x, y, _, _ = self.evaluate(np.linspace(0.0, self.length, n))
         return np.column_stack((x, y))
 
+    @cached_property
+    def _break_points(self) -> tuple[cKDTree, np.ndarray, float]:
+        """A k-d tree of r at the distinct knots, those points (b, 2) m, and the longest knot
+        interval's arc length (m): what :meth:`closest` needs to look only near its point."""
+        pts = self._spline(self._breaks)
+        return cKDTree(pts), pts, float(np.max(np.diff(self._s_breaks)))
+
+    def _near_breaks(self, q: np.ndarray) -> np.ndarray:
+        """Indices (sorted) of the distinct knots that may bound a knot interval holding the
+        point closest to q (2,), or be among the few knots nearest to it: those within the
+        nearest one's distance plus half the longest interval, the six nearest, and their
+        neighbours. Every knot interval that could hold the closest point has an end within
+        that distance (each of its points lies within half its arc length of an end)."""
+        tree, pts, seg_max = self._break_points
+        nb = pts.shape[0]
+        d_knn, i_knn = tree.query(q, k=min(6, nb))
+        d_knn, i_knn = np.atleast_1d(d_knn), np.atleast_1d(i_knn)
+        ball = tree.query_ball_point(q, float(d_knn[0]) * (1 + 1e-9) + 1e-12 + 0.5 * seg_max)
+        idx = np.concatenate((np.asarray(ball, dtype=np.int64), i_knn.astype(np.int64)))
+        idx = np.concatenate((idx - 1, idx, idx + 1))
+        return np.unique(idx[(idx >= 0) & (idx < nb)])
+
     def closest(self, point: Sequence[float] | np.ndarray) -> tuple[float, float]:
-        """(distance m, arc length s m) of the point of the curve closest to ``point`` (x, y)."""
+        """(distance m, arc length s m) of the point of the curve closest to ``point`` (x, y).
+
+        Costs the neighbourhood of the point, not the path's length: only the knots near it
+        (:meth:`_near_breaks`) are looked at, which give the same candidates as all of them."""
         q = np.asarray(point, dtype=float)
+        _, pts, _ = self._break_points
         # only knot intervals that may hold the closest point: every point of interval i lies
         # within half its arc length L_i of one of its ends
-        seg = np.diff(self._s_breaks)
-        d_b = np.hypot(*(self._spline(self._breaks) - q).T)
-        near = np.minimum(d_b[:-1], d_b[1:]) - 0.5 * seg <= d_b.min()
-        per = np.maximum(8, np.ceil(seg[near] / (4.0 * self.spacing)).astype(int))
+        near_b = self._near_breaks(q)
+        d_b = np.full(pts.shape[0], np.inf)
+        d_b[near_b] = np.hypot(*(pts[near_b] - q).T)
+        iv = np.unique(np.concatenate((near_b, near_b - 1)))
+        iv = iv[(iv >= 0) & (iv < pts.shape[0] - 1)]
+        seg = self._s_breaks[iv + 1] - self._s_breaks[iv]
+        iv = iv[np.minimum(d_b[iv], d_b[iv + 1]) - 0.5 * seg <= d_b[near_b].min()]
+        seg = self._s_breaks[iv + 1] - self._s_breaks[iv]
+        per = np.maximum(8, np.ceil(seg / (4.0 * self.spacing)).astype(int))
         # per[i] points from each candidate interval's left end (its right end is a knot)
-        u = subdivide_intervals(self._breaks[:-1][near], self._breaks[1:][near], per)
-        u = np.concatenate((u, self._breaks))
+        u = subdivide_intervals(self._breaks[iv], self._breaks[iv + 1], per)
+        u = np.concatenate((u, self._breaks[near_b]))
         p = self._spline(u)
         d2 = np.einsum("ij,ij->i", p - q, p - q)
         # refine the few best candidates by Newton on (r(u) - q) . r'(u) = 0

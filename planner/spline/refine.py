@@ -45,13 +45,13 @@ from trackplan.planner.spline.piecewise import PiecewisePolynomial
 from trackplan.planner.spline.sites import Clearance, Sites, leave_out, spur_cut
 from trackplan.planner.spline.state import FitSettings, KeyPointState, SiteWeights
 
-__all__ = ["KP_WINDOW_SITES", "Refiner", "unit"]
+__all__ = ["KP_WINDOW_SITES", "MAX_ROUNDS", "Refiner", "unit"]
 
 KP_WINDOW_SITES = 3  # note 7 of docs/paper.md: the adjusted span is 3 l on either side of K
 _KP_WINDOW_WEIGHT = 1e-3
 _SLOW = 0.8  # |r'(u)| at a key point below which the spline is slowing down there
 _PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give it up
-_MAX_ROUNDS = 60
+MAX_ROUNDS = 60  # fit-and-check rounds before the last fit is judged as it is
 _SOFT_ROUNDS = 3  # rounds spent on clearance margin (not violations)
 _W_CAP = 1e6  # data-weight multiplier cap: h_eff down to 0.03 h0, i.e. interpolation
 
@@ -70,6 +70,19 @@ def _bump(x: np.ndarray, lo: float, hi: float, taper: float) -> np.ndarray:
     """(n,) 1 on [lo, hi], falling to 0 as cos^2 over ``taper`` on either side, at x (n,)."""
     d = np.clip(np.maximum(lo - x, x - hi) / max(taper, 1e-12), 0.0, 1.0)
     return np.cos(0.5 * np.pi * d) ** 2
+
+
+def _bump_span(x: np.ndarray, lo: float, hi: float, taper: float) -> slice:
+    """The slice of the sorted x (n,) where :func:`_bump` (lo, hi, taper) is above its floor.
+
+    Beyond lo - taper and hi + taper the bump is cos^2(pi / 2) = 3.7e-33, not 0, and every
+    update it steers (w * 10^bump, w / f^bump, w^(1 - bump)) leaves w exactly as it was there:
+    the updates are made on this slice alone, so that a round costs the span's length, not
+    the path's (a slack of 1 % keeps the slice a superset)."""
+    t = max(taper, 1e-12)
+    i0 = int(np.searchsorted(x, lo - 1.01 * t, side="left"))
+    i1 = int(np.searchsorted(x, hi + 1.01 * t, side="right"))
+    return slice(i0, i1)
 
 
 def _clearance_gradient(clearance: Clearance, xy: np.ndarray, h: float) -> np.ndarray:
@@ -114,6 +127,7 @@ class Refiner:
         self.strikes: dict[Suspect, int] = {}
         self.c: np.ndarray | None = None
         self.check: Check | None = None
+        self.fitted: tuple[object, ...] = ()
         self.rounds = 0
 
     @property
@@ -133,11 +147,25 @@ class Refiner:
         where it cannot."""
         if self.keys.pinned.any():
             self.keys.spare = self._curve_tangents(self._solve(with_tangents=False))
-        for rounds in range(1, _MAX_ROUNDS + 1):
+        for rounds in range(1, MAX_ROUNDS + 1):
             self.rounds = rounds
             if self._round():
                 return
+        if self._constraints() != self.fitted:
+            # The last round gave a constraint up (a key point, its spur's sites, a heading)
+            # or gave a key point a tangent: the coefficients are those of the constraints
+            # before, on the sites before. Fit and check what the constraints now are once
+            # more, so that the path and its report describe one curve.
+            self._fit_and_check()
         self._final_check()
+
+    def _constraints(self) -> tuple[object, ...]:
+        """What the fit is constrained by, to tell whether a round changed it: the fitter (its
+        sites), the pinned key points, which have a tangent, which end is clamped."""
+        keys = self.keys
+        return (self.fitter, tuple(keys.pinned.tolist()),
+                tuple(d is None for d in keys.dirs),
+                self.dirs["start"] is None, self.dirs["goal"] is None)
 
     def _solve(self, with_tangents: bool = True) -> np.ndarray:
         """Coefficients (n, 2) m of (S) with the current weights and constraints."""
@@ -148,12 +176,20 @@ class Refiner:
         return self.fitter.solve(w, np.ones(self.m - 1), self.dirs["start"], self.dirs["goal"],
                                  pinned, pinned_dirs)
 
+    def _fit_and_check(self) -> Check:
+        """Fit (S) with the current weights and constraints and check the curve: ``c``,
+        ``check`` and ``fitted`` (what it was constrained by) set."""
+        cfg = self.cfg
+        self.fitted = self._constraints()
+        self.c = self._solve()
+        self.check = check_samples(self.fitter.t, self.c, self.u, cfg.step, cfg.clearance,
+                                   self.check, 1e-7 * cfg.resolution)
+        return self.check
+
     def _round(self) -> bool:
         """One fit, check and repair round; True when the curve passes."""
         cfg = self.cfg
-        self.c = self._solve()
-        self.check = check = check_samples(self.fitter.t, self.c, self.u, cfg.step,
-                                           cfg.clearance, self.check, 1e-7 * cfg.resolution)
+        check = self._fit_and_check()
         strict = check.clear < cfg.radius
         soft = check.clear < cfg.radius + cfg.soft_margin
         curv = np.abs(check.kappa) > cfg.kappa_target
@@ -246,12 +282,15 @@ class Refiner:
             if hit and np.all(sw.w_mult[s0:s1] >= _W_CAP):
                 self._push_sites_off(check, a, b, s0, s1)
                 continue
-            bump = _bump(self.u, ua - width, ub + width, width)
-            sw.w_mult = np.minimum(sw.w_mult * 10.0**bump, _W_CAP)
-            sw.kp_factor[bump > 0] = 1.0
-            touched |= bump > 0
+            span = _bump_span(self.u, ua - width, ub + width, width)
+            bump = _bump(self.u[span], ua - width, ub + width, width)
+            sw.w_mult[span] = np.minimum(sw.w_mult[span] * 10.0**bump, _W_CAP)
+            # the bump's floor (3.7e-33) is > 0 beyond its span too: as the whole-path bump
+            # did, this marks every site touched and undoes every key-point window factor
+            sw.kp_factor[:] = 1.0
+            touched[:] = True
             if hit:
-                sw.guarded |= bump >= 0.5
+                sw.guarded[span] |= bump >= 0.5
             self.repairs += int(hit)
         return touched
 
@@ -328,9 +367,11 @@ class Refiner:
             # taper over a few of the new h, so that the smoother stretch eases into the data
             # (at half strength where a collision repair was needed, so that the smoothing
             # spreads to the neighbours rather than undoing the repair round after round)
-            bump = _bump(u, ua - width, ub + width, 2.0 * hh * factor**0.25)
-            bump = bump * np.where(sw.guarded, 0.5, 1.0)
-            sw.w_mult = np.maximum(sw.w_mult / factor**bump, cfg.w_floor)
+            taper = 2.0 * hh * factor**0.25
+            span = _bump_span(u, ua - width, ub + width, taper)
+            bump = _bump(u[span], ua - width, ub + width, taper)
+            bump = bump * np.where(sw.guarded[span], 0.5, 1.0)
+            sw.w_mult[span] = np.maximum(sw.w_mult[span] / factor**bump, cfg.w_floor)
             self.smoothed = True
         return round_peak, round_factor
 
@@ -347,18 +388,32 @@ class Refiner:
         between its constraints, and any of them may be what holds it)."""
         sw, u, m, reach = self.weights, self.u, self.m, self.kp_reach
         za, zb = ua - reach, ub + reach
-        soft_sites = sw.w_mult * sw.kp_factor <= 1e-2
         j0, j1 = self._site_range(ua, ub, 0.0)
-        if soft_sites[j0:j1].any():
-            hard = np.flatnonzero(~soft_sites)
-            lo = hard[hard < j0].max(initial=0)
-            hi = hard[hard >= j1].min(initial=m - 1)
+        if (sw.w_mult[j0:j1] * sw.kp_factor[j0:j1] <= 1e-2).any():
+            lo = self._hard_site(j0 - 1, -1, 0)
+            hi = self._hard_site(j1, 1, m - 1)
             za, zb = min(za, u[lo] - reach), max(zb, u[hi] + reach)
-        blamed: list[Suspect] = [("kp", int(i)) for i in np.flatnonzero(self.keys.pinned)
-                                 if za <= u[self.sites.kp_site[i]] <= zb]
+        pinned = np.flatnonzero(self.keys.pinned)
+        uk = u[self.sites.kp_site[pinned]]
+        blamed: list[Suspect] = [("kp", int(i)) for i in pinned[(za <= uk) & (uk <= zb)]]
         blamed += [("end", e) for e, ue in (("start", u[0]), ("goal", u[-1]))
                    if self.dirs[e] is not None and za <= ue <= zb]
         return blamed
+
+    def _hard_site(self, j: int, step: int, default: int) -> int:
+        """The first site from j on in direction step (+1 or -1) that is not smoothed hard
+        (w_mult * kp_factor > 1e-2), default if none: searched in blocks doubling in length,
+        so that it costs the distance to that site, not the path's length."""
+        sw, m = self.weights, self.m
+        block = 64
+        while 0 <= j < m:
+            a, b = (j, min(m, j + block)) if step > 0 else (max(0, j - block + 1), j + 1)
+            hard = np.flatnonzero(sw.w_mult[a:b] * sw.kp_factor[a:b] > 1e-2)
+            if hard.size:
+                return int(a + (hard[0] if step > 0 else hard[-1]))
+            j = b if step > 0 else a - 1
+            block *= 2
+        return default
 
     def _count_strikes(self, round_peak: Peaks, round_factor: dict[Suspect, float]) -> None:
         """A strike for every suspect whose peak hardly fell since its last round: a corner's

@@ -106,10 +106,17 @@ def route_sites(grid_xy: np.ndarray, waypoint_index: np.ndarray, key_points_xy: 
     return Sites(xy=xy, u=chord_parameter(xy), kp_site=wp_site[1:-1])
 
 
-def spur(xy: np.ndarray, k: int, gap: float, limit: int = 4000) -> tuple[int, int]:
+def spur(xy: np.ndarray, k: int, gap: float, limit: int = 4000,
+         tree: cKDTree | None = None) -> tuple[int, int]:
     """The sites lo < k < hi of the out-and-back spur ending at site k of xy (m, 2): going back
     from k and forward from k, the stretch where the way out and the way back stay within
-    ``gap`` m."""
+    ``gap`` m (each way looked along for at most ``limit`` sites).
+
+    ``tree`` optionally a k-d tree of all of xy (for many calls on the same sites): then
+    only the sites near the spur are looked at, with the same result."""
+    if tree is not None:
+        return k - _lane_run(xy, tree, k, -1, gap, limit), k + _lane_run(xy, tree, k, 1, gap,
+                                                                         limit)
     a = xy[max(0, k - limit) : k + 1][::-1]  # k, k-1, ...
     b = xy[k : k + limit + 1]  # k, k+1, ...
     # the spur is where the lanes are close, excluding the trivial match near k itself
@@ -125,6 +132,36 @@ def spur(xy: np.ndarray, k: int, gap: float, limit: int = 4000) -> tuple[int, in
     nf = int(np.argmin(fwd)) if not fwd.all() else b.shape[0] - 1
     return k - nb, k + nf
 
+
+def _lane_run(xy: np.ndarray, tree: cKDTree, k: int, step: int, gap: float,
+              limit: int) -> int:
+    """How many sites :func:`spur` walks from k in direction step (-1 back, +1 forward)
+    before a site has no site of the other way (k + 1 .. k + limit forward, k - limit .. k - 1
+    back) within ``gap``, via the k-d tree ``tree`` of all of xy.
+
+    The walk is tested in blocks doubling in length. For each block, the other way's sites
+    within gap (and a hair, from the tree's ball query) are the only ones that can be
+    within gap; the test itself is spur's own (a k-d tree query on them, strict < gap), so
+    the answer is the same to the last bit."""
+    m = xy.shape[0]
+    lo, hi = (k + 1, min(m - 1, k + limit)) if step < 0 else (max(0, k - limit), k - 1)
+    last = min(k, limit) if step < 0 else min(m - 1 - k, limit)  # the walk's last index
+    start, block = 0, 16
+    while start <= last:
+        stop = min(last, start + block - 1)
+        pts = xy[k + step * np.arange(start, stop + 1)]
+        near = np.zeros(pts.shape[0], dtype=bool)
+        if hi >= lo:
+            cand = np.unique(np.concatenate(
+                [np.asarray(c, dtype=np.int64) for c in
+                 tree.query_ball_point(pts, gap * (1 + 1e-9) + 1e-12)] + [np.zeros(0, np.int64)]))
+            cand = cand[(cand >= lo) & (cand <= hi)]
+            if cand.size:
+                near = cKDTree(xy[cand]).query(pts, k=1, distance_upper_bound=gap)[0] < gap
+        if not near.all():
+            return start + int(np.argmin(near))
+        start, block = stop + 1, 2 * block
+    return last
 
 def spur_cut(sites: Sites, k: int, kept: np.ndarray, clearance: Clearance, clear_min: float,
              gaps: Sequence[float], ds: float) -> tuple[int, int]:
