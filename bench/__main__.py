@@ -7,7 +7,7 @@ import importlib
 import importlib.util
 import sys
 
-ALL = ("astar", "plan", "simulate", "service")
+ALL = ("astar", "plan", "scale", "simulate", "service")
 
 
 def _run(name: str, argv: list[str]) -> int:
