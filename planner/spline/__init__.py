@@ -30,9 +30,14 @@ it is redone without them.
 
 The modules: :mod:`.piecewise` (piecewise-polynomial evaluation, B-spline operators,
 curvature), :mod:`.path` (:class:`SmoothPath`), :mod:`.sites` (the route's sites, spur cuts,
-teardrop loops), :mod:`.fitter` (the penalised fit), :mod:`.checks` (the checks and their
-errors), :mod:`.state` (settings and per-round state), :mod:`.dead_ends`, :mod:`.refine` (the
+teardrop loops), :mod:`.fitter` (the penalised fit), :mod:`.kkt` (the fit's and the polish's
+constraints as one banded system), :mod:`.checks` (the checks and their errors),
+:mod:`.state` (settings and per-round state), :mod:`.dead_ends`, :mod:`.refine` (the
 repair/refine rounds), :mod:`.polish` (the quintic polish), :mod:`.fit` (:func:`fit_path`).
+
+Cost: every step is linear in the route's sites and in the key points (banded solves, work
+local to the span being repaired, k-d trees for the spur and closest-point searches); no
+array of key points x sites is built.
 """
 
 from trackplan.planner.spline.fit import KeyPointFit, SplineFit, fit_path
