@@ -39,12 +39,16 @@ from trackplan.planner.spline.piecewise import (
 )
 from trackplan.planner.spline.sites import Clearance
 
-__all__ = ["KAPPA_TARGET", "POLISH_DEGREE", "POLISH_H_CELLS", "polished_path", "quintic_polish"]
+__all__ = ["BLOCK_INTERVALS", "KAPPA_TARGET", "POLISH_DEGREE", "POLISH_H_CELLS", "polished_path",
+           "quintic_polish"]
 
 POLISH_DEGREE = 5
 POLISH_H_CELLS = 2.0  # the polish's smoothing length hp, in cells
 KAPPA_TARGET = 0.999  # aim just under kappa_max so that sampling cannot hide a violation
 _GL6_X, _GL6_W = np.polynomial.legendre.leggauss(6)
+# knot intervals per block of the polish's normal equations: a route up to ~2.5 km of 0.05 m
+# cells is one block, a longer one is summed block by block
+BLOCK_INTERVALS = 50_000
 
 
 def _banded_upper(A: sparse.csr_matrix, k: int) -> np.ndarray:
@@ -55,37 +59,56 @@ def _banded_upper(A: sparse.csr_matrix, k: int) -> np.ndarray:
     return ab
 
 
+def _normal_equations(cubic: PiecewisePolynomial, tq: np.ndarray, D3: sparse.csr_matrix,
+                      hp: float, origin: np.ndarray, i0: int, i1: int
+                      ) -> tuple[sparse.csr_matrix, np.ndarray]:
+    """The polish's normal matrix (n, n) and right-hand side (n, 2) from the knot intervals
+    i0:i1 of the cubic alone: 6 Gauss-Legendre nodes per interval integrate both terms
+    (degree <= 10) exactly."""
+    k = POLISH_DEGREE
+    a, b = cubic.breaks[i0:i1], cubic.breaks[i0 + 1 : i1 + 1]
+    half = 0.5 * (b - a)
+    nodes = ((a + half)[:, None] + half[:, None] * _GL6_X[None, :]).ravel()
+    wq = (half[:, None] * _GL6_W[None, :]).ravel()
+    r = cubic(nodes) - origin
+    B = BSpline.design_matrix(nodes, tq, k).tocsr()
+    B3 = BSpline.design_matrix(nodes, tq[3:-3], k - 3).tocsr() @ D3
+    W = sparse.diags(wq)
+    A = (B.T @ W @ B + hp**6 * (B3.T @ W @ B3)).tocsr()
+    return A, B.T @ (wq[:, None] * r)
+
+
 def quintic_polish(t: np.ndarray, c: np.ndarray, u_val: np.ndarray, u_tan: np.ndarray,
            hp: float) -> tuple[np.ndarray, np.ndarray]:
     """Knots (n + 6,) and coefficients (n, 2) m of the clamped quintic q(u) on the cubic's
     breaks minimising  integral |q - r|^2 du + hp^6 integral |q'''|^2 du  (r the cubic (t, c),
-    hp in m of u), with q = r at u_val and q' = r' at u_tan (the module docstring)."""
+    hp in m of u), with q = r at u_val and q' = r' at u_tan (the module docstring).
+
+    The normal equations are summed over blocks of BLOCK_INTERVALS knot intervals, so that
+    the quadrature's sparse matrices (36 nonzeros per interval) never span a long path at
+    once: memory stays that of one block plus the band."""
     cubic = PiecewisePolynomial(t, c)
     br = cubic.breaks
     k = POLISH_DEGREE
     tq = np.concatenate((np.full(k, br[0]), br, np.full(k, br[-1])))
     n = tq.size - k - 1
-    a, b = br[:-1], br[1:]
-    half = 0.5 * (b - a)
-    # 6 Gauss-Legendre nodes per interval integrate both terms (degree <= 10) exactly
-    nodes = ((a + half)[:, None] + half[:, None] * _GL6_X[None, :]).ravel()
-    wq = (half[:, None] * _GL6_W[None, :]).ravel()
     origin = c[0].copy()
-    r = cubic(nodes) - origin
-    B = BSpline.design_matrix(nodes, tq, k).tocsr()
     D1 = derivative_operator(tq, k, n)
     D3 = derivative_operator(tq, k, n, order=3)
-    B3 = BSpline.design_matrix(nodes, tq[3:-3], k - 3).tocsr() @ D3
-    W = sparse.diags(wq)
-    A = (B.T @ W @ B + hp**6 * (B3.T @ W @ B3)).tocsr()
-    rhs = B.T @ (wq[:, None] * r)
+    ab = np.zeros((k + 1, n))
+    rhs = np.zeros((n, 2))
+    for i0 in range(0, br.size - 1, BLOCK_INTERVALS):
+        A, rb = _normal_equations(cubic, tq, D3, hp, origin, i0,
+                                  min(i0 + BLOCK_INTERVALS, br.size - 1))
+        ab += _banded_upper(A, k)
+        rhs += rb
     # A is banded (bandwidth k), and so is its KKT system with the constraints (:mod:`.kkt`)
     Cv = BSpline.design_matrix(u_val, tq, k).tocsr()
     Ct = BSpline.design_matrix(u_tan, tq[1:-1], k - 1).tocsr() @ D1
     C = sparse.vstack((Cv, Ct)).tocsr()
     C.eliminate_zeros()
     g = np.vstack((cubic(u_val) - origin, cubic(u_tan, 1)))
-    return tq, solve_constrained(_banded_upper(A, k), rhs, C, g) + origin
+    return tq, solve_constrained(ab, rhs, C, g) + origin
 
 
 def _clear_enough(t: np.ndarray, c: np.ndarray, uu: np.ndarray,

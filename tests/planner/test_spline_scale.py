@@ -16,7 +16,7 @@ from scipy.linalg import LinAlgError, solve
 from scipy.spatial import cKDTree
 from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
 from trackplan.planner.maps import OccupancyGrid
-from trackplan.planner.spline import SmoothPath, fit_path, refine
+from trackplan.planner.spline import SmoothPath, fit_path, polish, refine
 from trackplan.planner.spline.kkt import solve_constrained
 from trackplan.planner.spline.sites import spur
 
@@ -182,3 +182,17 @@ def test_a_thousand_key_points_plan_within_bounded_memory():
     assert len(result.key_points) == 1000
     assert sum(k.status == "passed" for k in result.key_points) >= 990
     assert 1300.0 < result.report.length < 1700.0
+
+
+def test_polish_summed_in_blocks_is_the_polish(monkeypatch):
+    rng = np.random.default_rng(2)
+    u = np.cumsum(np.r_[0.0, rng.uniform(0.03, 0.07, 400)])
+    t = np.concatenate((np.full(3, u[0]), u, np.full(3, u[-1])))
+    g = np.linspace(u[0], u[-1], u.size + 2)  # one coefficient per basis function
+    c = np.column_stack((g, 0.2 * np.sin(g))) + rng.normal(0.0, 0.002, (g.size, 2))
+    u_val, u_tan = u[[0, 57, 203, -1]], u[[0, 203, -1]]
+    tq, whole = polish.quintic_polish(t, c, u_val, u_tan, 0.1)
+    monkeypatch.setattr(polish, "BLOCK_INTERVALS", 37)
+    tq_b, blocks = polish.quintic_polish(t, c, u_val, u_tan, 0.1)
+    np.testing.assert_array_equal(tq_b, tq)
+    np.testing.assert_allclose(blocks, whole, atol=1e-9)
