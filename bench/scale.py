@@ -11,7 +11,9 @@ Two layouts of the start, the key points and the goal, both seeded and determini
   1.4 m per key point (1.4 km, 28 000 cells, for 1000).
 - ``random`` (the hostile case): start, key points and goal uniform over [1, 49]^2 m, so
   every leg crosses half the map: ~26 m a key point (26 km, ~500 000 cells, for 1000), and
-  at most every key point a sharp turn.
+  at most every key point a sharp turn. Its cost is linear in the path but the path is
+  long: every round re-checks most of it, and one key point is given up a round at most,
+  so 1000 of them can outlast the rounds (a named CurvatureInfeasible, its cost reported).
 
 Each run is a fresh process (so the peak resident set is that plan's own, numba's cache and
 the imports included; "RSS growth" is the peak over the resident set before the plan), after
@@ -34,6 +36,7 @@ import time
 
 import numpy as np
 from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
+from trackplan.planner.errors import TrackplanError
 from trackplan.planner.maps import OccupancyGrid
 
 SIDE = 1000  # cells
@@ -100,8 +103,9 @@ def measure(layout: str, n_kp: int) -> dict[str, object]:
         outcome, times = "ok", dict(result.report.stage_times)
         passed = sum(k.status == "passed" for k in result.key_points)
         outcome += f", {passed}/{n_kp} passed, {result.report.length:.0f} m"
-    except MemoryError as exc:
-        outcome, times = f"MemoryError: {exc}", {"total": time.perf_counter() - t0}
+    except (MemoryError, TrackplanError) as exc:  # a named failure still has a cost
+        outcome = f"{type(exc).__name__}: {str(exc)[:90]}"
+        times = {"total": time.perf_counter() - t0}
     times["cpu"] = time.process_time() - cpu0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {"times": times, "peak_mb": peak, "growth_mb": peak - before, "outcome": outcome}
