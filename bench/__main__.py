@@ -7,7 +7,7 @@ import importlib
 import importlib.util
 import sys
 
-ALL = ("astar", "plan", "simulate", "service", "footprint")
+ALL = ("astar", "plan", "quality", "scale", "footprint", "simulate", "service")
 
 
 def _run(name: str, argv: list[str]) -> int:
