@@ -73,19 +73,34 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
+    """Run the service until SIGTERM (or Ctrl-C). After SIGTERM the exit status is 0 when the
+    drain ended with no job left, 1 when jobs had to be killed."""
+    import signal
+
     import uvicorn
+    from trackplan.app.main import create_app
     from trackplan.app.settings import get_settings
 
+    class Server(uvicorn.Server):
+        # uvicorn re-raises a caught SIGTERM once it has shut down (exit status 143); here a
+        # SIGTERM is the normal way to stop, and the drain decides the status.
+        def handle_exit(self, sig: int, frame) -> None:
+            if sig == signal.SIGTERM:
+                self.should_exit = True
+                return
+            super().handle_exit(sig, frame)
+
     settings = get_settings()
-    uvicorn.run(
-        "trackplan.app.main:create_app",
-        factory=True,
+    app = create_app(settings)
+    config = uvicorn.Config(
+        app,
         host=args.host,
         port=args.port,
         log_level=settings.log_level.lower(),
         timeout_graceful_shutdown=settings.graceful_shutdown_timeout,
     )
-    return 0
+    Server(config).run()
+    return 0 if app.state.service.clean_shutdown is not False else 1
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -28,9 +28,15 @@ deadline-exceeded      422     ``DeadlineExceeded`` or :class:`RequestDeadline`:
                                needs more computation than the per-request budget. 422, not
                                5xx: the request as posed is what exceeds the budget, and
                                resending it unchanged fails the same way.
+resource-exhausted     422     :class:`ResourceExhausted` or ``MemoryError``: the job needed
+                               more memory than a worker may hold
+                               (``TRACKPLAN_WORKER_MEMORY``); ``limit`` (bytes). 422: the
+                               request is too big, resending it fails the same way.
 map-not-found          404     :class:`MapNotFound`: ``map_id``
 payload-too-large      413     :class:`PayloadTooLarge`: ``limit`` (bytes)
-overloaded             503     :class:`Overloaded`: ``retry_after`` (s), also as Retry-After
+overloaded             503     :class:`Overloaded`: ``retry_after`` (s), also as Retry-After;
+                               the admission limit was reached, or no worker became free
+                               within ``TRACKPLAN_QUEUE_TIMEOUT`` (the job never started)
 unavailable            503     :class:`NotReady`: starting or draining; Retry-After
 internal-error         500     anything else; the detail is generic (nothing leaks)
 =====================  ======  ==============================================================
@@ -47,6 +53,7 @@ class it knows, so the most specific row wins and a new subclass inherits its pa
     +-- MapNotFound (also LookupError)      map-not-found      404
     +-- PayloadTooLarge                     payload-too-large  413
     +-- RequestDeadline                     deadline-exceeded  422
+    +-- ResourceExhausted                   resource-exhausted 422
     +-- Overloaded                          overloaded         503 + Retry-After
     +-- NotReady                            unavailable        503 + Retry-After
         +-- workers.WorkerCrashed
@@ -81,6 +88,7 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "curvature-infeasible": (422, "Curvature limit infeasible"),
     "solver-failed": (422, "Timing solver failed"),
     "deadline-exceeded": (422, "Compute deadline exceeded"),
+    "resource-exhausted": (422, "Memory budget exceeded"),
     "map-not-found": (404, "Map not found"),
     "payload-too-large": (413, "Payload too large"),
     "overloaded": (503, "Service overloaded"),
@@ -190,6 +198,23 @@ class RequestDeadline(ServiceError):
 
     def extensions(self) -> dict[str, Any]:
         return {"deadline": self.deadline}
+
+
+class ResourceExhausted(ServiceError):
+    """The job needed more memory than one worker process may hold (``limit`` bytes, None
+    when unknown): the request itself is too big, so a retry does not help."""
+
+    slug = "resource-exhausted"
+
+    def __init__(self, limit: int | None, message: str | None = None) -> None:
+        budget = f" of {limit} bytes (TRACKPLAN_WORKER_MEMORY)" if limit else ""
+        super().__init__(message or f"the request needed more memory than the worker budget"
+                         f"{budget}; make it smaller (a coarser map, fewer key points, a "
+                         "larger sample_dt or dt)")
+        self.limit = limit
+
+    def extensions(self) -> dict[str, Any]:
+        return {"limit": self.limit}
 
 
 def problem_type(slug: str) -> str:
@@ -340,6 +365,11 @@ def _unicode_invalid(exc: UnicodeDecodeError) -> tuple[int, dict]:
                 errors=[{"loc": "body", "msg": str(exc), "type": "unicode_invalid"}])
 
 
+def _memory(exc: MemoryError) -> tuple[int, dict]:
+    return _service(ResourceExhausted(None, "the request needed more memory than is available "
+                                      "(MemoryError); make it smaller"))
+
+
 def _unreadable_file(exc: OSError) -> tuple[int, dict] | None:
     # The CLI reads the request from a file the user named; say which and why.
     if not exc.filename:
@@ -359,6 +389,7 @@ _PROBLEM_BUILDERS: dict[type[BaseException], Callable[[Any], tuple[int, dict] | 
     ServiceError: _service,
     json.JSONDecodeError: _json_invalid,
     UnicodeDecodeError: _unicode_invalid,
+    MemoryError: _memory,
     FileNotFoundError: _unreadable_file,
     IsADirectoryError: _unreadable_file,
     PermissionError: _unreadable_file,

@@ -2,12 +2,15 @@
 the exception handlers and the middleware around one :class:`~trackplan.app.state.ServiceState`
 (``app.state.service``), which routes reach only through :mod:`trackplan.app.deps`.
 
-Lifespan: open the map store, start the worker pool and warm it in the background (``/readyz``
-answers 503 "unavailable" until every worker has built its solvers); on shutdown mark the
-service draining (``/readyz`` 503 again), wait up to ``graceful_shutdown_timeout`` for admitted
-jobs, stop the workers and close the store. SIGTERM marks it draining at once (the handler is
-chained in front of uvicorn's, which then stops accepting connections and lets in-flight
-requests finish before the lifespan's shutdown runs).
+Lifespan: open the map store (metadata only: this process decodes no grids, so its store keeps
+no cache), start the worker pool and warm it in the background (``/readyz`` answers 503
+"unavailable" until every worker has built its solvers); on shutdown mark the service draining
+(``/readyz`` 503 again), wait up to ``graceful_shutdown_timeout`` for admitted jobs, stop the
+workers and close the store. SIGTERM starts the drain at once and keeps serving while it runs:
+``/readyz`` answers 503 "draining", jobs that have not started are answered 503, running ones
+finish; only then is uvicorn's own handler called (it stops accepting connections and runs the
+lifespan's shutdown). ``clean_shutdown`` on the service state records whether the drain ended
+with no job left, which ``trackplan serve`` turns into its exit status (0).
 
 Every error leaves as ``application/problem+json`` built by
 :func:`trackplan.app.errors.problem_for`: validation errors (422 with each field's ``loc``),
@@ -102,18 +105,45 @@ async def _warm(state: ServiceState) -> None:
 
 
 def _chain_sigterm(state: ServiceState):
-    """Mark the service draining on SIGTERM, then run the previous handler (uvicorn's)."""
+    """On SIGTERM mark the service draining, drain the pool while still serving, then run the
+    previous handler (uvicorn's). A second SIGTERM runs it at once."""
     if threading.current_thread() is not threading.main_thread():
         return None  # TestClient runs the lifespan in another thread; no signals there
     previous = signal.getsignal(signal.SIGTERM)
+    loop = asyncio.get_running_loop()
+    tasks: set[asyncio.Task] = set()
 
-    def handler(signum, frame):
-        state.draining = True
-        state.ready = False
+    def stop(signum, frame):
         if callable(previous):
             previous(signum, frame)
         elif previous == signal.SIG_DFL:
             raise SystemExit(128 + signum)
+
+    async def drain_then_stop(signum, frame) -> None:
+        pool = state.pool
+        drained = True
+        if pool is not None:
+            drained = await pool.drain(state.settings.graceful_shutdown_timeout)
+        state.clean_shutdown = drained
+        log.info("drained" if drained else "drain timed out", extra={
+            "jobs_left": pool.admitted if pool is not None else 0})
+        stop(signum, frame)
+
+    def start_drain(signum, frame) -> None:
+        if state.pool is not None:
+            state.pool.begin_drain()
+        task = loop.create_task(drain_then_stop(signum, frame))
+        tasks.add(task)
+        task.add_done_callback(tasks.discard)
+
+    def handler(signum, frame):
+        if state.draining:
+            stop(signum, frame)
+            return
+        state.draining = True
+        state.ready = False
+        log.info("SIGTERM: draining")
+        loop.call_soon_threadsafe(start_drain, signum, frame)
 
     signal.signal(signal.SIGTERM, handler)
     return previous
@@ -123,7 +153,8 @@ def _chain_sigterm(state: ServiceState):
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     state: ServiceState = app.state.service
     s = state.settings
-    state.store = MapStore(s.db, map_cache=s.map_cache, costmap_cache=s.costmap_cache)
+    # Maps are decoded, stored and planned on in the workers: this process reads metadata only.
+    state.store = MapStore(s.db, map_cache=0, costmap_cache=0)
     state.pool = WorkerPool(s, on_event=state.metrics.event)
     state.pool.start()
     pool = state.pool
@@ -138,6 +169,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         state.draining = True
         state.ready = False
         drained = await pool.drain(s.graceful_shutdown_timeout)
+        state.clean_shutdown = state.clean_shutdown is not False and drained
         if not drained:
             log.warning("shutting down with %d jobs still admitted", pool.admitted)
         if state.warm_task is not None and not state.warm_task.done():
@@ -300,8 +332,9 @@ def _openapi(app: FastAPI) -> dict:
         return app.openapi_schema
     from trackplan.app.schemas import ProblemDocument
 
+    # The served job routes read their bodies as bytes; their typed twins document them.
     doc = get_openapi(title=app.title, version=app.version, description=app.description,
-                      routes=app.routes)
+                      routes=[*app.routes, *app.state.schema_routes])
     components = doc.setdefault("components", {}).setdefault("schemas", {})
     problem_schema = ProblemDocument.model_json_schema(ref_template="#/components/schemas/{model}")
     for name, sub in problem_schema.pop("$defs", {}).items():
@@ -364,6 +397,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = state
     for module in (plans, simulations, maps, health):
         app.include_router(module.router)
+    app.state.schema_routes = [*plans.schema_router.routes, *simulations.schema_router.routes]
     _install_handlers(app)
     app.add_middleware(RequestContext, state=state, fastapi_app=app)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]

@@ -16,19 +16,39 @@ variable                                      default            meaning
 ``TRACKPLAN_QUEUE_LIMIT``                     4 x workers        jobs admitted at once (running
                                                                  + waiting); past it 503
 ``TRACKPLAN_RETRY_AFTER``                     1                  s, the 503's Retry-After
-``TRACKPLAN_REQUEST_TIMEOUT``                 30                 s, outer guard per job
+``TRACKPLAN_REQUEST_TIMEOUT``                 30                 s, compute budget per job (from
+                                                                 the moment a worker starts it)
+``TRACKPLAN_QUEUE_TIMEOUT``                   10                 s, longest wait for a free
+                                                                 worker; past it 503
+``TRACKPLAN_WORKER_MEMORY``                   see below          bytes per worker process; past
+                                                                 it 422 resource-exhausted
 ``TRACKPLAN_MAX_BODY_BYTES``                  33554432 (32 MiB)  request body limit -> 413
 ``TRACKPLAN_MAX_CELLS``                       25000000           map cell limit -> 413
 ``TRACKPLAN_LOG_LEVEL``                       ``INFO``           DEBUG, INFO, WARNING, ERROR
 ``TRACKPLAN_GRACEFUL_SHUTDOWN_TIMEOUT``       35                 s, drain time on SIGTERM
 ``TRACKPLAN_COSTMAP_CACHE``                   16                 inflated costmaps per worker
-``TRACKPLAN_MAP_CACHE``                       16                 decoded grids per process
+``TRACKPLAN_COSTMAP_CACHE_BYTES``             worker memory / 4  bytes of those costmaps
+``TRACKPLAN_MAP_CACHE``                       16                 decoded grids per worker
+``TRACKPLAN_MAP_CACHE_BYTES``                 worker memory / 8  bytes of those grids
 ``TRACKPLAN_WARMUP``                          ``1``              warm solvers in each new worker
 ============================================  =================  ===============================
 
 The graceful-shutdown default is a little longer than the request timeout so that a request
-admitted just before SIGTERM can still finish; ``docker-compose.yml``'s ``stop_grace_period``
-is longer again.
+running when SIGTERM arrives can still finish (jobs still waiting for a worker are answered 503
+at once); ``docker-compose.yml``'s ``stop_grace_period`` is longer again.
+
+Sizes (``TRACKPLAN_WORKER_MEMORY`` and the ``*_BYTES`` variables) are bytes, or a number with a
+unit: ``kB``, ``MB``, ``GB``, ``TB`` are powers of 1000, ``K``/``KiB``, ``M``/``MiB``,
+``G``/``GiB``, ``T``/``TiB`` powers of 1024 (``600MB``, ``2GiB``, ``1.5G``).
+
+The worker memory budget defaults to what fits ``TRACKPLAN_WORKERS`` workers on the machine:
+(memory - 1 GiB for the service process and the system) x 0.9 / workers, at least 512 MiB,
+where memory is the smaller of the host's RAM and the container's cgroup limit. 0 turns the
+budget off. The two byte bounds of the caches default to a quarter (costmaps) and an eighth
+(grids) of the budget; together they may take at most half of it, so that a worker's caches
+never crowd out its jobs. Both bounds of a cache apply: an entry is evicted when either the
+count or the bytes would be exceeded. The service process itself keeps no decoded grids (maps
+are decoded, stored and planned on in the workers).
 """
 
 from __future__ import annotations
@@ -36,7 +56,9 @@ from __future__ import annotations
 import contextvars
 import functools
 import os
+import re
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import Field, ValidationError, ValidationInfo, field_validator
@@ -62,6 +84,57 @@ def _default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+_UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "tb": 10**12,
+          "k": 2**10, "kib": 2**10, "m": 2**20, "mib": 2**20, "g": 2**30, "gib": 2**30,
+          "t": 2**40, "tib": 2**40}
+_SIZE_RE = re.compile(r"^([0-9][0-9_]*(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)$")
+
+GIB = 2**30
+#: Kept for the service process and the system when the worker budget is derived.
+RESERVED_MEMORY = GIB
+#: The least derived worker budget (a warmed worker alone holds about 300 MB).
+MIN_WORKER_MEMORY = 512 * 2**20
+
+
+def byte_size(raw: str) -> int:
+    """``raw`` as a number of bytes: a whole number, or a number with a unit (``600MB``,
+    ``2GiB``, ``1.5G``; kB/MB/GB/TB are powers of 1000, K/M/G/T with or without iB powers of
+    1024); raises ValueError otherwise."""
+    match = _SIZE_RE.match(raw.strip())
+    unit = _UNITS.get(match.group(2).lower()) if match else None
+    if match is None or unit is None:
+        raise ValueError(f"expected a size in bytes such as 600MB or 2GiB, got {raw!r}")
+    value = float(match.group(1).replace("_", "")) * unit
+    if not value.is_integer() and unit == 1:
+        raise ValueError(f"expected a whole number of bytes, got {raw!r}")
+    return int(value)
+
+
+def memory_available() -> int:
+    """Bytes of memory this process tree may use: the host's RAM, or the container's cgroup
+    limit when that is smaller."""
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # not on a POSIX system
+        total = 8 * GIB
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(path).read_text(encoding="ascii").strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            total = min(total, int(text))
+    return int(total)
+
+
+def default_worker_memory(workers: int, available: int | None = None) -> int:
+    """The derived ``TRACKPLAN_WORKER_MEMORY``: (memory - 1 GiB) x 0.9 / workers, at least
+    512 MiB."""
+    memory = memory_available() if available is None else available
+    share = (memory - RESERVED_MEMORY) * 0.9 / max(1, workers)
+    return max(MIN_WORKER_MEMORY, int(share))
 
 
 def whole_number(raw: str) -> int:
@@ -119,6 +192,7 @@ class _NonBlank(PydanticBaseSettingsSource):
 
 _WHOLE_NUMBER_FIELDS = frozenset({"workers", "queue_limit", "retry_after", "max_body_bytes",
                                   "max_cells", "costmap_cache", "map_cache"})
+_SIZE_FIELDS = frozenset({"worker_memory", "costmap_cache_bytes", "map_cache_bytes"})
 
 
 class Settings(BaseSettings):
@@ -137,13 +211,17 @@ class Settings(BaseSettings):
     workers: int = Field(default_factory=_default_workers, ge=1, description="worker processes")
     queue_limit: int | None = Field(None, ge=1, description="jobs admitted at once")
     retry_after: int = Field(1, ge=0, description="s, the 503's Retry-After")
-    request_timeout: float = Field(30.0, gt=0, description="s, outer guard per job")
+    request_timeout: float = Field(30.0, gt=0, description="s, compute budget per job")
+    queue_timeout: float = Field(10.0, gt=0, description="s, longest wait for a free worker")
+    worker_memory: int | None = Field(None, ge=0, description="bytes per worker (0: no budget)")
     max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="request body limit")
     max_cells: int = Field(25_000_000, ge=1, description="map cell limit")
     log_level: LogLevel = "INFO"
     graceful_shutdown_timeout: float = Field(35.0, ge=0, description="s, drain time")
     costmap_cache: int = Field(16, ge=0, description="inflated costmaps per process")
+    costmap_cache_bytes: int | None = Field(None, ge=0, description="bytes of those costmaps")
     map_cache: int = Field(16, ge=0, description="decoded grids per process")
+    map_cache_bytes: int | None = Field(None, ge=0, description="bytes of those grids")
     warmup: bool = Field(True, description="warm solvers in each new worker")
 
     def __init__(self, **values: Any) -> None:
@@ -151,6 +229,14 @@ class Settings(BaseSettings):
             super().__init__(**values)
         except ValidationError as exc:
             raise SettingsError(_message(exc)) from None
+        budget = self.worker_memory_limit
+        caches = self.map_cache_limit + self.costmap_cache_limit
+        if budget is not None and caches > budget // 2:
+            raise SettingsError(
+                f"TRACKPLAN_MAP_CACHE_BYTES ({self.map_cache_limit}) + "
+                f"TRACKPLAN_COSTMAP_CACHE_BYTES ({self.costmap_cache_limit}) = {caches} bytes is "
+                f"more than half of TRACKPLAN_WORKER_MEMORY ({budget} bytes): the caches would "
+                "crowd out the jobs; lower them or raise the budget")
 
     @classmethod
     def settings_customise_sources(
@@ -177,6 +263,8 @@ class Settings(BaseSettings):
         text = value.strip()
         if info.field_name in _WHOLE_NUMBER_FIELDS:
             return whole_number(text)
+        if info.field_name in _SIZE_FIELDS:
+            return byte_size(text)
         if info.field_name == "log_level":
             return text.upper()
         return text
@@ -185,6 +273,27 @@ class Settings(BaseSettings):
     def admission_limit(self) -> int:
         """Jobs admitted at once (running in a worker or waiting for one)."""
         return self.queue_limit if self.queue_limit is not None else 4 * self.workers
+
+    @property
+    def worker_memory_limit(self) -> int | None:
+        """Bytes one worker process may hold (None: no budget)."""
+        if self.worker_memory is None:
+            return default_worker_memory(self.workers)
+        return self.worker_memory or None
+
+    @property
+    def map_cache_limit(self) -> int:
+        """Bytes of decoded grids one worker keeps."""
+        if self.map_cache_bytes is not None:
+            return self.map_cache_bytes
+        return (self.worker_memory or default_worker_memory(self.workers)) // 8
+
+    @property
+    def costmap_cache_limit(self) -> int:
+        """Bytes of inflated costmaps one worker keeps."""
+        if self.costmap_cache_bytes is not None:
+            return self.costmap_cache_bytes
+        return (self.worker_memory or default_worker_memory(self.workers)) // 4
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None) -> Settings:

@@ -23,7 +23,8 @@ class ServiceState:
     """Settings, metrics, the map store and the worker pool, and the readiness flags.
 
     ``ready`` turns true once every worker has warmed up; ``draining`` once shutdown (or
-    SIGTERM) has begun. ``store`` and ``pool`` are None outside the lifespan.
+    SIGTERM) has begun; ``clean_shutdown`` (None until then) whether the drain ended with no
+    admitted job left. ``store`` and ``pool`` are None outside the lifespan.
     """
 
     def __init__(self, settings: Settings) -> None:
@@ -33,6 +34,7 @@ class ServiceState:
         self.pool: WorkerPool | None = None
         self.ready = False
         self.draining = False
+        self.clean_shutdown: bool | None = None
         self.warm_task: asyncio.Task | None = None
 
     def require_store(self) -> MapStore:

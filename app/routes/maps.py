@@ -12,12 +12,16 @@
   uploaded image.
 
 Both answer 201 with the :class:`~trackplan.app.schemas.MapInfo`; storing the same map again
-answers the same id (maps are content-addressed). Decoding, hashing and compressing run in a
-thread, off the event loop.
+answers the same id (maps are content-addressed). The route takes its admission to the worker
+pool first, then reads the body (or the two files); validating, decoding, hashing, compressing
+and storing run in a worker (:func:`store_inline_map`, :func:`store_ros_map`) under the
+pool's queue timeout, deadline and memory budget, so the service process never holds a decoded
+image or grid.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import PurePath
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -26,9 +30,10 @@ from fastapi import APIRouter, Path, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import TypeAdapter
 from starlette.datastructures import UploadFile
-from trackplan.app import schemas
-from trackplan.app.deps import SettingsDep, StoreDep
+from trackplan.app import schemas, workers
+from trackplan.app.deps import PoolDep, StoreDep
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE, MapNotFound
+from trackplan.app.routes.plans import job_response, read_body
 from trackplan.planner.errors import MapError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -155,7 +160,47 @@ def _pick_parts(form) -> dict[str, object]:
                    "YAML and its image)", field=missing)
 
 
-async def _multipart(request: Request, max_cells: int) -> tuple[OccupancyGrid, str | None]:
+@dataclass(frozen=True)
+class RosUpload:
+    """A ROS map upload as a worker gets it: the two files and the map's name."""
+
+    yaml: bytes
+    yaml_name: str
+    image: bytes
+    image_name: str
+    name: str | None
+
+
+def _stored(grid: OccupancyGrid, name: str | None) -> workers.JobResult:
+    record = workers.worker_store().put(grid, name)
+    return workers.JobResult(status=201, body=map_info(record).model_dump_json().encode(),
+                             headers={"Location": f"/v1/maps/{record.map_id}"})
+
+
+def store_inline_map(body: bytes) -> workers.JobResult:
+    """In a worker: validate an inline map body, decode and store it; 201 or the problem."""
+    try:
+        spec = _INLINE.validate_json(body)
+        return _stored(schemas.to_grid(spec, max_cells=workers.worker_max_cells()), spec.name)
+    except MemoryError:
+        raise
+    except Exception as exc:
+        return workers.problem_result(exc)
+
+
+def store_ros_map(upload: RosUpload) -> workers.JobResult:
+    """In a worker: read a ROS map upload, decode and store it; 201 or the problem."""
+    try:
+        grid = _ros_grid(upload.yaml, upload.yaml_name, upload.image, upload.image_name,
+                         workers.worker_max_cells())
+        return _stored(grid, upload.name)
+    except MemoryError:
+        raise
+    except Exception as exc:
+        return workers.problem_result(exc)
+
+
+async def _multipart(request: Request) -> RosUpload:
     form = await request.form(max_files=2, max_fields=4)
     try:
         parts = {}
@@ -175,9 +220,7 @@ async def _multipart(request: Request, max_cells: int) -> tuple[OccupancyGrid, s
         name = PurePath(yaml_name).stem or None
     if name is not None and len(name) > 200:
         raise MapError("name: at most 200 characters", field="name")
-    grid = await run_in_threadpool(_ros_grid, yaml_bytes, yaml_name, image_bytes, image_name,
-                                   max_cells)
-    return grid, name
+    return RosUpload(yaml_bytes, yaml_name, image_bytes, image_name, name)
 
 
 @router.post(
@@ -190,23 +233,21 @@ async def _multipart(request: Request, max_cells: int) -> tuple[OccupancyGrid, s
                      "content": {PROBLEM_MEDIA_TYPE: {
                          "schema": {"$ref": "#/components/schemas/ProblemDocument"}}}}},
 )
-async def create_map(request: Request, store: StoreDep, settings: SettingsDep) -> Response:
+async def create_map(request: Request, pool: PoolDep) -> Response:
     content_type = request.headers.get("content-type", "application/json").lower()
-    if content_type.startswith("multipart/form-data"):
-        grid, name = await _multipart(request, settings.max_cells)
-    elif content_type.startswith("application/json") or content_type.endswith("+json"):
-        spec = _INLINE.validate_json(await request.body())
-        name = spec.name
-        grid = await run_in_threadpool(schemas.to_grid, spec, max_cells=settings.max_cells)
-    else:
+    multipart = content_type.startswith("multipart/form-data")
+    if not (multipart or content_type.startswith("application/json")
+            or content_type.endswith("+json")):
         from starlette.exceptions import HTTPException
 
         raise HTTPException(415, f"Content-Type {content_type!r}: send application/json (an "
                                  "inline map) or multipart/form-data (yaml and image files)")
-    record = await run_in_threadpool(store.put, grid, name)
-    info = map_info(record)
-    return Response(info.model_dump_json(), status_code=201, media_type="application/json",
-                    headers={"Location": f"/v1/maps/{record.map_id}"})
+    async with pool.admission():
+        if multipart:
+            result = await pool.execute(store_ros_map, await _multipart(request))
+        else:
+            result = await pool.execute(store_inline_map, await read_body(request), raw=True)
+    return job_response(result)
 
 
 @router.get("/v1/maps", response_model=schemas.MapList, summary="List the stored maps")
