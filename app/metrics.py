@@ -11,8 +11,11 @@ Names (all prefixed ``trackplan_``):
   status}`` (histogram); ``route`` is the path template (``/v1/maps/{map_id}``), or
   ``unmatched`` for paths no route serves, so labels stay bounded.
 - ``http_requests_in_progress``, ``jobs_in_flight`` (admitted to the worker pool).
-- ``rejected_total{reason}``: ``overloaded`` (503) and ``payload_too_large`` (413).
-- ``deadline_exceeded_total``, ``worker_restarts_total``.
+- ``rejected_total{reason}``: ``overloaded`` (503, admission limit), ``queue_timeout`` (503,
+  no worker became free in time), ``draining`` (503 after SIGTERM) and ``payload_too_large``
+  (413).
+- ``deadline_exceeded_total``, ``resource_exhausted_total`` (jobs past the worker memory
+  budget), ``worker_restarts_total``.
 - ``plan_stage_seconds{stage}`` (histogram of ``report.stage_times``, including ``total``).
 - ``ipopt_iterations`` (histogram), ``timing_status_total{method,status}``.
 - ``plan_outcomes_total{outcome}``: ``ok`` or the problem type's last path segment.
@@ -63,6 +66,10 @@ class Metrics:
         self.deadline_exceeded = Counter(
             "trackplan_deadline_exceeded", "jobs stopped by the outer deadline", registry=r
         )
+        self.resource_exhausted = Counter(
+            "trackplan_resource_exhausted", "jobs stopped by the worker memory budget",
+            registry=r,
+        )
         self.worker_restarts = Counter(
             "trackplan_worker_restarts", "worker pool replacements", registry=r
         )
@@ -102,11 +109,16 @@ class Metrics:
             self.ipopt_iterations.observe(report.get("iterations", 0))
 
     def event(self, name: str) -> None:
-        """Worker-pool events: "rejected", "deadline", "restart"."""
+        """Worker-pool events: "rejected", "queue_timeout", "draining", "deadline", "memory",
+        "restart"."""
         if name == "rejected":
             self.rejected.labels("overloaded").inc()
+        elif name in ("queue_timeout", "draining"):
+            self.rejected.labels(name).inc()
         elif name == "deadline":
             self.deadline_exceeded.inc()
+        elif name == "memory":
+            self.resource_exhausted.inc()
         elif name == "restart":
             self.worker_restarts.inc()
 

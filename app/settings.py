@@ -112,9 +112,10 @@ def byte_size(raw: str) -> int:
     return int(value)
 
 
+@functools.lru_cache(maxsize=1)
 def memory_available() -> int:
     """Bytes of memory this process tree may use: the host's RAM, or the container's cgroup
-    limit when that is smaller."""
+    limit when that is smaller (read once)."""
     try:
         total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (AttributeError, ValueError, OSError):  # not on a POSIX system

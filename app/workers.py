@@ -63,6 +63,8 @@ body), :meth:`~WorkerPool.warm`, :meth:`~WorkerPool.drain`, :meth:`~WorkerPool.r
   the workers, wherever they are (in native code too). A watchdog thread in each worker is
   the fallback elsewhere: it exits the process when the service process is gone (a pidfd, or
   polling the parent pid).
+- Workers run at ``nice`` +5 (:data:`WORKER_NICENESS`): when every worker is busy, the service
+  process (``/livez``, admission, the pipes) still gets the CPU at once.
 - Results cross the process boundary as :class:`JobResult` (status, JSON body bytes, headers
   and a small report summary for the metrics), never as exceptions: some ``planner.errors``
   classes take required keyword-only arguments and so do not unpickle.
@@ -108,6 +110,9 @@ START_TIMEOUT = 300.0
 MAX_START_FAILURES = 3
 #: A worker that died with this share of its budget resident is counted as out of memory.
 NEAR_BUDGET = 0.9
+#: Workers run this much nicer than the service process, so that health checks, admission
+#: and the pipes keep their share of the CPU when every worker is busy.
+WORKER_NICENESS = 5
 
 
 @dataclass(frozen=True)
@@ -371,6 +376,8 @@ def _worker_main(conn: Connection, options: WorkerOptions) -> None:
     the pipe closes or a None arrives. After a ``MemoryError`` it answers ``("memory",
     detail)`` and exits: its heap may be fragmented or a library left half-done."""
     _die_with(options.service_pid)
+    with contextlib.suppress(AttributeError, OSError):
+        os.nice(WORKER_NICENESS)
     _init_worker(options)
     _limit_memory(options.memory_limit)
     conn.send(("ready", os.getpid()))
