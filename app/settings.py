@@ -44,11 +44,12 @@ unit: ``kB``, ``MB``, ``GB``, ``TB`` are powers of 1000, ``K``/``KiB``, ``M``/``
 The worker memory budget defaults to what fits ``TRACKPLAN_WORKERS`` workers on the machine:
 (memory - 1 GiB for the service process and the system) x 0.9 / workers, at least 512 MiB,
 where memory is the smaller of the host's RAM and the container's cgroup limit. 0 turns the
-budget off. The two byte bounds of the caches default to a quarter (costmaps) and an eighth
-(grids) of the budget; together they may take at most half of it, so that a worker's caches
-never crowd out its jobs. Both bounds of a cache apply: an entry is evicted when either the
-count or the bytes would be exceeded. The service process itself keeps no decoded grids (maps
-are decoded, stored and planned on in the workers).
+budget off; a value set explicitly must be at least 256 MiB. The two byte bounds of the
+caches default to a quarter (costmaps) and an eighth (grids) of the budget; together they may
+take at most half of it, so that a worker's caches never crowd out its jobs. Both bounds of a
+cache apply: an entry is evicted when either the count or the bytes would be exceeded. The
+service process itself keeps no decoded grids (maps are decoded, stored and planned on in the
+workers).
 """
 
 from __future__ import annotations
@@ -96,6 +97,8 @@ GIB = 2**30
 RESERVED_MEMORY = GIB
 #: The least derived worker budget (a warmed worker alone holds about 300 MB).
 MIN_WORKER_MEMORY = 512 * 2**20
+#: The least budget one may set (below it no job could run).
+MIN_EXPLICIT_WORKER_MEMORY = 256 * 2**20
 
 
 def byte_size(raw: str) -> int:
@@ -230,6 +233,11 @@ class Settings(BaseSettings):
             super().__init__(**values)
         except ValidationError as exc:
             raise SettingsError(_message(exc)) from None
+        if self.worker_memory and self.worker_memory < MIN_EXPLICIT_WORKER_MEMORY:
+            raise SettingsError(
+                f"TRACKPLAN_WORKER_MEMORY has an invalid value {self.worker_memory}: at least "
+                f"{MIN_EXPLICIT_WORKER_MEMORY} bytes (a warmed worker alone holds about 300 MB), "
+                "or 0 for no budget")
         budget = self.worker_memory_limit
         caches = self.map_cache_limit + self.costmap_cache_limit
         if budget is not None and caches > budget // 2:

@@ -16,10 +16,13 @@ Durability and sharing:
   (not NFS).
 - Each thread gets its own connection (sqlite3 connections are not shared across threads).
 
-Caches (per process, bounded LRU): decoded grids by map_id, and inflated costmaps by
-(map_id, radius, inflation_radius, cost_scaling, unknown_is_free). ``load`` still checks the
-row exists on every call, so a map deleted by another process is reported missing at once;
-its content cannot change, because the id is its content hash.
+Caches (per process, LRU bounded by entries and by the bytes of their arrays): decoded grids
+by map_id, and inflated costmaps by (map_id, radius, inflation_radius, cost_scaling,
+unknown_is_free). The service's workers use them (``TRACKPLAN_MAP_CACHE[_BYTES]``,
+``TRACKPLAN_COSTMAP_CACHE[_BYTES]``); the service process opens its store without caches, as
+it reads metadata only. ``load`` still checks the row exists on every call, so a map deleted
+by another process is reported missing at once; its content cannot change, because the id is
+its content hash.
 """
 
 from __future__ import annotations

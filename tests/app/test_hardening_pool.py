@@ -505,3 +505,118 @@ def test_sigterm_drains_visibly_and_exits_0(server, big_map) -> None:
     assert any(e.get("message") == "drained" for e in s.log_lines())
     print(f"\nSIGTERM: {seen.count(503)} /readyz 503 answers while draining; exit {code} "
           f"after {took:.1f} s")
+
+
+# -- the pool's guards in-process (real worker processes, deterministic jobs) ------------------
+def touch_shared_memory(size: int) -> int:
+    """A job that grows its resident size without any allocation the data rlimit counts:
+    shared anonymous memory, every page written."""
+    import mmap
+
+    buf = mmap.mmap(-1, size)
+    for offset in range(0, size, mmap.PAGESIZE):
+        buf[offset] = 1
+    time.sleep(5)
+    return len(buf)
+
+
+def _pool(**changes):
+    from trackplan.app.settings import Settings
+    from trackplan.app.workers import WorkerPool
+
+    base = {"db": ":memory:", "workers": 1, "warmup": False, "request_timeout": 30.0}
+    return WorkerPool(Settings(**{**base, **changes}))
+
+
+def test_pool_memory_budget_by_rlimit_and_by_the_rss_watchdog() -> None:
+    import asyncio
+
+    from trackplan.app.errors import ResourceExhausted
+
+    async def scenario() -> None:
+        pool = _pool(worker_memory=600 * MB, workers=2)
+        pool.start()
+        try:
+            first = set(await pool.warm())
+            # An allocation past the budget fails in the worker (RLIMIT_DATA): MemoryError.
+            t0 = time.monotonic()
+            with pytest.raises(ResourceExhausted) as info:
+                await pool.run(bytearray, 2_000_000_000)
+            assert info.value.limit == 600 * MB and time.monotonic() - t0 < 10
+            # Memory the rlimit does not count is caught by the resident-size watchdog.
+            t0 = time.monotonic()
+            with pytest.raises(ResourceExhausted):
+                await pool.run(touch_shared_memory, 1_000_000_000)
+            assert time.monotonic() - t0 < 10
+            assert pool.generation == 3  # two replacements, one each
+            await pool.warm()
+            assert len(set(pool.pids()) & first) == 0
+            assert await pool.run(abs, -3) == 3
+        finally:
+            pool.shutdown()
+
+    asyncio.run(scenario())
+
+
+def test_pool_queue_timeout_is_503_and_kills_nothing() -> None:
+    import asyncio
+
+    from trackplan.app.errors import Overloaded
+
+    async def scenario() -> None:
+        pool = _pool(queue_timeout=0.3, retry_after=4)
+        pool.start()
+        try:
+            (pid,) = await pool.warm()
+            slow = asyncio.create_task(pool.run(time.sleep, 1.5))
+            await asyncio.sleep(0.1)
+            t0 = time.monotonic()
+            with pytest.raises(Overloaded) as info:
+                await pool.run(abs, -1)
+            assert 0.25 < time.monotonic() - t0 < 2.0
+            assert info.value.retry_after == 4 and "TRACKPLAN_QUEUE_TIMEOUT" in str(info.value)
+            assert await slow is None
+            assert pool.pids() == [pid] and pool.generation == 1
+        finally:
+            pool.shutdown()
+
+    asyncio.run(scenario())
+
+
+def test_memory_settings_defaults_units_and_checks() -> None:
+    from trackplan.app.settings import (
+        GIB,
+        MIN_WORKER_MEMORY,
+        Settings,
+        SettingsError,
+        byte_size,
+        default_worker_memory,
+    )
+
+    # The derived budget fits the workers beside 1 GiB for the service process and the system.
+    assert default_worker_memory(2, available=24 * GIB) == int(23 * GIB * 0.9 / 2)
+    assert default_worker_memory(8, available=2 * GIB) == MIN_WORKER_MEMORY
+    s = Settings(workers=2)
+    assert s.worker_memory_limit is not None and s.worker_memory_limit >= MIN_WORKER_MEMORY
+    assert s.costmap_cache_limit == s.worker_memory_limit // 4
+    assert s.map_cache_limit == s.worker_memory_limit // 8
+    assert Settings.from_env({"TRACKPLAN_WORKER_MEMORY": "0"}).worker_memory_limit is None
+    assert Settings.from_env({"TRACKPLAN_QUEUE_TIMEOUT": "2.5"}).queue_timeout == 2.5
+    assert [byte_size(v) for v in ("600MB", "2GiB", "1.5G", "512k", "1e9", "4096")] == [
+        600 * MB, 2 * GIB, 3 * GIB // 2, 512 * 1024, 10**9, 4096]
+    explicit = Settings.from_env({"TRACKPLAN_WORKER_MEMORY": "4GB",
+                                  "TRACKPLAN_COSTMAP_CACHE_BYTES": "1GB",
+                                  "TRACKPLAN_MAP_CACHE_BYTES": "100MB"})
+    assert (explicit.worker_memory_limit, explicit.costmap_cache_limit,
+            explicit.map_cache_limit) == (4000 * MB, 1000 * MB, 100 * MB)
+    for name, value in (("TRACKPLAN_WORKER_MEMORY", "lots"), ("TRACKPLAN_WORKER_MEMORY", "-1GB"),
+                        ("TRACKPLAN_WORKER_MEMORY", "100000000"),
+                        ("TRACKPLAN_MAP_CACHE_BYTES", "12XB"), ("TRACKPLAN_QUEUE_TIMEOUT", "0")):
+        with pytest.raises(SettingsError) as info:
+            Settings.from_env({name: value})
+        assert name in str(info.value) and value in str(info.value)
+    # Caches that would take more than half of a worker's budget are refused at start.
+    with pytest.raises(SettingsError) as info:
+        Settings.from_env({"TRACKPLAN_WORKER_MEMORY": "1GB",
+                           "TRACKPLAN_COSTMAP_CACHE_BYTES": "800MB"})
+    assert "TRACKPLAN_COSTMAP_CACHE_BYTES" in str(info.value)
