@@ -504,10 +504,15 @@ class Worker:
             raise MemoryBudgetExceeded(str(value))
         return value
 
-    def kill(self) -> None:
-        """Kill the process and wait for it (bounded), then close the pipe."""
+    def kill(self, *, wait: bool = True) -> None:
+        """Kill the process and wait for it (bounded), then close the pipe; without ``wait``
+        the waiting happens in a thread (the event loop must not wait for the kernel to tear
+        down gigabytes)."""
         with contextlib.suppress(Exception):
             self.process.kill()
+        if not wait:
+            threading.Thread(target=self.kill, daemon=True, name="trackplan-reap").start()
+            return
         self.process.join(timeout=5)
         with contextlib.suppress(Exception):
             self.conn.close()
@@ -586,7 +591,7 @@ class WorkerPool:
         self._start_failures += 1
         if self._start_failures > MAX_START_FAILURES:
             log.error("worker processes keep dying while they start; giving up on one slot")
-            worker.kill()
+            worker.kill(wait=False)
             self._broken = True
             self._notify()
             return
@@ -620,7 +625,7 @@ class WorkerPool:
             return
         log.warning("replacing worker process %s (%s)", worker.pid, reason)
         self._on_event("restart")
-        worker.kill()
+        worker.kill(wait=False)
         if worker in self._idle:
             self._idle.remove(worker)
         self._workers[self._workers.index(worker)] = self._spawn()
@@ -631,7 +636,7 @@ class WorkerPool:
         log.warning("replacing the worker pool (%s)", reason)
         self._on_event("restart")
         for worker in self._workers:
-            worker.kill()
+            worker.kill(wait=False)
         self._idle.clear()
         self._start_failures, self._broken = 0, False
         self._workers = [self._spawn() for _ in range(self.settings.workers)]
