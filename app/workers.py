@@ -204,10 +204,6 @@ def warm() -> float:
     return elapsed
 
 
-def _ping(_arg: object = None) -> int:
-    return os.getpid()
-
-
 def worker_store() -> MapStore:
     """This worker process's map store."""
     return _WORKER["store"]
