@@ -30,11 +30,17 @@ deadline-exceeded      422     ``DeadlineExceeded`` or :class:`RequestDeadline`:
                                needs more computation than the per-request budget. 422, not
                                5xx: the request as posed is what exceeds the budget, and
                                resending it unchanged fails the same way.
+resource-exhausted     422     :class:`ResourceExhausted` or ``MemoryError``: the job needed
+                               more memory than a worker may hold
+                               (``TRACKPLAN_WORKER_MEMORY``); ``limit`` (bytes). 422: the
+                               request is too big, resending it fails the same way.
 map-not-found          404     :class:`MapNotFound`: ``map_id``
 payload-too-large      413     :class:`PayloadTooLarge`: ``limit`` (bytes)
 store-full             507     :class:`StoreFull`: a new map would take the store past
                                ``TRACKPLAN_STORE_MAX_BYTES``; ``limit``, ``used``, ``size``
-overloaded             503     :class:`Overloaded`: ``retry_after`` (s), also as Retry-After
+overloaded             503     :class:`Overloaded`: ``retry_after`` (s), also as Retry-After;
+                               the admission limit was reached, or no worker became free
+                               within ``TRACKPLAN_QUEUE_TIMEOUT`` (the job never started)
 unavailable            503     :class:`NotReady`: starting or draining; Retry-After
 internal-error         500     anything else; the detail is generic (nothing leaks)
 =====================  ======  ==============================================================
@@ -57,6 +63,7 @@ class it knows, so the most specific row wins and a new subclass inherits its pa
     +-- UnreadableBody                      invalid-request    422
     +-- StoreFull                           store-full         507
     +-- RequestDeadline                     deadline-exceeded  422
+    +-- ResourceExhausted                   resource-exhausted 422
     +-- Overloaded                          overloaded         503 + Retry-After
     +-- NotReady                            unavailable        503 + Retry-After
         +-- workers.WorkerCrashed
@@ -92,6 +99,7 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "curvature-infeasible": (422, "Curvature limit infeasible"),
     "solver-failed": (422, "Timing solver failed"),
     "deadline-exceeded": (422, "Compute deadline exceeded"),
+    "resource-exhausted": (422, "Memory budget exceeded"),
     "map-not-found": (404, "Map not found"),
     "payload-too-large": (413, "Payload too large"),
     "store-full": (507, "Map store full"),
@@ -254,6 +262,23 @@ class RequestDeadline(ServiceError):
         return {"deadline": self.deadline}
 
 
+class ResourceExhausted(ServiceError):
+    """The job needed more memory than one worker process may hold (``limit`` bytes, None
+    when unknown): the request itself is too big, so a retry does not help."""
+
+    slug = "resource-exhausted"
+
+    def __init__(self, limit: int | None, message: str | None = None) -> None:
+        budget = f" of {limit} bytes (TRACKPLAN_WORKER_MEMORY)" if limit else ""
+        super().__init__(message or f"the request needed more memory than the worker budget"
+                         f"{budget}; make it smaller (a coarser map, fewer key points, a "
+                         "larger sample_dt or dt)")
+        self.limit = limit
+
+    def extensions(self) -> dict[str, Any]:
+        return {"limit": self.limit}
+
+
 def problem_type(slug: str) -> str:
     """The ``type`` URI of a slug in :data:`PROBLEM_TYPES`."""
     return PROBLEM_BASE + slug
@@ -405,6 +430,11 @@ def _unicode_invalid(exc: UnicodeDecodeError) -> tuple[int, dict]:
                 errors=[{"loc": "body", "msg": echo_text(exc, 300), "type": "unicode_invalid"}])
 
 
+def _memory(exc: MemoryError) -> tuple[int, dict]:
+    return _service(ResourceExhausted(None, "the request needed more memory than is available "
+                                      "(MemoryError); make it smaller"))
+
+
 def _unreadable_file(exc: OSError) -> tuple[int, dict] | None:
     # The CLI reads the request from a file the user named; say which and why.
     if not exc.filename:
@@ -424,6 +454,7 @@ _PROBLEM_BUILDERS: dict[type[BaseException], Callable[[Any], tuple[int, dict] | 
     ServiceError: _service,
     json.JSONDecodeError: _json_invalid,
     UnicodeDecodeError: _unicode_invalid,
+    MemoryError: _memory,
     FileNotFoundError: _unreadable_file,
     IsADirectoryError: _unreadable_file,
     PermissionError: _unreadable_file,
