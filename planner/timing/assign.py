@@ -86,6 +86,7 @@ def _alpha_error(path: TimingPath, limits: TimingLimits, node: int) -> InvalidIn
     near = np.abs(path.s_pts - s) <= 2.0 * float(np.max(path.ds))
     dk = float(np.max(np.abs(path.dkappa_pts[near]))) if np.any(near) else 0.0
     at_v_min = dk * limits.v_min**2
+    assert limits.alpha_max is not None  # only called where alpha_max is in force
     why = (f"|dkappa/ds| = {dk:.4g} 1/m^2 there needs |alpha| >= {at_v_min:.4g} rad/s^2 "
            f"even at v_min = {limits.v_min} m/s" if at_v_min > limits.alpha_max
            else "the turn rate cannot change fast enough between the speed limits there")

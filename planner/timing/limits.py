@@ -71,7 +71,7 @@ class TimingLimits:
                            / (1.0 + 0.5 * self.track_width * k))
         return u
 
-    def wheel_speeds(self, v: np.ndarray, kappa: np.ndarray) -> np.ndarray:
+    def wheel_speeds(self, v: float | np.ndarray, kappa: float | np.ndarray) -> np.ndarray:
         """The faster wheel's speed, rad/s, |v| (1 + |kappa| track_width / 2) / wheel_radius, at
         speeds v (m/s) and curvatures kappa (1/m); zeros without the wheel fields."""
         v = np.abs(np.asarray(v, dtype=float))

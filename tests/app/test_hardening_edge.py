@@ -401,8 +401,9 @@ def noise_map(seed: int) -> dict:
 
 def test_the_store_quota_refuses_new_maps_with_507(tmp_path: Path) -> None:
     # About 1.3 kB per noise map: the quota holds three, not four.
+    # Uploads are stored by the workers under admission: let all eight in at once.
     s = Server(tmp_path, tmp_path / "quota.db", TRACKPLAN_WARMUP="0",
-               TRACKPLAN_STORE_MAX_BYTES="4600").start()
+               TRACKPLAN_STORE_MAX_BYTES="4600", TRACKPLAN_QUEUE_LIMIT="16").start()
     try:
         with httpx.Client(base_url=s.url, timeout=60) as c:
             results: list[httpx.Response] = []
