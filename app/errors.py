@@ -31,6 +31,10 @@ deadline-exceeded      422     ``DeadlineExceeded`` or :class:`RequestDeadline`:
                                5xx: the request as posed is what exceeds the budget, and
                                resending it unchanged fails the same way.
 map-not-found          404     :class:`MapNotFound`: ``map_id``
+not-found              404     :class:`RouteNotFound`: no route serves the path; ``method``,
+                               ``path``
+method-not-allowed     405     :class:`MethodNotAllowed`: the path is served, not with this
+                               method; ``method``, ``allow`` (also the ``Allow`` header)
 payload-too-large      413     :class:`PayloadTooLarge`: ``limit`` (bytes)
 store-full             507     :class:`StoreFull`: a new map would take the store past
                                ``TRACKPLAN_STORE_MAX_BYTES``; ``limit``, ``used``, ``size``
@@ -39,9 +43,11 @@ unavailable            503     :class:`NotReady`: starting or draining; Retry-Af
 internal-error         500     anything else; the detail is generic (nothing leaks)
 =====================  ======  ==============================================================
 
-Starlette / FastAPI ``HTTPException`` (unknown route, wrong method, a Content-Type the route
-does not take) keeps its status (404, 405, 415) with ``type`` ``about:blank``, as RFC 9457
-section 4.2.1 prescribes; a 400 (an unparsable body) becomes :class:`UnreadableBody`.
+Starlette / FastAPI ``HTTPException``: an unknown route (404) becomes :class:`RouteNotFound`
+and a wrong method (405) :class:`MethodNotAllowed` (in the HTTP layer's handler, which knows
+the request); a 400 (an unparsable body) becomes :class:`UnreadableBody`; any other (a
+Content-Type the route does not take, 415) keeps its status with ``type`` ``about:blank``, as
+RFC 9457 section 4.2.1 prescribes.
 
 Every ``detail`` is at most :data:`MAX_DETAIL` characters, and a message that repeats client
 input cuts it with :func:`trackplan.planner.errors.echo` first.
@@ -53,6 +59,8 @@ class it knows, so the most specific row wins and a new subclass inherits its pa
 
     ServiceError
     +-- MapNotFound (also LookupError)      map-not-found      404
+    +-- RouteNotFound                       not-found          404
+    +-- MethodNotAllowed                    method-not-allowed 405 + Allow
     +-- PayloadTooLarge                     payload-too-large  413
     +-- UnreadableBody                      invalid-request    422
     +-- StoreFull                           store-full         507
@@ -93,6 +101,8 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "solver-failed": (422, "Timing solver failed"),
     "deadline-exceeded": (422, "Compute deadline exceeded"),
     "map-not-found": (404, "Map not found"),
+    "not-found": (404, "Not found"),
+    "method-not-allowed": (405, "Method not allowed"),
     "payload-too-large": (413, "Payload too large"),
     "store-full": (507, "Map store full"),
     "overloaded": (503, "Service overloaded"),
@@ -142,6 +152,39 @@ class MapNotFound(ServiceError, LookupError):
 
     def extensions(self) -> dict[str, Any]:
         return {"field": self.field, "map_id": self.map_id}
+
+
+class RouteNotFound(ServiceError):
+    """No route serves ``path`` (with any method)."""
+
+    slug = "not-found"
+
+    def __init__(self, method: str, path: str) -> None:
+        super().__init__(f"no resource at {echo_text(path, 200)} (see /docs for the routes)")
+        self.method = echo_text(method, 20)
+        self.path = echo_text(path, 200)
+
+    def extensions(self) -> dict[str, Any]:
+        return {"method": self.method, "path": self.path}
+
+
+class MethodNotAllowed(ServiceError):
+    """``path`` is served, but not with ``method``; ``allow`` lists the methods it takes."""
+
+    slug = "method-not-allowed"
+
+    def __init__(self, method: str, path: str, allow: list[str] | tuple[str, ...]) -> None:
+        self.method = echo_text(method, 20)
+        self.path = echo_text(path, 200)
+        self.allow = sorted({m.strip().upper() for m in allow if m.strip()})
+        super().__init__(f"{self.method} is not allowed on {self.path}; it takes "
+                         f"{', '.join(self.allow) or 'no method'}")
+
+    def extensions(self) -> dict[str, Any]:
+        return {"method": self.method, "path": self.path, "allow": self.allow}
+
+    def headers(self) -> dict[str, str]:
+        return {"Allow": ", ".join(self.allow)}
 
 
 class PayloadTooLarge(ServiceError):

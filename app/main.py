@@ -11,7 +11,7 @@ requests finish before the lifespan's shutdown runs).
 
 Every error leaves as ``application/problem+json`` built by
 :func:`trackplan.app.errors.problem_for`: validation errors (422 with each field's ``loc``),
-unknown routes and methods (404 / 405, ``about:blank``), library and service errors (their own
+unknown routes and methods (404 ``not-found``, 405 ``method-not-allowed`` with ``Allow``), library and service errors (their own
 types), and anything unexpected (a generic 500, logged with its traceback, never sent). The
 outermost middleware (:class:`RequestContext`) enforces the body limit before the body is read
 (413 from Content-Length, or while counting a streamed body), honours or creates
@@ -50,7 +50,9 @@ from trackplan.app.errors import (
     PROBLEM_CLASSES,
     PROBLEM_MEDIA_TYPE,
     PROBLEM_TYPES,
+    MethodNotAllowed,
     PayloadTooLarge,
+    RouteNotFound,
     UnreadableBody,
     problem_for,
     problem_headers,
@@ -275,6 +277,10 @@ def _install_handlers(app: FastAPI) -> None:
             redirect = _slash_redirect(app, request.scope)
             if redirect is not None:
                 return redirect
+            return problem_response(RouteNotFound(request.method, request.url.path))
+        if exc.status_code == 405:
+            return problem_response(MethodNotAllowed(request.method, request.url.path,
+                                                     _allowed_methods(app, request.scope, exc)))
         return problem_response(exc)
 
     async def on_known(request, exc: Exception):
@@ -289,6 +295,26 @@ def _install_handlers(app: FastAPI) -> None:
     for cls in PROBLEM_CLASSES:
         app.add_exception_handler(cls, on_known)
     app.add_exception_handler(Exception, on_unexpected)
+
+
+def _allowed_methods(app: FastAPI, scope: Scope, exc: StarletteHTTPException) -> list[str]:
+    """Every method some route serves this path with (Starlette's own ``Allow`` names only the
+    first route that matched the path, and ``GET`` and ``POST /v1/maps`` are two routes)."""
+    methods: set[str] = set()
+
+    def walk(routes) -> None:
+        for route in routes:
+            included = getattr(route, "original_router", None)  # an include_router()
+            if included is not None:
+                walk(included.routes)
+            elif getattr(route, "methods", None) and route.matches(scope)[0] is not Match.NONE:
+                methods.update(route.methods)
+
+    walk(app.router.routes)
+    if not methods:
+        given = (exc.headers or {}).get("Allow", "")
+        methods.update(m.strip() for m in given.split(","))
+    return sorted(methods)
 
 
 def _slash_redirect(app: FastAPI, scope: Scope) -> Response | None:

@@ -128,10 +128,22 @@ def test_metrics_count_requests_by_route_and_status(client: TestClient) -> None:
 # -- unknown routes, methods, bodies ----------------------------------------------------------
 def test_unknown_route_and_method_are_problem_json(client: TestClient) -> None:
     r = client.get("/v2/nothing")
-    assert r.status_code == 404 and problem_type(r) == "about:blank"
+    assert r.status_code == 404 and problem_type(r) == "not-found"
+    assert r.headers["content-type"].startswith("application/problem+json")
+    assert r.json()["path"] == "/v2/nothing" and "/v2/nothing" in r.json()["detail"]
     r = client.get("/v1/plans")
-    assert r.status_code == 405 and problem_type(r) == "about:blank"
-    assert "POST" in r.headers["allow"]
+    assert r.status_code == 405 and problem_type(r) == "method-not-allowed"
+    assert r.headers["allow"] == "POST" and r.json()["allow"] == ["POST"]
+    assert r.json()["method"] == "GET"
+    # GET and POST /v1/maps are two routes: Allow names the methods of both.
+    r = client.put("/v1/maps")
+    assert r.status_code == 405 and problem_type(r) == "method-not-allowed"
+    assert {"GET", "POST"} <= set(r.headers["allow"].split(", "))
+    r = client.post("/v1/maps/abc")
+    assert r.status_code == 405 and {"GET", "DELETE"} <= set(r.json()["allow"])
+    # The trailing-slash redirect still wins over the 404.
+    r = client.get("/v1/maps/", follow_redirects=False)
+    assert r.status_code == 307
 
 
 def test_malformed_json_is_422_invalid_request(client: TestClient) -> None:
