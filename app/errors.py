@@ -18,7 +18,9 @@ invalid-request        422     a body that does not match the schema (pydantic),
                                (``[{loc, msg, type}]``, ``loc`` like ``"key_points[2].x"``)
 map-invalid            422     ``MapError``: ragged rows, a bad character, an unreadable image
 map-too-large          413     ``MapTooLarge``: more cells than the limit; ``cells``, ``limit``
-start-blocked          422     ``StartBlocked``: ``x``, ``y``, ``nearest_free`` (m or null)
+start-blocked          422     ``StartBlocked``: ``x``, ``y``, ``nearest_free`` (m or null),
+                               ``nearest_free_point`` (``{x, y}`` or null), ``inside``
+                               (``obstacle``, ``inflation`` or ``outside``)
 goal-blocked           422     ``GoalBlocked``: the same extensions
 key-point-blocked      422     ``KeyPointBlocked``: the same plus ``index``
 point-blocked          422     any other ``PointBlocked``
@@ -331,7 +333,7 @@ def _error_items(errors: list[dict]) -> list[dict]:
 
 
 # Extensions that are reported even when null (null is information there).
-_NULLABLE = frozenset({"nearest_free"})
+_NULLABLE = frozenset({"nearest_free", "nearest_free_point"})
 
 
 def _doc(slug: str, detail: str, **extensions: Any) -> tuple[int, dict]:
@@ -378,7 +380,11 @@ def _validation(errors: list[dict]) -> tuple[int, dict]:
 
 
 def _point(exc: pe.PointBlocked) -> dict[str, Any]:
-    return {"field": exc.field, "x": exc.x, "y": exc.y, "nearest_free": exc.nearest_free}
+    # getattr: an error pickled by an older worker may lack the newer attributes.
+    point = getattr(exc, "nearest_free_point", None)
+    return {"field": exc.field, "x": exc.x, "y": exc.y, "nearest_free": exc.nearest_free,
+            "nearest_free_point": None if point is None else {"x": point[0], "y": point[1]},
+            "inside": getattr(exc, "inside", None)}
 
 
 def _invalid_input(exc: pe.InvalidInput) -> dict[str, Any]:

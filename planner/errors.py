@@ -134,7 +134,10 @@ class PointBlocked(InvalidInput):
     """A route point lies outside the map or in a blocked (or inflated) cell.
 
     Attributes: ``x``, ``y`` (world, m); ``nearest_free`` the distance in m to the nearest
-    free cell centre, or None when the map has no free cell.
+    free cell centre, or None when the map has no free cell; ``nearest_free_point`` that
+    centre ``(x, y)`` (or None); ``inside`` where the point lies: ``"obstacle"`` (a blocked
+    cell of the map), ``"inflation"`` (a free cell within the robot radius of one),
+    ``"outside"`` (off the map), or None when not known.
     """
 
     def __init__(
@@ -144,12 +147,16 @@ class PointBlocked(InvalidInput):
         x: float,
         y: float,
         nearest_free: float | None = None,
+        nearest_free_point: tuple[float, float] | None = None,
+        inside: str | None = None,
         field: str | None = None,
     ) -> None:
         super().__init__(message, field=field)
         self.x = x
         self.y = y
         self.nearest_free = nearest_free
+        self.nearest_free_point = nearest_free_point
+        self.inside = inside
 
 
 class StartBlocked(PointBlocked):

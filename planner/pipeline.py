@@ -156,7 +156,8 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
                             max_expansions=problem.options.max_expansions)
     except (PointBlocked, NoPath):
         return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, cost=cmap.cost,
-                            max_expansions=problem.options.max_expansions)
+                            max_expansions=problem.options.max_expansions,
+                            distance=cmap.distance)
 
 
 def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,

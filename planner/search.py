@@ -299,21 +299,29 @@ def _blocked_cell(kind: type[PointBlocked], name: str, cell: tuple[int, int],
     the column and row (the array's own frame), nearest_free in cells."""
     r, c = cell
     h, w = occupied.shape
-    nearest = _nearest_free_cells(occupied, cell)
-    tail = "" if nearest is None else f"; the nearest free cell is {nearest:.2f} cells away"
+    found = _nearest_free_cells(occupied, cell)
+    nearest = None if found is None else found[1]
+    point = None if found is None else (float(found[0][1]), float(found[0][0]))
+    tail = ("" if found is None else
+            f"; the nearest free cell is (row, col) = ({found[0][0]}, {found[0][1]}), "
+            f"{found[1]:.2f} cells away")
     if not (0 <= r < h and 0 <= c < w):
-        what = f"is outside the {h}x{w} array"
+        what, where = f"is outside the {h}x{w} array", "outside"
     else:
-        what = "is on a blocked cell"
+        what, where = "is on a blocked cell", "obstacle"
     return kind(f"{name} (row, col) = ({r}, {c}) {what}{tail}",
-                x=float(c), y=float(r), nearest_free=nearest, field=name)
+                x=float(c), y=float(r), nearest_free=nearest, nearest_free_point=point,
+                inside=where, field=name)
 
 
-def _nearest_free_cells(occupied: np.ndarray, cell: tuple[int, int]) -> float | None:
+def _nearest_free_cells(occupied: np.ndarray,
+                        cell: tuple[int, int]) -> tuple[tuple[int, int], float] | None:
     free = np.argwhere(~occupied)
     if free.size == 0:
         return None
-    return float(np.sqrt(((free - np.asarray(cell)) ** 2).sum(axis=1).min()))
+    d2 = ((free - np.asarray(cell)) ** 2).sum(axis=1)
+    j = int(np.argmin(d2))
+    return (int(free[j, 0]), int(free[j, 1])), float(np.sqrt(d2[j]))
 
 
 def _check_cost(cost: Any, shape: tuple[int, int]) -> np.ndarray:
@@ -342,7 +350,7 @@ def astar(
     raise :class:`DeadlineExceeded` rather than expand more cells than this.
 
     Raises StartBlocked / GoalBlocked (outside the array or blocked; x, y are the column and
-    row, ``nearest_free`` in cells), NoPath, DeadlineExceeded, InvalidInput.
+    row, ``nearest_free`` in cells, ``nearest_free_point`` its (column, row)), NoPath, DeadlineExceeded, InvalidInput.
     """
     occ = np.asarray(occupied)
     if occ.ndim != 2 or occ.size == 0:
@@ -422,13 +430,37 @@ def _describe(name: str, xy: tuple[float, float]) -> str:
     return f"the {name} {where}" if name in ("start", "goal") else f"{name} {where}"
 
 
-def _nearest_free_m(grid: Any, lethal: np.ndarray, xy: tuple[float, float]) -> float | None:
-    """Distance in m from ``xy`` to the nearest non-lethal cell centre (error path only)."""
+def _nearest_free_m(grid: Any, lethal: np.ndarray,
+                    xy: tuple[float, float]) -> tuple[tuple[float, float], float] | None:
+    """The non-lethal cell centre nearest ``xy`` (world, m) and its distance in m, or None
+    when every cell is lethal (error path only)."""
     free = np.argwhere(~lethal)
     if free.size == 0:
         return None
-    centres = np.asarray(grid.cell_to_world(free), dtype=float)
-    return float(np.hypot(centres[:, 0] - xy[0], centres[:, 1] - xy[1]).min())
+    centres = np.asarray(grid.cell_to_world(free), dtype=float).reshape(-1, 2)
+    d = np.hypot(centres[:, 0] - xy[0], centres[:, 1] - xy[1])
+    j = int(np.argmin(d))
+    return (float(centres[j, 0]), float(centres[j, 1])), float(d[j])
+
+
+def _where_blocked(grid: Any, cell: np.ndarray, in_map: bool,
+                   distance: np.ndarray | None) -> str:
+    """``"outside"`` the map, in an ``"obstacle"`` (a blocked cell: the costmap's distance
+    is 0 there, or without it the grid's ``occupied``), or only in the ``"inflation"``."""
+    if not in_map:
+        return "outside"
+    r, c = int(cell[0]), int(cell[1])
+    if distance is not None:
+        return "obstacle" if distance[r, c] <= 0 else "inflation"
+    occupied = getattr(grid, "occupied", None)
+    unknown = getattr(grid, "unknown", None)
+    blocked = (occupied is not None and bool(occupied[r, c])) or (
+        unknown is not None and bool(unknown[r, c]))
+    return "obstacle" if blocked else "inflation"
+
+
+_WHERE = {"outside": "is outside the map", "obstacle": "is in an obstacle",
+          "inflation": "is free but within the robot radius of an obstacle (the inflation)"}
 
 
 def route(
@@ -440,6 +472,7 @@ def route(
     *,
     cost: np.ndarray | None = None,
     max_expansions: int | None = None,
+    distance: np.ndarray | None = None,
 ) -> Route:
     """Optimal grid route start -> each key point in order -> goal, in world coordinates.
 
@@ -448,11 +481,16 @@ def route(
     the robot may not be (obstacles inflated by its radius). start_xy, goal_xy: (x, y) in m
     (a pair or an object with ``x`` and ``y``); key_points_xy: a sequence of such points.
     cost: optional step-cost array (see :func:`astar`). max_expansions: budget for the whole
-    route, over all legs.
+    route, over all legs. distance: optional, the costmap's distance (m) from each cell to
+    the nearest blocked cell (0 on one); read only to say whether a blocked route point is in
+    an obstacle or only in the inflation (without it, the grid's ``occupied`` and
+    ``unknown`` say).
 
     Raises StartBlocked, GoalBlocked, KeyPointBlocked(index=i) for a point outside the map or
-    in a lethal cell (message with its world coordinates and the distance to the nearest free
-    cell); NoPath(leg=i) naming both ends of the unreachable leg; DeadlineExceeded.
+    in a lethal cell (message with its world coordinates, whether it lies in an obstacle or
+    the inflation, and the nearest free cell centre with its distance; the same as the
+    attributes ``inside``, ``nearest_free_point``, ``nearest_free``); NoPath(leg=i) naming
+    both ends of the unreachable leg; DeadlineExceeded.
     """
     lethal = np.ascontiguousarray(np.asarray(lethal), dtype=np.bool_)
     shape = tuple(getattr(grid, "shape", lethal.shape))
@@ -469,16 +507,21 @@ def route(
     for j, (name, p) in enumerate(named):
         if inside[j] and not lethal[cells[j, 0], cells[j, 1]]:
             continue
-        nearest = _nearest_free_m(grid, lethal, p)
-        what = "is outside the map" if not inside[j] else "is in a blocked or inflated cell"
-        tail = "" if nearest is None else f"; the nearest free cell is {nearest:.2f} m away"
-        msg = f"{_describe(name, p)} {what}{tail}"
+        found = _nearest_free_m(grid, lethal, p)
+        where = _where_blocked(grid, cells[j], bool(inside[j]), distance)
+        point, dist = found if found is not None else (None, None)
+        tail = ("" if found is None else
+                f"; the nearest free point is ({found[0][0]:.2f}, {found[0][1]:.2f}), "
+                f"{found[1]:.2f} m away")
+        msg = f"{_describe(name, p)} {_WHERE[where]}{tail}"
         x, y = float(p[0]), float(p[1])
+        facts = {"x": x, "y": y, "nearest_free": dist, "nearest_free_point": point,
+                 "inside": where}
         if name == "start":
-            raise StartBlocked(msg, field="start", x=x, y=y, nearest_free=nearest)
+            raise StartBlocked(msg, field="start", **facts)
         if name == "goal":
-            raise GoalBlocked(msg, field="goal", x=x, y=y, nearest_free=nearest)
-        raise KeyPointBlocked(msg, index=j - 1, x=x, y=y, nearest_free=nearest)
+            raise GoalBlocked(msg, field="goal", **facts)
+        raise KeyPointBlocked(msg, index=j - 1, **facts)
 
     budget = max_expansions
     pieces = [cells[:1]]

@@ -8,6 +8,7 @@ import base64
 import copy
 import io
 import json
+import math
 import logging
 import re
 import time
@@ -384,7 +385,23 @@ def test_point_problems_carry_the_point(client: TestClient) -> None:
     r = client.post("/v1/plans", json=plan_body(key_points=[{"x": WALL[0], "y": WALL[1]}]))
     body = r.json()
     assert (body["x"], body["y"], body["index"]) == (WALL[0], WALL[1], 0)
-    assert body["nearest_free"] > 0
+    assert body["nearest_free"] > 0 and body["inside"] == "obstacle"
+    near = body["nearest_free_point"]
+    assert math.hypot(near["x"] - WALL[0], near["y"] - WALL[1]) == pytest.approx(
+        body["nearest_free"])
+    assert f"({near['x']:.2f}, {near['y']:.2f})" in body["detail"]
+    assert "in an obstacle" in body["detail"]
+
+
+def test_point_in_the_inflation_only_says_so(client: TestClient) -> None:
+    # Beside the wall (x 1.8 .. 2.2 m, y < 1 m) on a free cell, within the 0.1 m radius.
+    r = client.post("/v1/plans", json=plan_body(key_points=[{"x": 1.75, "y": 0.5}]))
+    body = r.json()
+    assert r.status_code == 422 and problem_type(r) == "key-point-blocked", r.text
+    assert body["inside"] == "inflation" and "the inflation" in body["detail"]
+    near = body["nearest_free_point"]
+    assert near["x"] < 1.75 and body["nearest_free"] == pytest.approx(
+        math.hypot(near["x"] - 1.75, near["y"] - 0.5))
 
 
 def test_goal_unreachable_names_the_leg(client: TestClient) -> None:

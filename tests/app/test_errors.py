@@ -37,9 +37,14 @@ CASES = [
     (pe.StartBlocked("start (0.1, 0.2) is in an occupied cell", x=0.1, y=0.2,
                      nearest_free=0.05, field="start"),
      "start-blocked", 422, "start", {"x": 0.1, "y": 0.2, "nearest_free": 0.05,
-                                     "field": "start"}),
+                                     "nearest_free_point": None, "field": "start"}),
+    (pe.StartBlocked("start (0.1, 0.2) is in the inflation", x=0.1, y=0.2, nearest_free=0.05,
+                     nearest_free_point=(0.15, 0.2), inside="inflation", field="start"),
+     "start-blocked", 422, "inflation", {"nearest_free": 0.05, "inside": "inflation",
+                                         "nearest_free_point": {"x": 0.15, "y": 0.2}}),
     (pe.GoalBlocked("goal (5.0, 5.0) is outside the map", x=5.0, y=5.0, field="goal"),
-     "goal-blocked", 422, "goal", {"x": 5.0, "y": 5.0, "nearest_free": None, "field": "goal"}),
+     "goal-blocked", 422, "goal", {"x": 5.0, "y": 5.0, "nearest_free": None,
+                                   "nearest_free_point": None, "field": "goal"}),
     (pe.KeyPointBlocked("key_points[2] (1.0, 2.0) is blocked", index=2, x=1.0, y=2.0,
                         nearest_free=0.3),
      "key-point-blocked", 422, "key_points[2]", {"index": 2, "x": 1.0, "y": 2.0,
@@ -67,6 +72,10 @@ CASES = [
      {"limit": 4096, "used": 4000, "size": 200}),
     (UnreadableBody("it is not UTF-8 text (byte 7)"), "invalid-request", 422, "UTF-8",
      {"field": "body"}),
+    (errors.RouteNotFound("GET", "/v2/x"), "not-found", 404, "/v2/x",
+     {"method": "GET", "path": "/v2/x"}),
+    (errors.MethodNotAllowed("PUT", "/v1/maps", ["POST", "GET", "HEAD"]), "method-not-allowed",
+     405, "GET, HEAD, POST", {"method": "PUT", "allow": ["GET", "HEAD", "POST"]}),
 ]
 
 

@@ -133,8 +133,10 @@ def test_start_outside_names_world_coordinates() -> None:
     e = err.value
     # Nearest free centres: (1.25, 0.25) or (1.25, -0.25), both sqrt(1.25^2 + 0.25^2) away.
     assert e.nearest_free == pytest.approx(math.hypot(1.25, 0.25))
+    assert e.nearest_free_point in ((1.25, 0.25), (1.25, -0.25)) and e.inside == "outside"
+    px, py = e.nearest_free_point
     assert str(e) == ("the start at (0.00, 0.00) is outside the map; "
-                      "the nearest free cell is 1.27 m away")
+                      f"the nearest free point is ({px:.2f}, {py:.2f}), 1.27 m away")
     assert (e.x, e.y, e.field) == (0.0, 0.0, "start")
 
 
@@ -146,15 +148,16 @@ def test_key_point_in_wall_names_its_index() -> None:
     # (3.8, -0.7) lies in wall cell (2, 5); the nearest free centre is (4.25, -0.75).
     assert e.index == 1 and e.field == "key_points[1]"
     assert e.nearest_free == pytest.approx(math.hypot(0.45, 0.05))
-    assert str(e) == ("key_points[1] at (3.80, -0.70) is in a blocked or inflated cell; "
-                      "the nearest free cell is 0.45 m away")
+    assert e.nearest_free_point == pytest.approx((4.25, -0.75)) and e.inside == "obstacle"
+    assert str(e) == ("key_points[1] at (3.80, -0.70) is in an obstacle; "
+                      "the nearest free point is (4.25, -0.75), 0.45 m away")
 
 
 def test_key_point_outside_and_goal_blocked() -> None:
     grid = walled()
     with pytest.raises(KeyPointBlocked, match=r"key_points\[0\] at \(9\.00, 9\.00\) is outside"):
         route(grid, grid.blocked(), (1.3, -1.7), (5.9, 0.9), [(9.0, 9.0)])
-    with pytest.raises(GoalBlocked, match=r"the goal at \(3\.75, -1\.25\) is in a blocked"):
+    with pytest.raises(GoalBlocked, match=r"the goal at \(3\.75, -1\.25\) is in an obstacle"):
         route(grid, grid.blocked(), (1.3, -1.7), (3.75, -1.25))
 
 
@@ -162,16 +165,27 @@ def test_inflated_cells_count_as_blocked() -> None:
     grid = walled()
     lethal = grid.blocked()
     lethal[0, 0] = True  # as if inflated: free on the map, lethal for the robot
-    with pytest.raises(StartBlocked, match=r"the start at \(1\.30, -1\.70\) is in a blocked"):
+    with pytest.raises(StartBlocked, match=r"the start at \(1\.30, -1\.70\) is free but "
+                       r"within the robot radius of an obstacle \(the inflation\)") as err:
         route(grid, lethal, (1.3, -1.7), (5.9, 0.9))
+    assert err.value.inside == "inflation"
+    # With the costmap's distance (0 on blocked cells) the same answer.
+    distance = np.where(grid.blocked(), 0.0, 1.0)
+    with pytest.raises(StartBlocked) as err:
+        route(grid, lethal, (1.3, -1.7), (5.9, 0.9), distance=distance)
+    assert err.value.inside == "inflation"
+    distance[0, 0] = 0.0
+    with pytest.raises(StartBlocked) as err:
+        route(grid, lethal, (1.3, -1.7), (5.9, 0.9), distance=distance)
+    assert err.value.inside == "obstacle"
 
 
 def test_no_map_free_cell_gives_no_distance() -> None:
     grid = OccupancyGrid.from_rows(["@@", "@@"], resolution=1.0)
     with pytest.raises(StartBlocked) as err:
         route(grid, grid.blocked(), (0.5, 0.5), (1.5, 1.5))
-    assert err.value.nearest_free is None
-    assert str(err.value) == "the start at (0.50, 0.50) is in a blocked or inflated cell"
+    assert err.value.nearest_free is None and err.value.nearest_free_point is None
+    assert str(err.value) == "the start at (0.50, 0.50) is in an obstacle"
 
 
 def test_unreachable_leg_names_both_ends() -> None:
