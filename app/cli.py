@@ -46,7 +46,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         problem, plan = service.plan_request(request, store=service.cli_store())
         response = schemas.plan_response(plan)
     except Exception as exc:  # every failure becomes a problem document
-        return _print_problem(exc)
+        return _print_problem(service.cli_map_not_found(exc))
     print(response.model_dump_json(indent=None))
     if args.plot:
         from trackplan.app.plot import plot_plan

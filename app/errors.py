@@ -32,7 +32,8 @@ deadline-exceeded      422     ``DeadlineExceeded`` or :class:`RequestDeadline`:
                                needs more computation than the per-request budget. 422, not
                                5xx: the request as posed is what exceeds the budget, and
                                resending it unchanged fails the same way.
-map-not-found          404     :class:`MapNotFound`: ``map_id``
+map-not-found          404     :class:`MapNotFound`: ``map_id``; from the CLI also ``store``
+                               (where it looked: ``TRACKPLAN_DB``, a URL's password redacted)
 not-found              404     :class:`RouteNotFound`: no route serves the path; ``method``,
                                ``path``
 method-not-allowed     405     :class:`MethodNotAllowed`: the path is served, not with this
@@ -147,13 +148,16 @@ class MapNotFound(ServiceError, LookupError):
 
     slug = "map-not-found"
 
-    def __init__(self, map_id: str, message: str | None = None) -> None:
+    def __init__(self, map_id: str, message: str | None = None, *,
+                 store: str | None = None) -> None:
         super().__init__(message or f"map.map_id: no stored map has map_id {echo(map_id)}")
         self.map_id = map_id
         self.field = "map.map_id"
+        #: Where the CLI looked (``TRACKPLAN_DB``, any password redacted); None on the server.
+        self.store = store
 
     def extensions(self) -> dict[str, Any]:
-        return {"field": self.field, "map_id": self.map_id}
+        return {"field": self.field, "map_id": self.map_id, "store": self.store}
 
 
 class RouteNotFound(ServiceError):

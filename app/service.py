@@ -11,6 +11,7 @@ import dataclasses
 import math
 import os
 from pathlib import Path
+from urllib.parse import urlsplit, urlunsplit
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -148,6 +149,44 @@ def cli_store() -> MapSource | None:
     if not path.is_file():
         return None
     return MapStore(path)
+
+
+def redact_url(value: str) -> str:
+    """``value`` with the password of a URL replaced by ``***``
+    (``postgresql://user:secret@host/db`` -> ``postgresql://user:***@host/db``); a file path
+    comes back as it is."""
+    try:
+        parts = urlsplit(value)
+        password = parts.password
+    except ValueError:
+        return value
+    if not parts.scheme or not parts.netloc or password is None:
+        return value
+    user, _, host = parts.netloc.rpartition("@")
+    name = user.split(":", 1)[0]
+    return urlunsplit(parts._replace(netloc=f"{name}:***@{host}"))
+
+
+def cli_map_not_found(exc: Exception) -> Exception:
+    """A :class:`~trackplan.app.errors.MapNotFound` from the CLI, saying where it looked
+    (``TRACKPLAN_DB``, any password redacted, and whether that file exists); any other
+    exception comes back as it is."""
+    from trackplan.app.errors import MapNotFound
+    from trackplan.planner.errors import echo
+
+    if not isinstance(exc, MapNotFound):
+        return exc
+    where = redact_url(_db_setting())
+    path = Path(where)
+    if "://" in where:
+        state = "not a file the CLI can open"
+    elif path.is_file():
+        state = f"the file {path.resolve()}"
+    else:
+        state = f"no such file (from {Path.cwd()})"
+    message = (f"map.map_id: no stored map has map_id {echo(exc.map_id)} in the map store "
+               f"TRACKPLAN_DB={where} ({state})")
+    return MapNotFound(exc.map_id, message, store=where)
 
 
 def _db_setting() -> str:

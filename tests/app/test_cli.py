@@ -135,6 +135,45 @@ def test_plan_unknown_map_id_without_store(tmp_path, capsys, no_store):
     assert code == 1 and doc["status"] == 404 and doc["map_id"] == "0123abcd"
 
 
+def test_plan_unknown_map_id_says_where_it_looked(tmp_path, capsys, no_store):
+    body = dict(BLOCKED_START, map={"map_id": "0123abcd"})
+    code, _, err = run(["plan", write(tmp_path, body)], capsys)
+    doc = json.loads(err)
+    where = str(tmp_path / "absent.db")
+    assert code == 1 and doc["store"] == where
+    assert f"TRACKPLAN_DB={where}" in doc["detail"] and "no such file" in doc["detail"]
+
+
+def test_plan_unknown_map_id_redacts_a_database_password(tmp_path, capsys, monkeypatch):
+    from trackplan.app.settings import get_settings
+
+    monkeypatch.setenv("TRACKPLAN_DB", "postgresql://fleet:s3cret@db.example:5432/maps")
+    get_settings.cache_clear()
+    try:
+        body = dict(BLOCKED_START, map={"map_id": "0123abcd"})
+        code, _, err = run(["plan", write(tmp_path, body)], capsys)
+    finally:
+        get_settings.cache_clear()
+    assert code == 1 and "s3cret" not in err
+    doc = json.loads(err)
+    assert doc["status"] == 404 and doc["store"] == "postgresql://fleet:***@db.example:5432/maps"
+    assert "TRACKPLAN_DB=postgresql://fleet:***@db.example:5432/maps" in doc["detail"]
+
+
+@pytest.mark.parametrize(("given", "shown"), [
+    ("trackplan.db", "trackplan.db"),
+    ("/var/lib/maps.db", "/var/lib/maps.db"),
+    ("postgresql://u:p@h/db", "postgresql://u:***@h/db"),
+    ("postgresql://u@h/db", "postgresql://u@h/db"),
+    ("postgresql://u:p:q@h:1/db?sslmode=require", "postgresql://u:***@h:1/db?sslmode=require"),
+    ("postgresql://u:p%40x@h/db", "postgresql://u:***@h/db"),
+])
+def test_redact_url(given, shown):
+    from trackplan.app.service import redact_url
+
+    assert redact_url(given) == shown
+
+
 def test_plan_by_map_id_from_the_store(tmp_path, capsys, monkeypatch):
     from trackplan.app.settings import get_settings
     from trackplan.app.store import MapStore
