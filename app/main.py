@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import copy
 import json
 import logging
 import re
@@ -72,15 +71,34 @@ DOCS_STATIC = "/static/docs"
 REQUEST_ID_HEADER = "X-Request-ID"
 # A client's request id is echoed only if it is short and plain (it goes into logs).
 _REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
-# Problem responses every operation may give (the OpenAPI document declares them all).
-COMMON_PROBLEMS = {
-    "404": "Unknown map_id, or no such resource",
-    "413": "The request body or the map exceeds the configured limit",
-    "415": "A Content-Type the operation does not take (the detail names the ones it does)",
-    "422": "Invalid request (a body that cannot be parsed, or does not match the schema), or "
-           "an infeasible planning problem (its own problem type)",
-    "500": "Unexpected server error (generic detail)",
-    "503": "Overloaded, starting or draining; see Retry-After",
+# The problem types each operation can answer, by (method, path template); the OpenAPI
+# document lists exactly these under their statuses (an operation missing here is a test
+# failure), plus 415 (``about:blank``) on operations with a request body and internal-error
+# (500) everywhere. Unknown paths (404 not-found) and methods (405 method-not-allowed) belong
+# to no operation; the document's description names them.
+_BODY = ("invalid-request", "payload-too-large")
+_STORED = ("invalid-request", "map-not-found", "unavailable")
+ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
+    ("post", "/v1/plans"): (
+        *_BODY, "map-invalid", "map-too-large", "map-not-found", "start-blocked",
+        "goal-blocked", "key-point-blocked", "point-blocked", "goal-unreachable",
+        "path-collision", "curvature-infeasible", "solver-failed", "deadline-exceeded",
+        "overloaded", "unavailable"),
+    ("post", "/v1/simulations"): (*_BODY, "deadline-exceeded", "overloaded", "unavailable"),
+    ("post", "/v1/maps"): (*_BODY, "map-invalid", "map-too-large", "store-full", "unavailable"),
+    ("get", "/v1/maps"): ("invalid-request", "unavailable"),
+    ("get", "/v1/maps/{map_id}"): _STORED,
+    ("delete", "/v1/maps/{map_id}"): _STORED,
+    ("get", "/v1/maps/{map_id}/image"): _STORED,
+    ("get", "/livez"): (),
+    ("get", "/readyz"): ("unavailable",),
+    ("get", "/metrics"): (),
+}
+_STATUS_TEXT = {
+    "404": "Not found", "413": "Too large", "415": "A Content-Type the operation does not "
+    "take (`about:blank`; the detail names the ones it does)", "422": "Invalid or infeasible",
+    "500": "Unexpected server error (generic detail)", "503": "Retry later (see Retry-After)",
+    "507": "Insufficient storage",
 }
 
 
@@ -338,22 +356,47 @@ def _slash_redirect(app: FastAPI, scope: Scope) -> Response | None:
 
 
 # -- OpenAPI ----------------------------------------------------------------------------------
-def _problem_content(code: str) -> dict:
-    """The problem+json content of a status, with one example per problem type it has."""
-    examples = {
-        slug: {"summary": title, "value": {"type": problem_type(slug), "title": title,
-                                           "status": status, "detail": f"({title.lower()})"}}
-        for slug, (status, title) in PROBLEM_TYPES.items() if str(status) == code
-    }
-    media: dict = {"schema": {"$ref": "#/components/schemas/ProblemDocument"}}
-    if examples:
-        media["examples"] = examples
-    return {PROBLEM_MEDIA_TYPE: media}
+def _problem_content(slugs: list[str]) -> dict:
+    """The problem+json content of one status: one example per problem type."""
+    examples = {}
+    for slug in slugs:
+        status, title = PROBLEM_TYPES[slug]
+        value = {"type": problem_type(slug), "title": title, "status": status,
+                 "detail": f"({title.lower()})"}
+        if slug == "invalid-request":
+            value.update(detail="the request body is not valid JSON: Expecting value",
+                         field="body", errors=[{"loc": "body", "msg": "Expecting value",
+                                                "type": "json_invalid"}])
+        examples[slug] = {"summary": f"{slug}: {title}", "value": value}
+    return {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/ProblemDocument"},
+                                 "examples": examples}}
+
+
+def _problem_responses(method: str, path: str, operation: dict) -> dict[str, dict]:
+    """The error responses of one operation, from :data:`ROUTE_PROBLEMS`."""
+    slugs = [*ROUTE_PROBLEMS.get((method, path), ()), "internal-error"]
+    by_status: dict[str, list[str]] = {}
+    for slug in slugs:
+        by_status.setdefault(str(PROBLEM_TYPES[slug][0]), []).append(slug)
+    out: dict[str, dict] = {}
+    for code, group in by_status.items():
+        entry = {"description": f"{_STATUS_TEXT.get(code, 'Error')}: "
+                                + ", ".join(f"`{slug}`" for slug in group),
+                 "content": _problem_content(group)}
+        if code == "503":
+            entry["headers"] = {"Retry-After": {
+                "description": "seconds to wait before retrying",
+                "schema": {"type": "integer", "minimum": 1}}}
+        out[code] = entry
+    if "requestBody" in operation:
+        out["415"] = {"description": _STATUS_TEXT["415"], "content": {PROBLEM_MEDIA_TYPE: {
+            "schema": {"$ref": "#/components/schemas/ProblemDocument"}}}}
+    return out
 
 
 def _openapi(app: FastAPI) -> dict:
-    """FastAPI's document with the problem responses declared on every operation (and
-    FastAPI's default application/json 422 replaced by the problem+json one)."""
+    """FastAPI's document with each operation's problem responses (:data:`ROUTE_PROBLEMS`,
+    replacing FastAPI's default application/json 422) and the real plan example."""
     if app.openapi_schema:
         return app.openapi_schema
     from trackplan.app.schemas import ProblemDocument
@@ -365,24 +408,16 @@ def _openapi(app: FastAPI) -> dict:
     for name, sub in problem_schema.pop("$defs", {}).items():
         components.setdefault(name, sub)
     components["ProblemDocument"] = problem_schema
-    for path_item in doc.get("paths", {}).values():
+    for path, path_item in doc.get("paths", {}).items():
         for method, operation in path_item.items():
             if method not in ("get", "post", "put", "delete", "patch"):
                 continue
             responses = operation.setdefault("responses", {})
-            for code, description in COMMON_PROBLEMS.items():
-                if code == "415" and "requestBody" not in operation:
-                    continue
-                entry = copy.deepcopy(responses.get(code, {}))
-                if code == "422" or not entry.get("description"):
-                    entry["description"] = description
-                if code == "422" or "content" not in entry:
-                    entry["content"] = _problem_content(code)
-                if code == "503":
-                    entry["headers"] = {"Retry-After": {
-                        "description": "seconds to wait before retrying",
-                        "schema": {"type": "integer", "minimum": 1}}}
-                responses[code] = entry
+            # Only the operation's own problem types: FastAPI's default 422 and any error
+            # response a route declared are replaced by the table's.
+            for code in [c for c in responses if c[:1] in ("4", "5")]:
+                del responses[code]
+            responses.update(_problem_responses(method, path, operation))
     # FastAPI's own 422 schemas are no longer referenced once the problem document replaces them.
     text = json.dumps(doc["paths"])
     for unused in ("HTTPValidationError", "ValidationError"):
@@ -410,7 +445,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "Timed, trackable trajectories for differential-drive robots. Store a site map "
             "once (`POST /v1/maps`), then plan by `map_id` (`POST /v1/plans`) and replay a "
             "trajectory with the bounded tracking controller (`POST /v1/simulations`). "
-            "Every error is `application/problem+json` (RFC 9457)."
+            "Every error is `application/problem+json` (RFC 9457) with its own `type` "
+            "(`https://trackplan.dev/problems/<slug>`); each operation lists the types it can "
+            "answer. A path no route serves is 404 `not-found`, a method the path does not "
+            "take 405 `method-not-allowed` (with `Allow`); a body that cannot be parsed "
+            "(malformed JSON) is 422 `invalid-request` with `field` `body`."
         ),
         # The docs pages load swagger-ui and redoc from this service (the files of the
         # fastapi-offline package), never from another host; the default validator badge

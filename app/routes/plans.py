@@ -42,6 +42,10 @@ def job_response(result: workers.JobResult, *, status: int = 200) -> Response:
         "`map` is inline (`rows` or `png_base64`) or `{\"map_id\": ...}` of a stored map. "
         "Infeasible problems answer 422 with their own problem `type`."
     ),
+    # The real answer to the request example, trimmed (app/schemas/make_examples.py).
+    responses={200: {"content": {"application/json": {"examples": {"wall": {
+        "summary": "The answer to the request example (a few of its samples)",
+        "value": schemas.PLAN_RESPONSE_EXAMPLE}}}}}},
 )
 async def create_plan(
     body: Annotated[schemas.PlanRequest, Body(openapi_examples=PLAN_EXAMPLES)],

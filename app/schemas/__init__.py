@@ -39,8 +39,10 @@ from trackplan.app.schemas.convert import (
     to_trajectory,
 )
 from trackplan.app.schemas.examples import (
+    MAP_ID_EXAMPLE,
     MAP_INFO_EXAMPLE,
     PLAN_REQUEST_EXAMPLE,
+    PLAN_RESPONSE_EXAMPLE,
     SIMULATION_REQUEST_EXAMPLE,
     grid_map_example,
 )
@@ -84,9 +86,9 @@ from trackplan.app.schemas.simulations import (
 )
 
 __all__ = [
-    "ANGLE_BOUND", "COORD_BOUND", "DEFAULT_MAX_CELLS", "MAP_INFO_EXAMPLE", "MAX_KEY_POINTS",
+    "ANGLE_BOUND", "COORD_BOUND", "DEFAULT_MAX_CELLS", "MAP_ID_EXAMPLE", "MAP_INFO_EXAMPLE", "MAX_KEY_POINTS",
     "MAX_SAMPLES", "MAX_SIM_DURATION", "MAX_SIM_STEPS", "MAX_TRAJECTORY_SAMPLES",
-    "PLAN_REQUEST_EXAMPLE", "RATE_BOUND", "SIMULATION_REQUEST_EXAMPLE", "Angle", "ControllerIn",
+    "PLAN_REQUEST_EXAMPLE", "PLAN_RESPONSE_EXAMPLE", "RATE_BOUND", "SIMULATION_REQUEST_EXAMPLE", "Angle", "ControllerIn",
     "Coord", "DisturbanceIn", "InitialPoseIn", "InlineMapSpec", "KeyPointOut", "MapInfo",
     "MapList", "MapRef", "MapSpec", "OptionsIn", "Origin", "OriginOut", "PathOut", "PlanRequest",
     "PlanResponse", "PngMap", "PointIn", "PoseIn", "ProblemDocument", "ReportOut",

@@ -5,29 +5,49 @@ The request examples plan and simulate as they are (tests/app post every /docs e
 
 from __future__ import annotations
 
-# Examples of the response models, from docs/api.md.
+import json
+from importlib import resources
+
+# Examples of the response models. The plan response is the real answer to
+# PLAN_REQUEST_EXAMPLE (trimmed), written by ``python -m trackplan.app.schemas.make_examples``
+# into plan_response_example.json beside this module; tests/app/test_examples.py fails when
+# it is stale. Reading it plans nothing.
 SAMPLE_EXAMPLE = {"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega": 0.0,
                    "kappa": 0.0, "s": 0.0}
-TIMING_EXAMPLE = {"method": "nlp", "status": "Solve_Succeeded", "iterations": 12, "points": 1000,
-                   "solve_time": 0.01, "closed_form_duration": 0.0, "nlp_duration": 0.0,
-                   "max_relative_dt_deviation": 0.0}
-REPORT_EXAMPLE = {"length": 0.0, "duration": 0.0, "max_abs_kappa": 0.0, "kappa_max": 7.85,
-                   "timing": TIMING_EXAMPLE,
-                   "stage_times": {"search": 0.0, "smoothing": 0.0, "timing": 0.0, "total": 0.0},
-                   "warnings": []}
-PLAN_RESPONSE_EXAMPLE = {
-    "trajectory": {"samples": [SAMPLE_EXAMPLE]},
-    "path": {"grid": [[0.1, 0.1]], "smoothed": [[0.1, 0.1]]},
-    "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0}],
-    "report": REPORT_EXAMPLE,
-}
+
+
+def _plan_response_example() -> dict:
+    try:
+        text = resources.files(__package__).joinpath("plan_response_example.json").read_text(
+            encoding="utf-8")
+    except FileNotFoundError:  # before the first make_examples run
+        return {
+            "trajectory": {"samples": [SAMPLE_EXAMPLE]},
+            "path": {"grid": [[0.1, 0.1]], "smoothed": [[0.1, 0.1]]},
+            "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0}],
+            "report": {"length": 0.0, "duration": 0.0, "max_abs_kappa": 0.0, "kappa_max": 7.85,
+                       "timing": {"method": "nlp", "status": "Solve_Succeeded",
+                                  "iterations": 1, "points": 2, "solve_time": 0.0,
+                                  "closed_form_duration": 0.0, "nlp_duration": 0.0,
+                                  "max_relative_dt_deviation": 0.0},
+                       "stage_times": {"total": 0.0}, "warnings": []},
+        }
+    return json.loads(text)
+
+
+PLAN_RESPONSE_EXAMPLE: dict = _plan_response_example()
+REPORT_EXAMPLE: dict = PLAN_RESPONSE_EXAMPLE["report"]
+TIMING_EXAMPLE: dict = REPORT_EXAMPLE["timing"]
 SIM_SAMPLE_EXAMPLE = {"t": 0.0, "x": -2.0, "y": -1.0, "theta": 3.56, "v": 0.5, "omega": -5.0,
                        "x_ref": 0.0, "y_ref": 0.0, "theta_ref": 0.0, "error": 2.236}
 SIM_METRICS_EXAMPLE = {"rms_error": 0.0, "max_error": 0.0, "final_error": 0.0,
                         "settling_time": 10.2, "saturation_fraction": 0.01, "bound_violations": 0}
 
+#: A real map_id (sha256 hex, 64 characters): the content address of grid_map_example().
+MAP_ID_EXAMPLE = "1fa3b6158cd5efca89c19d4be2c933d5acb76c1c138e48ffd04bacaf17ce56f8"
+
 MAP_INFO_EXAMPLE: dict = {
-    "map_id": "3f2a9c0d41b7e8aa", "name": "depot", "rows": 3, "cols": 10, "resolution": 0.05,
+    "map_id": MAP_ID_EXAMPLE, "name": "wall", "rows": 16, "cols": 40, "resolution": 0.1,
     "origin": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "created_at": "2026-01-01T12:00:00Z",
 }
 

@@ -21,7 +21,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 from trackplan.app.errors import UNION_TAG_PREFIX
 from trackplan.app.schemas.common import Angle, Coord, RequestModel, ResponseModel, example_config
-from trackplan.app.schemas.examples import MAP_INFO_EXAMPLE
+from trackplan.app.schemas.examples import MAP_ID_EXAMPLE, MAP_INFO_EXAMPLE
 
 _ROW_CHARS = ".@#OT?"
 _ROW_PATTERN = r"^[.@#OT?]+$"
@@ -154,7 +154,7 @@ class PngMap(RequestModel):
 class MapRef(RequestModel):
     """A map stored earlier with ``POST /v1/maps``."""
 
-    model_config = example_config({"map_id": "3f2a9c0d41b7e8aa"})
+    model_config = example_config({"map_id": MAP_ID_EXAMPLE})
 
     map_id: str = Field(..., min_length=1, max_length=200, description="id from POST /v1/maps")
 

@@ -456,10 +456,14 @@ def test_openapi_declares_problem_responses_on_every_operation(client: TestClien
             ("/livez", "get"), ("/readyz", "get"), ("/metrics", "get")} <= {
         (p, m) for p, m, _ in operations}
     for path, method, op in operations:
-        for code in ("404", "413", "422", "503"):
+        errors = [code for code in op["responses"] if code[0] in "45"]
+        assert "500" in errors, (path, method)
+        for code in errors:
             content = op["responses"][code]["content"]
             assert list(content) == [PROBLEM], (path, method, code)
-        assert "Retry-After" in op["responses"]["503"]["headers"]
+        if "503" in errors:
+            assert "Retry-After" in op["responses"]["503"]["headers"]
+    # tests/app/test_openapi_problems.py checks which types each operation lists.
 
 
 def test_every_request_body_example_works(client: TestClient) -> None:
