@@ -67,3 +67,26 @@ def test_cited_numbers_exist_in_paper_md() -> None:
             if not 1 <= int(number) <= limits[kind]:
                 bad.append(f"{path.relative_to(REPO)}: docs/paper.md {kind} {number}")
     assert not bad, bad
+
+
+def test_every_problem_type_is_in_the_readme_and_api_md() -> None:
+    """Every slug the server can emit (app/errors.py: PROBLEM_TYPES, every ServiceError's
+    and every library row's) is named in README.md and in docs/api.md's problem table."""
+    from trackplan.app import errors
+
+    slugs = set(errors.PROBLEM_TYPES)
+    slugs |= {slug for slug, _ in errors.LIBRARY_PROBLEMS.values()}
+    pending = [errors.ServiceError]
+    while pending:
+        cls = pending.pop()
+        slugs.add(cls.slug)
+        pending.extend(cls.__subclasses__())
+    assert slugs <= set(errors.PROBLEM_TYPES), "a slug without a PROBLEM_TYPES row"
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    api = (DOCS / "api.md").read_text(encoding="utf-8")
+    table = api[api.index("### Errors"):api.index("### Limits of one request")]
+    for slug in sorted(slugs):
+        assert re.search(rf"(?<![\w-]){re.escape(slug)}(?![\w-])", readme), (
+            f"README.md does not name the problem type {slug}")
+        assert re.search(rf"^\| {re.escape(slug)} \| {errors.PROBLEM_TYPES[slug][0]} \|",
+                         table, flags=re.M), f"docs/api.md's Errors table has no row {slug}"
