@@ -81,13 +81,26 @@ def _time_series(ax: Any, t: np.ndarray, series: list[tuple[np.ndarray, str, dic
         ax.legend(loc="best", fontsize="small")
 
 
-def plot_plan(problem: Problem, plan: Plan, path: str | Path) -> Path:
-    """Write a PNG of ``plan``: the map with the grid path, the smoothed path, the key points
-    (passed: green, removed: red) and the trajectory; and v, omega, kappa over t with the
-    robot's limits dotted. Returns the path written; raises PlottingUnavailable without
-    matplotlib."""
-    fig = _figure(13, 7)
-    grid_spec = fig.add_gridspec(3, 2, width_ratios=(1.3, 1))
+def rates(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Finite differences of ``values`` over ``t``: (the midpoints of consecutive samples,
+    d values / dt between them); equal times (none in a trajectory) are skipped."""
+    t = np.asarray(t, dtype=float)
+    values = np.asarray(values, dtype=float)
+    dt = np.diff(t)
+    keep = dt > 0
+    mid = (t[:-1] + t[1:])[keep] / 2.0
+    return mid, np.diff(values)[keep] / dt[keep]
+
+
+#: The map's legend sits below it (outside: it never hides the path), in this many columns.
+LEGEND_COLUMNS = 3
+
+
+def plan_figure(problem: Problem, plan: Plan) -> Any:
+    """The figure of :func:`plot_plan` (matplotlib ``Figure``): the map axes first, then v,
+    omega, kappa, a and alpha against t."""
+    fig = _figure(14, 9)
+    grid_spec = fig.add_gridspec(5, 2, width_ratios=(1.3, 1))
     ax = fig.add_subplot(grid_spec[:, 0])
     _draw_map(ax, problem.grid)
     traj = plan.trajectory
@@ -99,11 +112,14 @@ def plot_plan(problem: Problem, plan: Plan, path: str | Path) -> Path:
     sc = ax.scatter(traj.x, traj.y, c=traj.v, s=6, cmap="viridis", zorder=3,
                     label="trajectory samples")
     fig.colorbar(sc, ax=ax, shrink=0.6, label="v (m/s)")
+    for status, marker, color in (("passed", "o", "green"), ("removed", "x", "red")):
+        points = [k for k in plan.key_points if k.status == status]
+        if not points:
+            continue
+        ax.plot([k.x for k in points], [k.y for k in points], marker=marker, color=color,
+                markersize=9, markerfacecolor="none" if status == "passed" else None,
+                zorder=4, linestyle="none", label=f"key point, {status}")
     for k in plan.key_points:
-        passed = k.status == "passed"
-        ax.plot(k.x, k.y, marker="o" if passed else "x", color="green" if passed else "red",
-                markersize=9, markerfacecolor="none" if passed else None, zorder=4,
-                linestyle="none")
         ax.annotate(f"{k.status} ({k.deviation:.3f} m)", (k.x, k.y), fontsize=7,
                     textcoords="offset points", xytext=(6, 6))
     ax.plot(problem.start.x, problem.start.y, "s", color="black", label="start")
@@ -111,20 +127,42 @@ def plot_plan(problem: Problem, plan: Plan, path: str | Path) -> Path:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(loc="best", fontsize="small")
+    # Outside the map, below its x label: a legend inside would hide part of the path.
+    # (borderaxespad is in font sizes: 3.5 clears the tick labels and the x label.)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), borderaxespad=3.5,
+              ncol=LEGEND_COLUMNS, fontsize="small", frameon=False)
     r = plan.report
     ax.set_title(f"length {r.length:.2f} m, duration {r.duration:.2f} s, "
                  f"max |kappa| {r.max_abs_kappa:.2f} / {r.kappa_max:.2f} 1/m")
 
     robot = problem.robot
-    axes = [fig.add_subplot(grid_spec[i, 1]) for i in range(3)]
+    a_max = getattr(robot, "a_max", None)
+    alpha_max = getattr(robot, "alpha_max", None)
+    t_a, a = rates(traj.t, traj.v)
+    t_alpha, alpha = rates(traj.t, traj.omega)
+    axes = [fig.add_subplot(grid_spec[i, 1]) for i in range(5)]
+    for above, below in zip(axes[1:], axes[:-1], strict=True):
+        above.sharex(below)
     _time_series(axes[0], traj.t, [(traj.v, "v", {})], "v (m/s)", (robot.v_min, robot.v_max))
     _time_series(axes[1], traj.t, [(traj.omega, "omega", {})], "omega (rad/s)",
                  (-robot.omega_max, robot.omega_max))
     _time_series(axes[2], traj.t, [(traj.kappa, "kappa", {})], "kappa (1/m)",
                  (-robot.kappa_max, robot.kappa_max))
-    axes[2].set_xlabel("t (s)")
-    return _save(fig, path)
+    _time_series(axes[3], t_a, [(a, "a", {"color": "tab:purple"})], "a (m/s^2)",
+                 () if a_max is None else (-a_max, a_max))
+    _time_series(axes[4], t_alpha, [(alpha, "alpha", {"color": "tab:brown"})],
+                 "alpha (rad/s^2)", () if alpha_max is None else (-alpha_max, alpha_max))
+    axes[4].set_xlabel("t (s)")
+    return fig
+
+
+def plot_plan(problem: Problem, plan: Plan, path: str | Path) -> Path:
+    """Write a PNG of ``plan``: the map with the grid path, the smoothed path, the key points
+    (passed: green, removed: red), the trajectory coloured by v and a legend below the map;
+    and v, omega, kappa, a and alpha over t (a and alpha by finite differences of the
+    samples, at the midpoints) with the robot's limits dotted (a_max, alpha_max when set).
+    Returns the path written; raises PlottingUnavailable without matplotlib."""
+    return _save(plan_figure(problem, plan), path)
 
 
 def plot_simulation(reference: Trajectory, result: SimResult, path: str | Path) -> Path:

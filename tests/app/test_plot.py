@@ -91,3 +91,49 @@ def test_missing_matplotlib_is_explained(tmp_path, monkeypatch, draw):
     assert str(info.value) == MISSING_MATPLOTLIB
     assert isinstance(info.value, RuntimeError)
     assert not (tmp_path / "x.png").exists()
+
+
+def test_rates_are_finite_differences_at_midpoints():
+    from trackplan.app.plot import rates
+
+    t = np.array([0.0, 0.5, 1.0, 2.0])
+    mid, d = rates(t, np.array([0.0, 1.0, 1.5, 1.5]))
+    assert mid.tolist() == [0.25, 0.75, 1.5] and d.tolist() == [2.0, 1.0, 0.0]
+    mid, d = rates(np.array([0.0, 1.0, 1.0, 2.0]), np.array([0.0, 1.0, 5.0, 7.0]))
+    assert mid.tolist() == [0.5, 1.5] and d.tolist() == [1.0, 2.0]  # a repeated t is skipped
+
+
+def test_plot_plan_has_a_and_alpha_panels_and_the_legend_outside_the_map():
+    import dataclasses
+
+    from trackplan.app.plot import plan_figure, rates
+
+    problem, plan = small_plan()
+    problem = dataclasses.replace(
+        problem, robot=RobotLimits(v_min=0.1, v_max=1.0, omega_max=0.785, a_max=0.5,
+                                   alpha_max=1.0))
+    fig = plan_figure(problem, plan)
+    fig.canvas.draw()
+    map_ax, *charts = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    assert [ax.get_ylabel() for ax in charts] == [
+        "v (m/s)", "omega (rad/s)", "kappa (1/m)", "a (m/s^2)", "alpha (rad/s^2)"]
+    traj = plan.trajectory
+    for ax, values in ((charts[3], traj.v), (charts[4], traj.omega)):
+        t_mid, expected = rates(traj.t, values)
+        x, y = ax.lines[0].get_data()
+        assert np.allclose(x, t_mid) and np.allclose(y, expected)
+    # the limits are dotted: +-a_max, +-alpha_max
+    assert sorted(line.get_ydata()[0] for line in charts[3].lines[1:]) == [-0.5, 0.5]
+    assert sorted(line.get_ydata()[0] for line in charts[4].lines[1:]) == [-1.0, 1.0]
+    legend = map_ax.get_legend()
+    labels = [text.get_text() for text in legend.get_texts()]
+    assert {"start", "goal", "smoothed path", "key point, passed", "key point, removed"} <= set(
+        labels)
+    renderer = fig.canvas.get_renderer()
+    box, frame = legend.get_window_extent(renderer), map_ax.get_window_extent(renderer)
+    assert box.y1 <= frame.y0, "the legend lies below the map, outside it"
+    label = map_ax.xaxis.label.get_window_extent(renderer)
+    top = max(t.get_window_extent(renderer).y1 for t in legend.get_texts())
+    assert top <= label.y0, "and below its x label"
+    width, height = fig.canvas.get_width_height()
+    assert box.y0 >= 0 and box.x0 >= 0 and box.x1 <= width, "and inside the picture"
