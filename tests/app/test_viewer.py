@@ -346,11 +346,17 @@ def test_problem_places_come_from_extensions_or_the_detail(live) -> None:
         show({type: 'https://trackplan.dev/problems/key-point-blocked', title: 'Key point blocked',
               status: 422, detail: 'key_points[0] at (1.00, 1.20) is blocked', x: 1.0, y: 1.2,
               index: 0, nearest_free: {x: 1.1, y: 1.25}});
+        // the server's shape: nearest_free the distance, nearest_free_point the point
+        show({type: 'https://trackplan.dev/problems/start-blocked', title: 'Start blocked',
+              status: 422, detail: 'the start at (1.02, 0.00) is in an obstacle; the nearest '
+              + 'free point is (0.88, -0.02), 0.15 m away', field: 'start', x: 1.02, y: 0.0,
+              nearest_free: 0.147, nearest_free_point: {x: 0.875, y: -0.025},
+              inside: 'obstacle'});
         show({type: 'https://trackplan.dev/problems/invalid-request', title: 'Invalid request',
               status: 422, detail: 'robot.v_min: must be > 0', field: 'robot.v_min'});
         return out;
     """)
-    assert [p[0] for p in places] == ["2", "1", "2", "0"], places
+    assert [p[0] for p in places] == ["2", "1", "2", "2", "0"], places
     assert places[0][1] == "Goal unreachable" and "(1.00, 1.20)" in places[0][2]
     assert page.problems() == []
 
