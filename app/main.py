@@ -11,12 +11,12 @@ requests finish before the lifespan's shutdown runs).
 
 Every error leaves as ``application/problem+json`` built by
 :func:`trackplan.app.errors.problem_for`: validation errors (422 with each field's ``loc``),
-unknown routes and methods (404 ``not-found``, 405 ``method-not-allowed`` with ``Allow``), library and service errors (their own
-types), and anything unexpected (a generic 500, logged with its traceback, never sent). The
-outermost middleware (:class:`RequestContext`) enforces the body limit before the body is read
-(413 from Content-Length, or while counting a streamed body), honours or creates
-``X-Request-ID`` and returns it, records the request metrics and writes one JSON access-log
-line per request.
+unknown routes and methods (404 ``not-found``, 405 ``method-not-allowed`` with ``Allow``),
+library and service errors (their own types), and anything unexpected (a generic 500,
+logged with its traceback, never sent). The outermost middleware (:class:`RequestContext`)
+enforces the body limit before the body is read (413 from Content-Length, or while counting
+a streamed body), honours or creates ``X-Request-ID`` and returns it, records the request
+metrics and writes one JSON access-log line per request.
 
 The docs pages (/docs, /redoc) are fastapi-offline's (``FastAPIOffline``): they load their
 scripts and styles from this service (``/static/docs/``, that package's files), never from

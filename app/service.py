@@ -11,8 +11,8 @@ import dataclasses
 import math
 import os
 from pathlib import Path
-from urllib.parse import urlsplit, urlunsplit
 from typing import TYPE_CHECKING, Any, Protocol
+from urllib.parse import urlsplit, urlunsplit
 
 import numpy as np
 from trackplan.app import schemas

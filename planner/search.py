@@ -350,7 +350,8 @@ def astar(
     raise :class:`DeadlineExceeded` rather than expand more cells than this.
 
     Raises StartBlocked / GoalBlocked (outside the array or blocked; x, y are the column and
-    row, ``nearest_free`` in cells, ``nearest_free_point`` its (column, row)), NoPath, DeadlineExceeded, InvalidInput.
+    row, ``nearest_free`` in cells, ``nearest_free_point`` its (column, row)), NoPath,
+    DeadlineExceeded, InvalidInput.
     """
     occ = np.asarray(occupied)
     if occ.ndim != 2 or occ.size == 0:
@@ -515,13 +516,11 @@ def route(
                 f"{found[1]:.2f} m away")
         msg = f"{_describe(name, p)} {_WHERE[where]}{tail}"
         x, y = float(p[0]), float(p[1])
-        facts = {"x": x, "y": y, "nearest_free": dist, "nearest_free_point": point,
-                 "inside": where}
-        if name == "start":
-            raise StartBlocked(msg, field="start", **facts)
-        if name == "goal":
-            raise GoalBlocked(msg, field="goal", **facts)
-        raise KeyPointBlocked(msg, index=j - 1, **facts)
+        kind: type[PointBlocked] = {"start": StartBlocked, "goal": GoalBlocked}.get(
+            name, KeyPointBlocked)
+        extra: dict[str, Any] = {"index": j - 1} if kind is KeyPointBlocked else {"field": name}
+        raise kind(msg, x=x, y=y, nearest_free=dist, nearest_free_point=point, inside=where,
+                   **extra)
 
     budget = max_expansions
     pieces = [cells[:1]]

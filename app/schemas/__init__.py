@@ -86,9 +86,11 @@ from trackplan.app.schemas.simulations import (
 )
 
 __all__ = [
-    "ANGLE_BOUND", "COORD_BOUND", "DEFAULT_MAX_CELLS", "MAP_ID_EXAMPLE", "MAP_INFO_EXAMPLE", "MAX_KEY_POINTS",
+    "ANGLE_BOUND", "COORD_BOUND", "DEFAULT_MAX_CELLS", "MAP_ID_EXAMPLE", "MAP_INFO_EXAMPLE",
+    "MAX_KEY_POINTS",
     "MAX_SAMPLES", "MAX_SIM_DURATION", "MAX_SIM_STEPS", "MAX_TRAJECTORY_SAMPLES",
-    "PLAN_REQUEST_EXAMPLE", "PLAN_RESPONSE_EXAMPLE", "RATE_BOUND", "SIMULATION_REQUEST_EXAMPLE", "Angle", "ControllerIn",
+    "PLAN_REQUEST_EXAMPLE", "PLAN_RESPONSE_EXAMPLE", "RATE_BOUND", "SIMULATION_REQUEST_EXAMPLE",
+    "Angle", "ControllerIn",
     "Coord", "DisturbanceIn", "InitialPoseIn", "InlineMapSpec", "KeyPointOut", "MapInfo",
     "MapList", "MapRef", "MapSpec", "OptionsIn", "Origin", "OriginOut", "PathOut", "PlanRequest",
     "PlanResponse", "PngMap", "PointIn", "PoseIn", "ProblemDocument", "ReportOut",

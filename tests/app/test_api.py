@@ -8,8 +8,8 @@ import base64
 import copy
 import io
 import json
-import math
 import logging
+import math
 import re
 import time
 from pathlib import Path

@@ -72,10 +72,13 @@ def _slug(r) -> str:
     return t[len(PROBLEM_BASE):] if t.startswith(PROBLEM_BASE) else t
 
 
+JSON = {"content-type": "application/json"}
+
+
 @pytest.mark.parametrize(("method", "path", "kwargs"), [
-    ("post", "/v1/plans", {"content": b'{"map": ', "headers": {"content-type": "application/json"}}),
-    ("post", "/v1/simulations", {"content": b"{", "headers": {"content-type": "application/json"}}),
-    ("post", "/v1/maps", {"content": b"[1,", "headers": {"content-type": "application/json"}}),
+    ("post", "/v1/plans", {"content": b'{"map": ', "headers": JSON}),
+    ("post", "/v1/simulations", {"content": b"{", "headers": JSON}),
+    ("post", "/v1/maps", {"content": b"[1,", "headers": JSON}),
     ("post", "/v1/plans", {"content": b"x", "headers": {"content-type": "text/plain"}}),
     ("post", "/v1/plans", {"json": {**schemas.PLAN_REQUEST_EXAMPLE, "map": {"map_id": "nope"}}}),
     ("post", "/v1/plans", {"json": {**schemas.PLAN_REQUEST_EXAMPLE,
