@@ -124,6 +124,8 @@ def test_wheel_holds_only_the_trackplan_namespace(tmp_path: Path) -> None:
             assert f"trackplan/{folder}/{rel}" in names, rel
     for data in (REPO / "app" / "viewer").iterdir():  # the viewer's page, script and style
         assert f"trackplan/app/viewer/{data.name}" in names, data.name
+    # the OpenAPI document's plan example (app/schemas/make_examples.py)
+    assert "trackplan/app/schemas/plan_response_example.json" in names
 
 
 @pytest.mark.slow
