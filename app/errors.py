@@ -18,7 +18,9 @@ invalid-request        422     a body that does not match the schema (pydantic),
                                (``[{loc, msg, type}]``, ``loc`` like ``"key_points[2].x"``)
 map-invalid            422     ``MapError``: ragged rows, a bad character, an unreadable image
 map-too-large          413     ``MapTooLarge``: more cells than the limit; ``cells``, ``limit``
-start-blocked          422     ``StartBlocked``: ``x``, ``y``, ``nearest_free`` (m or null)
+start-blocked          422     ``StartBlocked``: ``x``, ``y``, ``nearest_free`` (m or null),
+                               ``nearest_free_point`` (``{x, y}`` or null), ``inside``
+                               (``obstacle``, ``inflation`` or ``outside``)
 goal-blocked           422     ``GoalBlocked``: the same extensions
 key-point-blocked      422     ``KeyPointBlocked``: the same plus ``index``
 point-blocked          422     any other ``PointBlocked``
@@ -34,7 +36,12 @@ resource-exhausted     422     :class:`ResourceExhausted` or ``MemoryError``: th
                                more memory than a worker may hold
                                (``TRACKPLAN_WORKER_MEMORY``); ``limit`` (bytes). 422: the
                                request is too big, resending it fails the same way.
-map-not-found          404     :class:`MapNotFound`: ``map_id``
+map-not-found          404     :class:`MapNotFound`: ``map_id``; from the CLI also ``store``
+                               (where it looked: ``TRACKPLAN_DB``, a URL's password redacted)
+not-found              404     :class:`RouteNotFound`: no route serves the path; ``method``,
+                               ``path``
+method-not-allowed     405     :class:`MethodNotAllowed`: the path is served, not with this
+                               method; ``method``, ``allow`` (also the ``Allow`` header)
 payload-too-large      413     :class:`PayloadTooLarge`: ``limit`` (bytes)
 store-full             507     :class:`StoreFull`: a new map would take the store past
                                ``TRACKPLAN_STORE_MAX_BYTES``; ``limit``, ``used``, ``size``
@@ -45,9 +52,11 @@ unavailable            503     :class:`NotReady`: starting or draining; Retry-Af
 internal-error         500     anything else; the detail is generic (nothing leaks)
 =====================  ======  ==============================================================
 
-Starlette / FastAPI ``HTTPException`` (unknown route, wrong method, a Content-Type the route
-does not take) keeps its status (404, 405, 415) with ``type`` ``about:blank``, as RFC 9457
-section 4.2.1 prescribes; a 400 (an unparsable body) becomes :class:`UnreadableBody`.
+Starlette / FastAPI ``HTTPException``: an unknown route (404) becomes :class:`RouteNotFound`
+and a wrong method (405) :class:`MethodNotAllowed` (in the HTTP layer's handler, which knows
+the request); a 400 (an unparsable body) becomes :class:`UnreadableBody`; any other (a
+Content-Type the route does not take, 415) keeps its status with ``type`` ``about:blank``, as
+RFC 9457 section 4.2.1 prescribes.
 
 Every ``detail`` is at most :data:`MAX_DETAIL` characters, and a message that repeats client
 input cuts it with :func:`trackplan.planner.errors.echo` first.
@@ -59,6 +68,8 @@ class it knows, so the most specific row wins and a new subclass inherits its pa
 
     ServiceError
     +-- MapNotFound (also LookupError)      map-not-found      404
+    +-- RouteNotFound                       not-found          404
+    +-- MethodNotAllowed                    method-not-allowed 405 + Allow
     +-- PayloadTooLarge                     payload-too-large  413
     +-- UnreadableBody                      invalid-request    422
     +-- StoreFull                           store-full         507
@@ -101,6 +112,8 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "deadline-exceeded": (422, "Compute deadline exceeded"),
     "resource-exhausted": (422, "Memory budget exceeded"),
     "map-not-found": (404, "Map not found"),
+    "not-found": (404, "Not found"),
+    "method-not-allowed": (405, "Method not allowed"),
     "payload-too-large": (413, "Payload too large"),
     "store-full": (507, "Map store full"),
     "overloaded": (503, "Service overloaded"),
@@ -143,13 +156,49 @@ class MapNotFound(ServiceError, LookupError):
 
     slug = "map-not-found"
 
-    def __init__(self, map_id: str, message: str | None = None) -> None:
+    def __init__(self, map_id: str, message: str | None = None, *,
+                 store: str | None = None) -> None:
         super().__init__(message or f"map.map_id: no stored map has map_id {echo(map_id)}")
         self.map_id = map_id
         self.field = "map.map_id"
+        #: Where the CLI looked (``TRACKPLAN_DB``, any password redacted); None on the server.
+        self.store = store
 
     def extensions(self) -> dict[str, Any]:
-        return {"field": self.field, "map_id": self.map_id}
+        return {"field": self.field, "map_id": self.map_id, "store": self.store}
+
+
+class RouteNotFound(ServiceError):
+    """No route serves ``path`` (with any method)."""
+
+    slug = "not-found"
+
+    def __init__(self, method: str, path: str) -> None:
+        super().__init__(f"no resource at {echo_text(path, 200)} (see /docs for the routes)")
+        self.method = echo_text(method, 20)
+        self.path = echo_text(path, 200)
+
+    def extensions(self) -> dict[str, Any]:
+        return {"method": self.method, "path": self.path}
+
+
+class MethodNotAllowed(ServiceError):
+    """``path`` is served, but not with ``method``; ``allow`` lists the methods it takes."""
+
+    slug = "method-not-allowed"
+
+    def __init__(self, method: str, path: str, allow: list[str] | tuple[str, ...]) -> None:
+        self.method = echo_text(method, 20)
+        self.path = echo_text(path, 200)
+        self.allow = sorted({m.strip().upper() for m in allow if m.strip()})
+        super().__init__(f"{self.method} is not allowed on {self.path}; it takes "
+                         f"{', '.join(self.allow) or 'no method'}")
+
+    def extensions(self) -> dict[str, Any]:
+        return {"method": self.method, "path": self.path, "allow": self.allow}
+
+    def headers(self) -> dict[str, str]:
+        return {"Allow": ", ".join(self.allow)}
 
 
 class PayloadTooLarge(ServiceError):
@@ -313,7 +362,7 @@ def _error_items(errors: list[dict]) -> list[dict]:
 
 
 # Extensions that are reported even when null (null is information there).
-_NULLABLE = frozenset({"nearest_free"})
+_NULLABLE = frozenset({"nearest_free", "nearest_free_point"})
 
 
 def _doc(slug: str, detail: str, **extensions: Any) -> tuple[int, dict]:
@@ -360,7 +409,11 @@ def _validation(errors: list[dict]) -> tuple[int, dict]:
 
 
 def _point(exc: pe.PointBlocked) -> dict[str, Any]:
-    return {"field": exc.field, "x": exc.x, "y": exc.y, "nearest_free": exc.nearest_free}
+    # getattr: an error pickled by an older worker may lack the newer attributes.
+    point = getattr(exc, "nearest_free_point", None)
+    return {"field": exc.field, "x": exc.x, "y": exc.y, "nearest_free": exc.nearest_free,
+            "nearest_free_point": None if point is None else {"x": point[0], "y": point[1]},
+            "inside": getattr(exc, "inside", None)}
 
 
 def _invalid_input(exc: pe.InvalidInput) -> dict[str, Any]:

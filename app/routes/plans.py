@@ -39,6 +39,10 @@ _ROUTE: dict[str, Any] = {
         "`map` is inline (`rows` or `png_base64`) or `{\"map_id\": ...}` of a stored map. "
         "Infeasible problems answer 422 with their own problem `type`."
     ),
+    # The real answer to the request example, trimmed (app/schemas/make_examples.py).
+    "responses": {200: {"content": {"application/json": {"examples": {"wall": {
+        "summary": "The answer to the request example (a few of its samples)",
+        "value": schemas.PLAN_RESPONSE_EXAMPLE}}}}}},
 }
 
 

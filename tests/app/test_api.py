@@ -9,6 +9,7 @@ import copy
 import io
 import json
 import logging
+import math
 import re
 import time
 from pathlib import Path
@@ -128,10 +129,22 @@ def test_metrics_count_requests_by_route_and_status(client: TestClient) -> None:
 # -- unknown routes, methods, bodies ----------------------------------------------------------
 def test_unknown_route_and_method_are_problem_json(client: TestClient) -> None:
     r = client.get("/v2/nothing")
-    assert r.status_code == 404 and problem_type(r) == "about:blank"
+    assert r.status_code == 404 and problem_type(r) == "not-found"
+    assert r.headers["content-type"].startswith("application/problem+json")
+    assert r.json()["path"] == "/v2/nothing" and "/v2/nothing" in r.json()["detail"]
     r = client.get("/v1/plans")
-    assert r.status_code == 405 and problem_type(r) == "about:blank"
-    assert "POST" in r.headers["allow"]
+    assert r.status_code == 405 and problem_type(r) == "method-not-allowed"
+    assert r.headers["allow"] == "POST" and r.json()["allow"] == ["POST"]
+    assert r.json()["method"] == "GET"
+    # GET and POST /v1/maps are two routes: Allow names the methods of both.
+    r = client.put("/v1/maps")
+    assert r.status_code == 405 and problem_type(r) == "method-not-allowed"
+    assert {"GET", "POST"} <= set(r.headers["allow"].split(", "))
+    r = client.post("/v1/maps/abc")
+    assert r.status_code == 405 and {"GET", "DELETE"} <= set(r.json()["allow"])
+    # The trailing-slash redirect still wins over the 404.
+    r = client.get("/v1/maps/", follow_redirects=False)
+    assert r.status_code == 307
 
 
 def test_malformed_json_is_422_invalid_request(client: TestClient) -> None:
@@ -372,7 +385,23 @@ def test_point_problems_carry_the_point(client: TestClient) -> None:
     r = client.post("/v1/plans", json=plan_body(key_points=[{"x": WALL[0], "y": WALL[1]}]))
     body = r.json()
     assert (body["x"], body["y"], body["index"]) == (WALL[0], WALL[1], 0)
-    assert body["nearest_free"] > 0
+    assert body["nearest_free"] > 0 and body["inside"] == "obstacle"
+    near = body["nearest_free_point"]
+    assert math.hypot(near["x"] - WALL[0], near["y"] - WALL[1]) == pytest.approx(
+        body["nearest_free"])
+    assert f"({near['x']:.2f}, {near['y']:.2f})" in body["detail"]
+    assert "in an obstacle" in body["detail"]
+
+
+def test_point_in_the_inflation_only_says_so(client: TestClient) -> None:
+    # Beside the wall (x 1.8 .. 2.2 m, y < 1 m) on a free cell, within the 0.1 m radius.
+    r = client.post("/v1/plans", json=plan_body(key_points=[{"x": 1.75, "y": 0.5}]))
+    body = r.json()
+    assert r.status_code == 422 and problem_type(r) == "key-point-blocked", r.text
+    assert body["inside"] == "inflation" and "the inflation" in body["detail"]
+    near = body["nearest_free_point"]
+    assert near["x"] < 1.75 and body["nearest_free"] == pytest.approx(
+        math.hypot(near["x"] - 1.75, near["y"] - 0.5))
 
 
 def test_goal_unreachable_names_the_leg(client: TestClient) -> None:
@@ -427,10 +456,14 @@ def test_openapi_declares_problem_responses_on_every_operation(client: TestClien
             ("/livez", "get"), ("/readyz", "get"), ("/metrics", "get")} <= {
         (p, m) for p, m, _ in operations}
     for path, method, op in operations:
-        for code in ("404", "413", "422", "503"):
+        errors = [code for code in op["responses"] if code[0] in "45"]
+        assert "500" in errors, (path, method)
+        for code in errors:
             content = op["responses"][code]["content"]
             assert list(content) == [PROBLEM], (path, method, code)
-        assert "Retry-After" in op["responses"]["503"]["headers"]
+        if "503" in errors:
+            assert "Retry-After" in op["responses"]["503"]["headers"]
+    # tests/app/test_openapi_problems.py checks which types each operation lists.
 
 
 def test_every_request_body_example_works(client: TestClient) -> None:
