@@ -34,8 +34,8 @@ def test_stale_sees_a_changed_number_a_new_field_and_another_length() -> None:
         f".report.length: {moved['report']['length']!r} committed, "
         f"{fresh['report']['length']!r} now"]
     grown = json.loads(json.dumps(fresh))
-    grown["report"]["peaks"] = {"a": 1.0}
-    assert make_examples.stale(fresh, grown) == [".report.peaks: missing"]
+    grown["report"]["a_new_field"] = {"a": 1.0}
+    assert make_examples.stale(fresh, grown) == [".report.a_new_field: missing"]
     shorter = json.loads(json.dumps(fresh))
     shorter["trajectory"]["samples"].pop()
     assert make_examples.stale(shorter, fresh) == [".trajectory.samples: another length"]
