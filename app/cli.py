@@ -2,7 +2,9 @@
 
 ``plan`` and ``simulate`` read a request JSON (a file, or ``-`` for stdin), print the response
 JSON on stdout and exit 0; on failure they print the RFC 9457 problem document on stderr and
-exit 1 (2 for usage errors, as argparse does).
+exit 1 (2 for usage errors, as argparse does). ``plan`` answers the ``plan_id`` the service
+would store the plan under (it stores nothing) and can also write the plan as a VDA 5050
+order (``--vda5050``) and its samples as CSV (``--csv``).
 """
 
 from __future__ import annotations
@@ -39,15 +41,28 @@ def _plot_or_explain(draw, path: str) -> None:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from trackplan.app import schemas, service
+    from trackplan.app import plan_store, schemas, service
 
     try:
         request = schemas.PlanRequest.model_validate(_read_request(args.request))
         problem, plan = service.plan_request(request, store=service.cli_store())
-        response = schemas.plan_response(plan)
+        canonical = plan_store.canonical_request(request)
+        # The id the service would store it under; the CLI stores nothing.
+        plan_id = plan_store.plan_key(canonical)
+        response = schemas.plan_response(plan, plan_id=plan_id)
+        parts = plan_store.response_parts(response)
+        full = json.loads(plan_store.assemble(plan_id, parts))
+        if args.vda5050:
+            order = service.vda5050_order(
+                canonical, full, version=args.vda5050_version,
+                map_id=plan_store.map_id_of(request, problem), order_id=plan_id)
+            Path(args.vda5050).write_text(json.dumps(order, indent=1), encoding="utf-8")
+        if args.csv:
+            Path(args.csv).write_text(service.trajectory_csv(full), encoding="utf-8",
+                                      newline="")
     except Exception as exc:  # every failure becomes a problem document
         return _print_problem(exc)
-    print(response.model_dump_json(indent=None))
+    print(plan_store.assemble(plan_id, parts, request.options.include).decode())
     if args.plot:
         from trackplan.app.plot import plot_plan
 
@@ -104,6 +119,11 @@ def build_parser() -> argparse.ArgumentParser:
     plan = sub.add_parser("plan", help="plan a trajectory from a PlanRequest JSON")
     plan.add_argument("request", help="PlanRequest JSON file, or - for stdin")
     plan.add_argument("--plot", metavar="FILE.png", help="also draw the plan (needs [plot])")
+    plan.add_argument("--vda5050", metavar="ORDER.json",
+                      help="also write the plan as a VDA 5050 order")
+    plan.add_argument("--vda5050-version", choices=("2.0.0", "2.1.0", "3.0.0"),
+                      default="2.1.0", help="the order's VDA 5050 version (default 2.1.0)")
+    plan.add_argument("--csv", metavar="FILE.csv", help="also write the samples as CSV")
     plan.set_defaults(func=_cmd_plan)
 
     simulate = sub.add_parser("simulate", help="replay a trajectory with the tracking controller")

@@ -1,4 +1,5 @@
-"""Typed dependencies of the routes: ``StateDep``, ``SettingsDep``, ``PoolDep``, ``StoreDep``.
+"""Typed dependencies of the routes: ``StateDep``, ``SettingsDep``, ``PoolDep``, ``StoreDep``,
+``PlanStoreDep``.
 
 A route declares what it needs as a parameter (``pool: PoolDep``) and FastAPI fills it in
 from the request's app, so no route imports :mod:`trackplan.app.main`. ``PoolDep`` and
@@ -13,6 +14,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 from starlette.exceptions import HTTPException
+from trackplan.app.plan_store import PlanStore
 from trackplan.app.settings import Settings
 from trackplan.app.state import ServiceState
 from trackplan.app.store import MapStore
@@ -46,7 +48,13 @@ def get_store(state: StateDep) -> MapStore:
     return state.require_store()
 
 
+def get_plans(state: StateDep) -> PlanStore:
+    """The open plan store (stored plans, in the map store's file)."""
+    return state.require_plans()
+
+
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
+PlanStoreDep = Annotated[PlanStore, Depends(get_plans)]
 PoolDep = Annotated[WorkerPool, Depends(get_pool)]
 StoreDep = Annotated[MapStore, Depends(get_store)]
 

@@ -31,6 +31,7 @@ deadline-exceeded      422     ``DeadlineExceeded`` or :class:`RequestDeadline`:
                                5xx: the request as posed is what exceeds the budget, and
                                resending it unchanged fails the same way.
 map-not-found          404     :class:`MapNotFound`: ``map_id``
+plan-not-found         404     :class:`PlanNotFound`: ``plan_id`` (no stored plan has it)
 payload-too-large      413     :class:`PayloadTooLarge`: ``limit`` (bytes)
 store-full             507     :class:`StoreFull`: a new map would take the store past
                                ``TRACKPLAN_STORE_MAX_BYTES``; ``limit``, ``used``, ``size``
@@ -53,6 +54,7 @@ class it knows, so the most specific row wins and a new subclass inherits its pa
 
     ServiceError
     +-- MapNotFound (also LookupError)      map-not-found      404
+    +-- PlanNotFound (also LookupError)     plan-not-found     404
     +-- PayloadTooLarge                     payload-too-large  413
     +-- UnreadableBody                      invalid-request    422
     +-- StoreFull                           store-full         507
@@ -93,6 +95,7 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "solver-failed": (422, "Timing solver failed"),
     "deadline-exceeded": (422, "Compute deadline exceeded"),
     "map-not-found": (404, "Map not found"),
+    "plan-not-found": (404, "Plan not found"),
     "payload-too-large": (413, "Payload too large"),
     "store-full": (507, "Map store full"),
     "overloaded": (503, "Service overloaded"),
@@ -142,6 +145,22 @@ class MapNotFound(ServiceError, LookupError):
 
     def extensions(self) -> dict[str, Any]:
         return {"field": self.field, "map_id": self.map_id}
+
+
+class PlanNotFound(ServiceError, LookupError):
+    """No stored plan has this ``plan_id`` (never stored, deleted, or evicted by the
+    retention bound)."""
+
+    slug = "plan-not-found"
+
+    def __init__(self, plan_id: str) -> None:
+        super().__init__(f"plan_id: no stored plan has plan_id {echo(plan_id)} (plans are kept "
+                         "until deleted or evicted, oldest first, past TRACKPLAN_PLAN_RETENTION)")
+        self.plan_id = plan_id
+        self.field = "plan_id"
+
+    def extensions(self) -> dict[str, Any]:
+        return {"field": self.field, "plan_id": self.plan_id}
 
 
 class PayloadTooLarge(ServiceError):

@@ -16,7 +16,8 @@ types), and anything unexpected (a generic 500, logged with its traceback, never
 outermost middleware (:class:`RequestContext`) enforces the body limit before the body is read
 (413 from Content-Length, or while counting a streamed body), honours or creates
 ``X-Request-ID`` and returns it, records the request metrics and writes one JSON access-log
-line per request.
+line per request; inside it, responses of 1 kB or more are gzip-compressed for clients that
+accept it.
 
 The docs pages (/docs, /redoc) are fastapi-offline's (``FastAPIOffline``): they load their
 scripts and styles from this service (``/static/docs/``, that package's files), never from
@@ -44,6 +45,7 @@ from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi_offline import FastAPIOffline
 from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.middleware.gzip import GZipMiddleware
 from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from trackplan.app.errors import (
@@ -57,6 +59,7 @@ from trackplan.app.errors import (
     problem_type,
 )
 from trackplan.app.logs import configure_logging
+from trackplan.app.plan_store import PlanStore
 from trackplan.app.settings import Settings, get_settings
 from trackplan.app.state import ServiceState
 from trackplan.app.store import MapStore
@@ -67,6 +70,8 @@ from trackplan import __version__
 log = logging.getLogger("trackplan.http")
 
 DOCS_STATIC = "/static/docs"
+#: Responses of at least this many bytes are gzip-compressed when the client accepts it.
+GZIP_MINIMUM_SIZE = 1000
 REQUEST_ID_HEADER = "X-Request-ID"
 # A client's request id is echoed only if it is short and plain (it goes into logs).
 _REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
@@ -128,6 +133,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     s = state.settings
     state.store = MapStore(s.db, map_cache=s.map_cache, costmap_cache=s.costmap_cache,
                            max_bytes=s.store_max_bytes)
+    state.plans = PlanStore(s.db)
     state.pool = WorkerPool(s, on_event=state.metrics.event)
     state.pool.start()
     pool = state.pool
@@ -149,6 +155,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         await asyncio.get_running_loop().run_in_executor(
             None, lambda: pool.shutdown(force=not drained))
         state.store.close()
+        state.plans.close()
         if previous is not None and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, previous)
         log.info("stopped")
@@ -370,7 +377,7 @@ def _openapi(app: FastAPI) -> dict:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The trackplan service with ``settings`` (default:
     :func:`trackplan.app.settings.get_settings`)."""
-    from trackplan.app.routes import health, maps, plans, simulations, viewer
+    from trackplan.app.routes import health, maps, plans, simulations, stored_plans, viewer
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)
@@ -396,9 +403,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = state
     # Trailing-slash redirects come from _slash_redirect (a relative Location) instead.
     app.router.redirect_slashes = False
-    for module in (plans, simulations, maps, health, viewer):
+    for module in (plans, stored_plans, simulations, maps, health, viewer):
         app.include_router(module.router)
     _install_handlers(app)
+    # Inside RequestContext: JSON of 1 kB or more is gzip-compressed for clients that accept
+    # it (a plan of 400 kB leaves as about 100 kB); images and compressed types pass as they are.
+    app.add_middleware(GZipMiddleware, minimum_size=GZIP_MINIMUM_SIZE, compresslevel=6)
     app.add_middleware(RequestContext, state=state, fastapi_app=app)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app

@@ -162,3 +162,59 @@ def _db_setting() -> str:
         if value:
             return str(value)
     return os.environ.get("TRACKPLAN_DB", "trackplan.db")
+
+
+# -- exports of a plan (the library's planner.exports on a response's JSON data) -------------
+def _trajectory_of(response: dict) -> Trajectory:
+    from trackplan.planner.trajectory import FIELDS, Trajectory
+
+    samples = response["trajectory"]["samples"]
+    return Trajectory(**{name: np.array([p[name] for p in samples], dtype=float)
+                         for name in FIELDS})
+
+
+def _motion_of(response: dict) -> list[str] | None:
+    samples = response["trajectory"]["samples"]
+    if samples and all("motion" in p for p in samples):
+        return [str(p["motion"]) for p in samples]
+    return None
+
+
+def waypoints(request: dict, response: dict) -> list:
+    """The order's nodes: ``start``, ``kp<i>`` for each passed key point (i its index in the
+    request), ``goal``; headings where the request sets them."""
+    from trackplan.planner.exports import Waypoint
+
+    start, goal = request["start"], request["goal"]
+    nodes = [Waypoint("start", start["x"], start["y"], start.get("theta"))]
+    for i, kp in enumerate(response.get("key_points") or []):
+        if kp.get("status") == "passed":
+            nodes.append(Waypoint(f"kp{i}", kp["x"], kp["y"], kp.get("theta")))
+    nodes.append(Waypoint("goal", goal["x"], goal["y"], goal.get("theta")))
+    return nodes
+
+
+def vda5050_order(request: dict, response: dict, *, version: str, map_id: str,
+                  **header: Any) -> dict:
+    """The VDA 5050 order of a plan (request and response as JSON data);
+    ``header``: manufacturer, serial_number, order_id, order_update_id, header_id,
+    timestamp (see :func:`trackplan.planner.exports.order`)."""
+    from trackplan.planner.exports import order
+
+    path = np.asarray(response["path"]["smoothed"], dtype=float)
+    return order(path, _trajectory_of(response), waypoints(request, response),
+                 version=version, map_id=map_id, **header)
+
+
+def nav_path(response: dict, **options: Any) -> dict:
+    """``nav_msgs/Path`` (JSON data) of a plan's samples."""
+    from trackplan.planner.exports import nav_path as _nav_path
+
+    return _nav_path(_trajectory_of(response), **options)
+
+
+def trajectory_csv(response: dict) -> str:
+    """A plan's samples as CSV (a ``motion`` column when the samples carry it)."""
+    from trackplan.planner.exports import trajectory_csv as _csv
+
+    return _csv(_trajectory_of(response), _motion_of(response))

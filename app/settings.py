@@ -25,6 +25,8 @@ variable                                      default            meaning
 ``TRACKPLAN_MAP_CACHE``                       16                 decoded grids per process
 ``TRACKPLAN_WARMUP``                          ``1``              warm solvers in each new worker
 ``TRACKPLAN_STORE_MAX_BYTES``                 1073741824 (1 GiB) stored map data quota -> 507
+``TRACKPLAN_PLAN_RETENTION``                  10000              stored plans kept (oldest
+                                                                 evicted first)
 ============================================  =================  ===============================
 
 The graceful-shutdown default is a little longer than the request timeout so that a request
@@ -120,7 +122,7 @@ class _NonBlank(PydanticBaseSettingsSource):
 
 _WHOLE_NUMBER_FIELDS = frozenset({"workers", "queue_limit", "retry_after", "max_body_bytes",
                                   "max_cells", "costmap_cache", "map_cache",
-                                  "store_max_bytes"})
+                                  "store_max_bytes", "plan_retention"})
 
 
 class Settings(BaseSettings):
@@ -151,6 +153,10 @@ class Settings(BaseSettings):
         1024**3, ge=1024, le=2**62,
         description="bytes of map data the store may hold (the packed grids); past it a new "
                     "map is refused with 507 store-full")
+    plan_retention: int = Field(
+        10_000, ge=1, le=10**9,
+        description="stored plans kept; past it the oldest are evicted (their plan_id then "
+                    "answers 404 plan-not-found)")
 
     def __init__(self, **values: Any) -> None:
         try:

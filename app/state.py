@@ -14,6 +14,7 @@ from trackplan.app.errors import NotReady
 from trackplan.app.metrics import Metrics
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
+    from trackplan.app.plan_store import PlanStore
     from trackplan.app.settings import Settings
     from trackplan.app.store import MapStore
     from trackplan.app.workers import WorkerPool
@@ -31,6 +32,7 @@ class ServiceState:
         self.metrics = Metrics()
         self.store: MapStore | None = None
         self.pool: WorkerPool | None = None
+        self.plans: PlanStore | None = None
         self.ready = False
         self.draining = False
         self.warm_task: asyncio.Task | None = None
@@ -40,6 +42,12 @@ class ServiceState:
         if self.store is None:
             raise NotReady(message="the map store is not open (the service is not running)")
         return self.store
+
+    def require_plans(self) -> PlanStore:
+        """The open plan store; raises :class:`NotReady` outside the lifespan."""
+        if self.plans is None:
+            raise NotReady(message="the plan store is not open (the service is not running)")
+        return self.plans
 
     def require_pool(self) -> WorkerPool:
         """The running worker pool; raises :class:`NotReady` outside the lifespan."""

@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from trackplan.app.caches import LRU
 from trackplan.app.errors import MapNotFound, StoreFull
+from trackplan.app.migrations import migrate
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.costmap import Costmap
@@ -51,25 +52,6 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.problem import PlanOptions, RobotLimits
 
 BUSY_TIMEOUT_MS = 30_000
-SCHEMA_VERSION = 1
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS maps (
-    map_id      TEXT PRIMARY KEY,
-    name        TEXT,
-    rows        INTEGER NOT NULL,
-    cols        INTEGER NOT NULL,
-    resolution  REAL NOT NULL,
-    origin_x    REAL NOT NULL,
-    origin_y    REAL NOT NULL,
-    origin_yaw  REAL NOT NULL,
-    occupied    BLOB NOT NULL,
-    unknown     BLOB NOT NULL,
-    occupied_cells INTEGER NOT NULL,
-    unknown_cells  INTEGER NOT NULL,
-    created_at  TEXT NOT NULL
-)
-"""
 _INFO_COLUMNS = (
     "map_id, name, rows, cols, resolution, origin_x, origin_y, origin_yaw, "
     "occupied_cells, unknown_cells, created_at"
@@ -158,10 +140,8 @@ class MapStore:
         self._connections_lock = threading.Lock()
         self._grids = LRU(map_cache, max_bytes=map_cache_bytes)
         self._costmaps = LRU(costmap_cache, max_bytes=costmap_cache_bytes)
-        conn = self.connection()
-        with conn:
-            conn.execute(_SCHEMA)
-            conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+        # The file's schema is versioned; an older file is upgraded in place (app/migrations).
+        migrate(self.connection())
 
     @property
     def grid_cache(self) -> LRU:

@@ -159,16 +159,19 @@ def report_summary(report: Any) -> dict[str, Any]:
     }
 
 
-def plan_job(request: Any) -> JobResult:
-    """Run a validated ``PlanRequest`` in this worker: 200 with the PlanResponse JSON, or the
-    problem document of whatever the pipeline raised."""
-    from trackplan.app import schemas, service
+def plan_job(job: Any) -> JobResult:
+    """Run a validated ``PlanRequest`` (or a :class:`~trackplan.app.plan_store.PlanJob`) in
+    this worker and store the plan: 200 with the PlanResponse JSON, or the problem document
+    of whatever the pipeline raised."""
+    from trackplan.app import plan_store, service
 
     try:
-        _problem, plan = service.plan_request(
-            request, store=_store(), max_cells=_WORKER.get("max_cells", 25_000_000)
+        if not isinstance(job, plan_store.PlanJob):
+            job = plan_store.PlanJob(job)
+        problem, plan = service.plan_request(
+            job.request, store=_store(), max_cells=_WORKER.get("max_cells", 25_000_000)
         )
-        body = schemas.plan_response(plan).model_dump_json().encode()
+        body = plan_store.store_plan(job, problem, plan, _store())
         return JobResult(status=200, body=body, report=report_summary(plan.report))
     except Exception as exc:
         return _problem_result(exc)

@@ -1,4 +1,5 @@
-"""``POST /v1/plans``: plan a timed trajectory in a worker process."""
+"""``POST /v1/plans``: plan a timed trajectory in a worker process, which also stores it
+(:mod:`trackplan.app.plan_store`)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from fastapi import APIRouter, Body, Depends, Response
 from trackplan.app import schemas, workers
 from trackplan.app.deps import PoolDep, StateDep, require_json
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE
+from trackplan.app.plan_store import PlanJob
 
 # JSON bodies only (another Content-Type is a 415 naming what is taken); a request without a
 # Content-Type is read as JSON, as on POST /v1/maps.
@@ -40,7 +42,9 @@ def job_response(result: workers.JobResult, *, status: int = 200) -> Response:
         "A* on the (inflated) map, spline smoothing through the key points, the curvature "
         "check, velocity assignment and NLP timing; returns samples at `options.sample_dt`. "
         "`map` is inline (`rows` or `png_base64`) or `{\"map_id\": ...}` of a stored map. "
-        "Infeasible problems answer 422 with their own problem `type`."
+        "Infeasible problems answer 422 with their own problem `type`. Every plan is stored "
+        "under its `plan_id` (`GET /v1/plans/{plan_id}`; an inline map is stored too); "
+        "`options.include` picks the top-level fields answered."
     ),
 )
 async def create_plan(
@@ -48,6 +52,7 @@ async def create_plan(
     pool: PoolDep,
     state: StateDep,
 ) -> Response:
-    result = await pool.run(workers.plan_job, body)
+    job = PlanJob(body, retention=state.settings.plan_retention)
+    result = await pool.run(workers.plan_job, job)
     state.metrics.observe_plan(result.report, result.problem_type)
     return job_response(result)

@@ -56,7 +56,9 @@ from trackplan.app.schemas.maps import (
     Row,
     RowsMap,
 )
+from trackplan.app.schemas.plan_store import PlanInfo, PlanList
 from trackplan.app.schemas.plans import (
+    RESPONSE_FIELDS,
     KeyPointOut,
     OptionsIn,
     PathOut,
@@ -89,7 +91,8 @@ __all__ = [
     "PLAN_REQUEST_EXAMPLE", "RATE_BOUND", "SIMULATION_REQUEST_EXAMPLE", "Angle", "ControllerIn",
     "Coord", "DisturbanceIn", "InitialPoseIn", "InlineMapSpec", "KeyPointOut", "MapInfo",
     "MapList", "MapRef", "MapSpec", "OptionsIn", "Origin", "OriginOut", "PathOut", "PlanRequest",
-    "PlanResponse", "PngMap", "PointIn", "PoseIn", "ProblemDocument", "ReportOut",
+    "PlanInfo", "PlanList", "PlanResponse", "PngMap", "PointIn", "PoseIn", "ProblemDocument",
+    "RESPONSE_FIELDS", "ReportOut",
     "RequestModel", "ResponseBuildError", "ResponseModel", "RobotIn", "Row", "RowsMap",
     "Sample", "SampleIn", "SimMetricsOut", "SimRobotIn", "SimSample", "SimulationRequest",
     "SimulationResponse", "TimingOut", "TrajectoryIn", "TrajectoryOut", "ValidationErrorItem",

@@ -106,8 +106,9 @@ def _optional(value: float | None) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def plan_response(plan: Plan) -> PlanResponse:
-    """The :class:`PlanResponse` of a ``planner.Plan``."""
+def plan_response(plan: Plan, *, plan_id: str) -> PlanResponse:
+    """The :class:`PlanResponse` of a ``planner.Plan`` stored (or, in the CLI, to be
+    stored) under ``plan_id``."""
     traj = plan.trajectory
     columns = [np.asarray(getattr(traj, name), dtype=float).tolist()
                for name in ("t", "x", "y", "theta", "v", "omega", "kappa", "s")]
@@ -118,6 +119,7 @@ def plan_response(plan: Plan) -> PlanResponse:
     report = plan.report
     timing = report.timing
     data = {
+        "plan_id": plan_id,
         "trajectory": {"samples": samples},
         "path": {"grid": _xy_pairs(plan.grid_path), "smoothed": _xy_pairs(plan.smoothed)},
         "key_points": [

@@ -15,7 +15,9 @@ REPORT_EXAMPLE = {"length": 0.0, "duration": 0.0, "max_abs_kappa": 0.0, "kappa_m
                    "timing": TIMING_EXAMPLE,
                    "stage_times": {"search": 0.0, "smoothing": 0.0, "timing": 0.0, "total": 0.0},
                    "warnings": []}
+PLAN_ID_EXAMPLE = "9c1d7e0b5a3f42d8b6e4a2c0f1e3d5b7a9c8e6f4d2b0a1c3e5f7d9b8a6c4e2f0"
 PLAN_RESPONSE_EXAMPLE = {
+    "plan_id": PLAN_ID_EXAMPLE,
     "trajectory": {"samples": [SAMPLE_EXAMPLE]},
     "path": {"grid": [[0.1, 0.1]], "smoothed": [[0.1, 0.1]]},
     "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0}],
@@ -29,6 +31,11 @@ SIM_METRICS_EXAMPLE = {"rms_error": 0.0, "max_error": 0.0, "final_error": 0.0,
 MAP_INFO_EXAMPLE: dict = {
     "map_id": "3f2a9c0d41b7e8aa", "name": "depot", "rows": 3, "cols": 10, "resolution": 0.05,
     "origin": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "created_at": "2026-01-01T12:00:00Z",
+}
+
+PLAN_INFO_EXAMPLE: dict = {
+    "plan_id": PLAN_ID_EXAMPLE, "map_id": "3f2a9c0d41b7e8aa", "planner_version": "0.2.0",
+    "length": 3.42, "duration": 4.85, "created_at": "2026-01-01T12:00:00Z",
 }
 
 ROBOT_EXAMPLE = {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785,

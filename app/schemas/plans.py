@@ -70,6 +70,11 @@ class RobotIn(RequestModel):
         return value
 
 
+#: The top-level fields of a PlanResponse that ``options.include`` and ``?include=`` choose from.
+RESPONSE_FIELDS = ("trajectory", "path", "key_points", "report")
+ResponseField = Literal["trajectory", "path", "key_points", "report"]
+
+
 class OptionsIn(RequestModel):
     """How to plan; every field is optional (see planner.problem.PlanOptions)."""
 
@@ -96,6 +101,10 @@ class OptionsIn(RequestModel):
     nlp_max_wall_time: float = Field(5.0, gt=0, le=60, description="s, IPOPT's wall-time limit")
     max_expansions: int | None = Field(None, ge=1, le=10**9,
                                        description="A* expansion budget; null: unlimited")
+    include: list[ResponseField] | None = Field(
+        None, max_length=len(RESPONSE_FIELDS),
+        description="the top-level response fields to return (plan_id always is); null: all. "
+        "Not part of the plan: the plan_id and the stored plan are the same whatever it says")
 
 
 
@@ -211,11 +220,16 @@ class ReportOut(ResponseModel):
 
 
 class PlanResponse(ResponseModel):
-    """A planned trajectory, its paths, what became of the key points, and a report."""
+    """A planned trajectory, its paths, what became of the key points, and a report; stored
+    under ``plan_id``. A field that ``options.include`` (or ``?include=``) leaves out is
+    omitted, never null."""
 
     model_config = example_config(PLAN_RESPONSE_EXAMPLE)
 
-    trajectory: TrajectoryOut
-    path: PathOut
-    key_points: list[KeyPointOut]
-    report: ReportOut
+    plan_id: str = Field(..., description="the stored plan's id (GET /v1/plans/{plan_id}): a "
+                         "content address of the request, the map's zones and the planner "
+                         "version")
+    trajectory: TrajectoryOut | None = None
+    path: PathOut | None = None
+    key_points: list[KeyPointOut] | None = None
+    report: ReportOut | None = None

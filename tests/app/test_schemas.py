@@ -46,6 +46,7 @@ API_PLAN_REQUEST = json.loads("""
 
 API_PLAN_RESPONSE = json.loads("""
 {
+  "plan_id": "9c1d7e0b5a3f42d8b6e4a2c0f1e3d5b7a9c8e6f4d2b0a1c3e5f7d9b8a6c4e2f0",
   "trajectory": {"samples": [
     {"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega": 0.0, "kappa": 0.0, "s": 0.0}
   ]},
@@ -448,7 +449,7 @@ def _fake_plan(nlp_duration=1.0, deviation=0.001) -> Plan:
 
 def test_plan_response_from_plan():
     plan = _fake_plan()
-    resp = schemas.plan_response(plan)
+    resp = schemas.plan_response(plan, plan_id="p")
     samples = resp.trajectory.samples
     assert len(samples) == 11
     for name in ("t", "x", "y", "theta", "v", "omega", "kappa", "s"):
@@ -464,7 +465,8 @@ def test_plan_response_from_plan():
 
 
 def test_plan_response_missing_numbers_become_null():
-    resp = schemas.plan_response(_fake_plan(nlp_duration=None, deviation=float("nan")))
+    resp = schemas.plan_response(_fake_plan(nlp_duration=None, deviation=float("nan")),
+                                   plan_id="p")
     dumped = json.loads(resp.model_dump_json())
     assert dumped["report"]["timing"]["nlp_duration"] is None
     assert dumped["report"]["timing"]["max_relative_dt_deviation"] is None

@@ -1,0 +1,350 @@
+"""Plans as resources: every successful plan stored with its request, content-addressed.
+
+A plan's id (:func:`plan_key`) is the sha256 of
+
+- the canonical request (:func:`canonical_request`: the validated request with its defaults
+  filled in, ``options.include`` removed, as sorted-key JSON), so the same problem posed
+  twice, however its JSON was spelled, has one id, and ``include`` never changes it;
+- the content hash of the map's zone set (:data:`NO_ZONES` while maps carry none; the key
+  already has the slot, so zones join it without changing how the rest is hashed);
+- the planner version (``trackplan.__version__``): another version may plan differently.
+
+The CLI computes the same id and stores nothing.
+
+Storage: the ``plans`` table of the map store's SQLite file (schema version 2,
+:mod:`trackplan.app.migrations`). Each top-level response field (``trajectory``, ``path``,
+``key_points``, ``report``) is its own zlib-compressed JSON blob, so ``GET`` with
+``?include=`` decompresses only what it returns, and :func:`assemble` joins them into exactly
+the bytes ``POST /v1/plans`` answered. The request is kept as planned (its inline map too:
+``GET /v1/plans/{plan_id}/request`` gives it back, and posting it again gives the same
+plan_id). A plan on an inline map also stores that map in the map store (content-addressed:
+no duplicate), and every plan records its ``map_id``; deleting the map leaves its plans
+readable, since a plan holds everything it answers.
+
+Durability: plans are reproducible (the request is stored with them), so their writes run on
+connections with ``synchronous=NORMAL`` (durable across a crash of the process, maybe not
+across a power cut); maps keep ``FULL``. Posting a stored plan's request again replaces its
+response (the latest run's, e.g. its stage times) and keeps its place in the retention order.
+
+Retention: at most ``retention`` plans (``TRACKPLAN_PLAN_RETENTION``); each ``put`` evicts
+the oldest (first stored) past it in the same transaction.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import sqlite3
+import threading
+import zlib
+from collections.abc import Iterable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from trackplan.app.errors import PlanNotFound, StoreFull
+from trackplan.app.migrations import migrate
+
+from trackplan import __version__
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from trackplan.app.schemas import PlanRequest, PlanResponse
+    from trackplan.app.store import MapStore
+    from trackplan.planner.problem import Plan, Problem
+
+log = logging.getLogger("trackplan.plans")
+
+BUSY_TIMEOUT_MS = 30_000
+#: The zone-set hash of a map without zones (every map, until zone sets exist).
+NO_ZONES = "zones:none"
+#: Default of ``TRACKPLAN_PLAN_RETENTION``.
+DEFAULT_RETENTION = 10_000
+#: The response's top-level fields, in the order they are answered (after ``plan_id``).
+PARTS = ("trajectory", "path", "key_points", "report")
+_KEY_PREFIX = b"trackplan-plan-v1\0"
+
+
+# -- the content address ----------------------------------------------------------------------
+def canonical_request(request: PlanRequest) -> dict[str, Any]:
+    """The request as planned: the validated model as JSON data (defaults filled in, numbers
+    as the model holds them) without ``options.include``."""
+    data = request.model_dump(mode="json")
+    options = data.get("options")
+    if isinstance(options, dict):
+        options.pop("include", None)
+    return data
+
+
+def canonical_json(data: Any) -> bytes:
+    """Sorted-key, compact, UTF-8 JSON: one spelling per value."""
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+                      allow_nan=False).encode()
+
+
+def plan_key(request: PlanRequest | dict[str, Any], *, zones_hash: str = NO_ZONES,
+             version: str = __version__) -> str:
+    """The plan_id of ``request`` (a model, or its :func:`canonical_request` data) on a map
+    whose zone set hashes to ``zones_hash``, planned by trackplan ``version``: a sha256 hex
+    digest."""
+    data = request if isinstance(request, dict) else canonical_request(request)
+    h = hashlib.sha256(_KEY_PREFIX)
+    h.update(canonical_json({"request": data, "zones": zones_hash, "planner": version}))
+    return h.hexdigest()
+
+
+def map_id_of(request: PlanRequest, problem: Problem) -> str:
+    """The map a plan refers to: the stored map's id, or an inline map's content hash (the id
+    it is stored under)."""
+    map_id = getattr(request.map, "map_id", None)
+    return map_id if isinstance(map_id, str) else problem.grid.content_hash()
+
+
+# -- the response's parts ---------------------------------------------------------------------
+def response_parts(response: PlanResponse) -> dict[str, bytes]:
+    """The JSON of each top-level field of ``response``, exactly as it appears inside the
+    response's own JSON."""
+    parts = {}
+    for name in PARTS:
+        if getattr(response, name) is None:
+            continue
+        whole = response.model_dump_json(include={name}).encode()
+        prefix = b'{"' + name.encode() + b'":'
+        assert whole.startswith(prefix) and whole.endswith(b"}"), name
+        parts[name] = whole[len(prefix):-1]
+    return parts
+
+
+def assemble(plan_id: str, parts: dict[str, bytes], include: Iterable[str] | None = None
+             ) -> bytes:
+    """The PlanResponse JSON of ``parts`` with the fields ``include`` names (None: all), in
+    the model's order; the same bytes as the model's own ``model_dump_json``."""
+    wanted = set(PARTS if include is None else include)
+    out = [b'{"plan_id":', json.dumps(plan_id).encode()]
+    for name in PARTS:
+        if name in wanted and name in parts:
+            out += [b',"', name.encode(), b'":', parts[name]]
+    out.append(b"}")
+    return b"".join(out)
+
+
+# -- the store --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PlanRecord:
+    """A stored plan's summary (length m, duration s, created_at ISO 8601 UTC)."""
+
+    plan_id: str
+    map_id: str
+    planner_version: str
+    length: float
+    duration: float
+    created_at: str
+
+
+_INFO = "plan_id, map_id, planner_version, length, duration, created_at"
+
+
+def _record(row: tuple) -> PlanRecord:
+    plan_id, map_id, version, length, duration, created = row
+    return PlanRecord(plan_id=plan_id, map_id=map_id, planner_version=version,
+                      length=float(length), duration=float(duration), created_at=created)
+
+
+def _pack(data: bytes) -> bytes:
+    return zlib.compress(data, 6)
+
+
+class PlanStore:
+    """Plans in the SQLite file at ``path`` (the map store's file; the schema is upgraded on
+    open). One connection per thread, WAL mode, ``synchronous=NORMAL``."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._local = threading.local()
+        self._connections: list[sqlite3.Connection] = []
+        self._lock = threading.Lock()
+        migrate(self.connection())
+
+    def connection(self) -> sqlite3.Connection:
+        """This thread's connection (opened on first use)."""
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = sqlite3.connect(str(self.path), timeout=BUSY_TIMEOUT_MS / 1000,
+                                   isolation_level=None, check_same_thread=False)
+            conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+            mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+            if str(mode).lower() != "wal":
+                raise OSError(f"cannot put the store {self.path} in WAL mode (got {mode!r})")
+            # Plans are reproducible from their stored request: NORMAL is durable enough.
+            conn.execute("PRAGMA synchronous = NORMAL")
+            self._local.conn = conn
+            with self._lock:
+                self._connections.append(conn)
+        return conn
+
+    def close(self) -> None:
+        """Close every connection this store opened (any thread's)."""
+        with self._lock:
+            for conn in self._connections:
+                try:
+                    conn.close()
+                except sqlite3.Error:  # pragma: no cover - best effort
+                    pass
+            self._connections.clear()
+        self._local = threading.local()
+
+    # writes
+    def put(self, plan_id: str, *, map_id: str, request_json: bytes, parts: dict[str, bytes],
+            length: float, duration: float, retention: int = DEFAULT_RETENTION,
+            zones_hash: str = NO_ZONES, planner_version: str = __version__) -> None:
+        """Store a plan (or replace the response of the one stored under ``plan_id``) and
+        evict the oldest past ``retention``, in one transaction."""
+        if retention < 1:
+            raise ValueError("retention must be at least 1")
+        created = datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+        blobs = [_pack(parts.get(name, b"null")) for name in PARTS]
+        conn = self.connection()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            conn.execute(
+                "INSERT INTO plans (plan_id, map_id, planner_version, zones_hash, request, "
+                "trajectory, path, key_points, report, length, duration, created_at) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
+                "ON CONFLICT(plan_id) DO UPDATE SET trajectory = excluded.trajectory, "
+                "path = excluded.path, key_points = excluded.key_points, "
+                "report = excluded.report, length = excluded.length, "
+                "duration = excluded.duration",
+                (plan_id, map_id, planner_version, zones_hash, _pack(request_json), *blobs,
+                 float(length), float(duration), created))
+            conn.execute(
+                "DELETE FROM plans WHERE seq <= "
+                "(SELECT seq FROM plans ORDER BY seq DESC LIMIT 1 OFFSET ?)", (retention,))
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+
+    def delete(self, plan_id: str) -> bool:
+        """Remove a plan; True if it existed."""
+        conn = self.connection()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            cursor = conn.execute("DELETE FROM plans WHERE plan_id = ?", (plan_id,))
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        return cursor.rowcount > 0
+
+    # reads
+    def response(self, plan_id: str, include: Iterable[str] | None = None) -> bytes:
+        """The stored PlanResponse JSON with the fields ``include`` names (None: all); raises
+        :class:`~trackplan.app.errors.PlanNotFound`."""
+        names = [n for n in PARTS if include is None or n in set(include)]
+        columns = ", ".join(["plan_id", *names])
+        row = self.connection().execute(
+            f"SELECT {columns} FROM plans WHERE plan_id = ?", (plan_id,)).fetchone()
+        if row is None:
+            raise PlanNotFound(plan_id)
+        parts = {name: zlib.decompress(blob) for name, blob in zip(names, row[1:], strict=True)}
+        return assemble(plan_id, parts, names)
+
+    def response_data(self, plan_id: str) -> dict[str, Any]:
+        """The stored PlanResponse as JSON data."""
+        return json.loads(self.response(plan_id))
+
+    def request(self, plan_id: str) -> bytes:
+        """The request as planned (canonical JSON); raises PlanNotFound."""
+        row = self.connection().execute(
+            "SELECT request FROM plans WHERE plan_id = ?", (plan_id,)).fetchone()
+        if row is None:
+            raise PlanNotFound(plan_id)
+        return zlib.decompress(row[0])
+
+    def info(self, plan_id: str) -> PlanRecord:
+        """The summary of ``plan_id``; raises PlanNotFound."""
+        row = self.connection().execute(
+            f"SELECT {_INFO} FROM plans WHERE plan_id = ?", (plan_id,)).fetchone()
+        if row is None:
+            raise PlanNotFound(plan_id)
+        return _record(row)
+
+    def page(self, limit: int, after: tuple[str, str] | None = None
+             ) -> tuple[list[PlanRecord], tuple[str, str] | None]:
+        """Up to ``limit`` summaries, newest first, after the key ``(created_at, plan_id)``
+        of the previous page's last (None: from the newest); and the key to continue from
+        (None after the last page). The same paging as the map store's."""
+        conn = self.connection()
+        if after is None:
+            rows = conn.execute(
+                f"SELECT {_INFO} FROM plans ORDER BY created_at DESC, plan_id LIMIT ?",
+                (limit + 1,)).fetchall()
+        else:
+            created, plan_id = after
+            rows = conn.execute(
+                f"SELECT {_INFO} FROM plans WHERE created_at < ? OR "
+                "(created_at = ? AND plan_id > ?) ORDER BY created_at DESC, plan_id LIMIT ?",
+                (created, created, plan_id, limit + 1)).fetchall()
+        records = [_record(r) for r in rows[:limit]]
+        last = records[-1] if records and len(rows) > limit else None
+        return records, ((last.created_at, last.plan_id) if last else None)
+
+    def __len__(self) -> int:
+        return int(self.connection().execute("SELECT COUNT(*) FROM plans").fetchone()[0])
+
+    def __contains__(self, plan_id: object) -> bool:
+        if not isinstance(plan_id, str):
+            return False
+        return self.connection().execute(
+            "SELECT 1 FROM plans WHERE plan_id = ?", (plan_id,)).fetchone() is not None
+
+
+# -- the worker's part ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PlanJob:
+    """What ``POST /v1/plans`` sends a worker: the validated request and the retention."""
+
+    request: PlanRequest
+    retention: int = DEFAULT_RETENTION
+
+
+_PROCESS_STORES: dict[str, PlanStore] = {}
+_PROCESS_LOCK = threading.Lock()
+
+
+def process_store(path: str | Path) -> PlanStore:
+    """This process's PlanStore on ``path`` (one per file, opened on first use)."""
+    key = str(Path(path))
+    with _PROCESS_LOCK:
+        store = _PROCESS_STORES.get(key)
+        if store is None:
+            store = _PROCESS_STORES[key] = PlanStore(key)
+        return store
+
+
+def store_plan(job: PlanJob, problem: Problem, plan: Plan, maps: MapStore) -> bytes:
+    """Store a successful plan (and its inline map) in the file of ``maps``; returns the
+    response JSON the client asked for (``options.include``)."""
+    from trackplan.app import schemas
+
+    request = job.request
+    canonical = canonical_request(request)
+    plan_id = plan_key(canonical)
+    map_id = map_id_of(request, problem)
+    if getattr(request.map, "map_id", None) is None and map_id not in maps:
+        name = getattr(request.map, "name", None)
+        try:
+            maps.put(problem.grid, name)
+        except StoreFull as exc:
+            # The plan holds everything it answers; it refers to the map by id as it would
+            # to a deleted one.
+            log.warning("inline map %s not stored: %s", map_id, exc)
+    response = schemas.plan_response(plan, plan_id=plan_id)
+    parts = response_parts(response)
+    process_store(maps.path).put(
+        plan_id, map_id=map_id, request_json=canonical_json(canonical), parts=parts,
+        length=float(plan.report.length), duration=float(plan.report.duration),
+        retention=job.retention)
+    return assemble(plan_id, parts, request.options.include)
