@@ -7,8 +7,10 @@ from __future__ import annotations
 import copy
 import gzip
 import json
+import math
 import shutil
 import sqlite3
+from datetime import datetime
 from pathlib import Path
 
 import pytest
@@ -255,3 +257,89 @@ def test_gzip_bytes_are_a_gzip_stream(client, planned) -> None:
                        headers={"Accept-Encoding": "gzip"}) as response:
         raw = b"".join(response.iter_raw())
     assert gzip.decompress(raw) == content
+
+
+# -- exports over HTTP ------------------------------------------------------------------------
+@pytest.mark.parametrize("version", ["2.0.0", "2.1.0", "3.0.0"])
+def test_the_vda5050_export_validates_and_takes_its_header(client, planned, shared_data,
+                                                           version) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    from tests.planner.test_exports import SCHEMA_FILES, strict
+
+    plan_id = json.loads(planned[1])["plan_id"]
+    schema = json.loads((shared_data / "vda5050" / SCHEMA_FILES[version]).read_text())
+    plain = client.get(f"/v1/plans/{plan_id}/vda5050", params={"version": version})
+    assert plain.status_code == 200, plain.text
+    order = plain.json()
+    jsonschema.Draft202012Validator(strict(schema)).validate(order)
+    assert order["orderId"] == plan_id and order["manufacturer"] == "trackplan"
+    assert order["serialNumber"] == "unknown" and order["headerId"] == 0
+    assert order["orderUpdateId"] == 0 and order["version"] == version
+    map_id = client.get("/v1/plans").json()["plans"][-1]["map_id"]
+    assert {n["nodePosition"]["mapId"] for n in order["nodes"]} == {map_id}
+    assert datetime.fromisoformat(order["timestamp"].replace("Z", "+00:00")).tzinfo
+    custom = client.get(f"/v1/plans/{plan_id}/vda5050", params={
+        "version": version, "manufacturer": "acme", "serialNumber": "agv-7", "orderId": "o-9",
+        "orderUpdateId": 3, "headerId": 12, "mapId": "hall-2"}).json()
+    jsonschema.Draft202012Validator(strict(schema)).validate(custom)
+    assert (custom["manufacturer"], custom["serialNumber"], custom["orderId"]) == (
+        "acme", "agv-7", "o-9")
+    assert (custom["orderUpdateId"], custom["headerId"]) == (3, 12)
+    assert {n["nodePosition"]["mapId"] for n in custom["nodes"]} == {"hall-2"}
+
+
+def test_export_queries_are_checked(client, planned) -> None:
+    plan_id = json.loads(planned[1])["plan_id"]
+    for params in ({"version": "1.1.0"}, {"orderUpdateId": -1}, {"headerId": "x"}):
+        bad = client.get(f"/v1/plans/{plan_id}/vda5050", params=params)
+        assert bad.status_code == 422 and problem_type(bad) == "invalid-request"
+
+
+def test_the_csv_and_path_exports(client, planned) -> None:
+    plan_id = json.loads(planned[1])["plan_id"]
+    plan = client.get(f"/v1/plans/{plan_id}").json()
+    samples = plan["trajectory"]["samples"]
+    csv = client.get(f"/v1/plans/{plan_id}/trajectory.csv")
+    assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
+    lines = csv.text.split("\r\n")
+    assert lines[0] == "t,x,y,theta,v,omega,kappa,s" and len(lines) == len(samples) + 2
+    assert [float(v) for v in lines[-2].split(",")] == [samples[-1][c] for c in
+                                                       "t x y theta v omega kappa s".split()]
+    path = client.get(f"/v1/plans/{plan_id}/path").json()
+    assert path["header"]["frame_id"] == "map" and len(path["poses"]) == len(samples)
+    q = path["poses"][0]["pose"]["orientation"]
+    assert q["z"] == pytest.approx(math.sin(samples[0]["theta"] / 2), abs=1e-12)
+
+
+def test_the_cli_prints_the_plan_id_writes_exports_and_stores_nothing(
+        tmp_path, capsys, monkeypatch, shared_data) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    from trackplan.app.cli import main
+    from trackplan.app.settings import get_settings
+
+    from tests.planner.test_exports import SCHEMA_FILES, strict
+
+    db = tmp_path / "absent.db"
+    monkeypatch.setenv("TRACKPLAN_DB", str(db))
+    get_settings.cache_clear()
+    body = plan_body()
+    body["options"]["include"] = ["report"]
+    req = tmp_path / "request.json"
+    req.write_text(json.dumps(body))
+    order_file, csv_file = tmp_path / "order.json", tmp_path / "plan.csv"
+    try:
+        code = main(["plan", str(req), "--vda5050", str(order_file), "--vda5050-version",
+                     "3.0.0", "--csv", str(csv_file)])
+    finally:
+        get_settings.cache_clear()
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    answer = json.loads(out)
+    assert set(answer) == {"plan_id", "report"}
+    assert answer["plan_id"] == plan_key(request(body))
+    schema = json.loads((shared_data / "vda5050" / SCHEMA_FILES["3.0.0"]).read_text())
+    order = json.loads(order_file.read_text())
+    jsonschema.Draft202012Validator(strict(schema)).validate(order)
+    assert order["orderId"] == answer["plan_id"]
+    assert csv_file.read_bytes().startswith(b"t,x,y,theta,v,omega,kappa,s\r\n")
+    assert not db.exists()
