@@ -348,3 +348,38 @@ def store_plan(job: PlanJob, problem: Problem, plan: Plan, maps: MapStore) -> by
         length=float(plan.report.length), duration=float(plan.report.duration),
         retention=job.retention)
     return assemble(plan_id, parts, request.options.include)
+
+
+# -- exports (run in a worker: CPU-bound and under the request deadline) ----------------------
+@dataclass(frozen=True)
+class ExportJob:
+    """An export of a stored plan: ``kind`` ("vda5050", "path" or "csv") and its options
+    (keyword arguments of the service's export function; ``timestamp`` / ``stamp`` the time
+    of the export)."""
+
+    kind: str
+    plan_id: str
+    options: dict[str, Any]
+
+
+def run_export(job: ExportJob, path: str | Path) -> tuple[bytes, str]:
+    """The export's bytes and media type, from the plan stored in the file ``path``; raises
+    :class:`~trackplan.app.errors.PlanNotFound`."""
+    from trackplan.app import service
+
+    store = process_store(path)
+    record = store.info(job.plan_id)
+    response = store.response_data(job.plan_id)
+    if job.kind == "csv":
+        return service.trajectory_csv(response).encode(), "text/csv; header=present"
+    if job.kind == "path":
+        data = service.nav_path(response, **job.options)
+    elif job.kind == "vda5050":
+        request = json.loads(store.request(job.plan_id))
+        options = dict(job.options)
+        options["map_id"] = options.get("map_id") or record.map_id
+        options["order_id"] = options.get("order_id") or job.plan_id
+        data = service.vda5050_order(request, response, **options)
+    else:  # pragma: no cover - the routes name only the kinds above
+        raise ValueError(f"unknown export {job.kind!r}")
+    return json.dumps(data, separators=(",", ":")).encode(), "application/json"

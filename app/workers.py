@@ -177,6 +177,19 @@ def plan_job(job: Any) -> JobResult:
         return _problem_result(exc)
 
 
+def export_job(job: Any) -> JobResult:
+    """Export a stored plan in this worker (a :class:`~trackplan.app.plan_store.ExportJob`):
+    200 with the export's bytes (its media type in ``headers``), or the problem document
+    (404 plan-not-found)."""
+    from trackplan.app import plan_store
+
+    try:
+        body, media_type = plan_store.run_export(job, _store().path)
+        return JobResult(status=200, body=body, headers={"Content-Type": media_type})
+    except Exception as exc:
+        return _problem_result(exc)
+
+
 def simulate_job(request: Any) -> JobResult:
     """Run a validated ``SimulationRequest`` in this worker."""
     from trackplan.app import schemas, service

@@ -7,21 +7,21 @@
   (repeated, or comma-separated). ``GET /v1/plans/{plan_id}/request`` is the request as
   planned; ``DELETE`` removes the plan (204). An unknown id is 404 plan-not-found.
 - Exports, by the library (:mod:`trackplan.planner.exports`): ``/vda5050`` (a VDA 5050
-  order), ``/path`` (``nav_msgs/Path`` as JSON) and ``/trajectory.csv``.
+  order), ``/path`` (``nav_msgs/Path`` as JSON) and ``/trajectory.csv``. They are CPU work
+  (the NURBS fit), so they run in a worker under the request deadline, as plans do.
 """
 
 from __future__ import annotations
 
-import json
 from datetime import UTC, datetime
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query, Response
 from fastapi.concurrency import run_in_threadpool
-from trackplan.app import schemas
-from trackplan.app.deps import PlanStoreDep
+from trackplan.app import schemas, workers
+from trackplan.app.deps import PlanStoreDep, PoolDep
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE
-from trackplan.app.plan_store import PARTS, PlanRecord
+from trackplan.app.plan_store import PARTS, ExportJob, PlanRecord
 from trackplan.app.routes.maps import (
     LIST_LIMIT_DEFAULT,
     LIST_LIMIT_MAX,
@@ -113,9 +113,18 @@ async def delete_plan(plan_id: PlanId, plans: PlanStoreDep) -> Response:
 
 
 # -- exports ----------------------------------------------------------------------------------
-def _stored(plans, plan_id: str) -> tuple[dict, dict, PlanRecord]:
-    record = plans.info(plan_id)
-    return json.loads(plans.request(plan_id)), plans.response_data(plan_id), record
+async def _export(pool, kind: str, plan_id: str, options: dict, filename: str | None = None
+                  ) -> Response:
+    """Run an export in a worker (CPU-bound, under the request deadline); its response."""
+    from trackplan.app.routes.plans import job_response
+
+    result = await pool.run(workers.export_job, ExportJob(kind, plan_id, options))
+    if not result.ok:
+        return job_response(result)
+    headers = {k: v for k, v in result.headers.items() if k.lower() != "content-type"}
+    if filename:
+        headers["Content-Disposition"] = f'attachment; filename="{filename}"'
+    return Response(result.body, media_type=result.headers.get("Content-Type"), headers=headers)
 
 
 def _now() -> datetime:
@@ -132,10 +141,11 @@ VdaVersion = Literal["2.0.0", "2.1.0", "3.0.0"]
                 "validates against that version's official order schema: nodes at the start, "
                 "each passed key point and the goal; edges between them carry the planned "
                 "path as a clamped cubic NURBS (within 1 cm of the plan), the largest planned "
-                "speed (`maxSpeed`, `maximumSpeed` in 3.0) and the arc length.")
+                "speed (`maxSpeed`, `maximumSpeed` in 3.0) and the arc length. `timestamp` "
+                "is the time of the export.")
 async def get_plan_vda5050(
     plan_id: PlanId,
-    plans: PlanStoreDep,
+    pool: PoolDep,
     version: Annotated[VdaVersion, Query(description="VDA 5050 version")] = "2.1.0",
     manufacturer: Annotated[str, Query(min_length=1, max_length=200)] = "trackplan",
     serial_number: Annotated[str, Query(alias="serialNumber", min_length=1,
@@ -147,18 +157,11 @@ async def get_plan_vda5050(
     map_id: Annotated[str | None, Query(alias="mapId", min_length=1, max_length=200,
                                         description="default: the plan's map_id")] = None,
 ) -> Response:
-    from trackplan.app.service import vda5050_order
-
-    def build() -> bytes:
-        request, response, record = _stored(plans, plan_id)
-        order = vda5050_order(
-            request, response, version=version, map_id=map_id or record.map_id,
-            manufacturer=manufacturer, serial_number=serial_number,
-            order_id=order_id or plan_id, order_update_id=order_update_id,
-            header_id=header_id, timestamp=_now())
-        return json.dumps(order, separators=(",", ":")).encode()
-
-    return Response(await run_in_threadpool(build), media_type="application/json")
+    options = {"version": version, "map_id": map_id, "manufacturer": manufacturer,
+               "serial_number": serial_number, "order_id": order_id,
+               "order_update_id": order_update_id, "header_id": header_id,
+               "timestamp": _now()}
+    return await _export(pool, "vda5050", plan_id, options)
 
 
 @router.get("/v1/plans/{plan_id}/path", summary="A stored plan as nav_msgs/Path (JSON)",
@@ -167,17 +170,10 @@ async def get_plan_vda5050(
                         "heading as a quaternion about z, its stamp the export time plus the "
                         "sample's `t` (ROS 2 `builtin_interfaces/Time`: sec, nanosec).")
 async def get_plan_path(
-    plan_id: PlanId, plans: PlanStoreDep,
+    plan_id: PlanId, pool: PoolDep,
     frame_id: Annotated[str, Query(min_length=1, max_length=200)] = "map",
 ) -> Response:
-    from trackplan.app.service import nav_path
-
-    def build() -> bytes:
-        _request, response, _record = _stored(plans, plan_id)
-        return json.dumps(nav_path(response, frame_id=frame_id, stamp=_now()),
-                          separators=(",", ":")).encode()
-
-    return Response(await run_in_threadpool(build), media_type="application/json")
+    return await _export(pool, "path", plan_id, {"frame_id": frame_id, "stamp": _now()})
 
 
 @router.get("/v1/plans/{plan_id}/trajectory.csv", summary="A stored plan's samples as CSV",
@@ -185,13 +181,5 @@ async def get_plan_path(
             response_class=Response,
             description="A header line `t,x,y,theta,v,omega,kappa,s` (and `motion` last once "
                         "samples carry it), then one line per sample (RFC 4180, CRLF).")
-async def get_plan_csv(plan_id: PlanId, plans: PlanStoreDep) -> Response:
-    from trackplan.app.service import trajectory_csv
-
-    def build() -> bytes:
-        _request, response, _record = _stored(plans, plan_id)
-        return trajectory_csv(response).encode()
-
-    return Response(await run_in_threadpool(build), media_type="text/csv; header=present",
-                    headers={"Content-Disposition":
-                             f'attachment; filename="{plan_id[:64]}.csv"'})
+async def get_plan_csv(plan_id: PlanId, pool: PoolDep) -> Response:
+    return await _export(pool, "csv", plan_id, {}, filename="trajectory.csv")

@@ -235,3 +235,25 @@ def test_nav_path_poses_carry_unit_quaternions_of_the_heading(planned) -> None:
     times = [p["header"]["stamp"]["sec"] + p["header"]["stamp"]["nanosec"] * 1e-9
              for p in msg["poses"]]
     assert all(b > a for a, b in zip(times, times[1:], strict=False))
+
+
+def test_a_reversed_leg_is_marked_with_the_orientation_fields(shared_data) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    from trackplan.planner.trajectory import Trajectory
+
+    n = 41
+    x = np.linspace(0.0, 2.0, n)
+    traj = Trajectory(t=np.linspace(0.0, 4.0, n), x=x, y=np.zeros(n), theta=np.full(n, math.pi),
+                      v=np.full(n, -0.5), omega=np.zeros(n), kappa=np.zeros(n), s=x.copy())
+    path = np.column_stack([np.linspace(0.0, 2.0, 21), np.zeros(21)])
+    for version in SCHEMA_FILES:
+        message = order(path, traj, [Waypoint("a", 0.0, 0.0, math.pi), Waypoint("b", 2.0, 0.0)],
+                        version=version, map_id="m", order_id="o")
+        schema = json.loads((shared_data / "vda5050" / SCHEMA_FILES[version]).read_text())
+        jsonschema.Draft202012Validator(strict(schema)).validate(message)
+        edge = message["edges"][0]
+        assert edge["orientation"] == pytest.approx(math.pi)
+        assert edge["orientationType"] == "TANGENTIAL"
+        assert edge["maximumSpeed" if version == "3.0.0" else "maxSpeed"] == 0.5
+        assert edge["length"] == pytest.approx(2.0)
+        assert message["nodes"][0]["nodePosition"]["theta"] == pytest.approx(math.pi)
