@@ -161,7 +161,8 @@ class PlanStore:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if str(self.path) != ":memory:":
+            self.path.parent.mkdir(parents=True, exist_ok=True)
         self._local = threading.local()
         self._connections: list[sqlite3.Connection] = []
         self._lock = threading.Lock()
@@ -175,7 +176,7 @@ class PlanStore:
                                    isolation_level=None, check_same_thread=False)
             conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
             mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-            if str(mode).lower() != "wal":
+            if str(mode).lower() != "wal" and str(self.path) != ":memory:":
                 raise OSError(f"cannot put the store {self.path} in WAL mode (got {mode!r})")
             # Plans are reproducible from their stored request: NORMAL is durable enough.
             conn.execute("PRAGMA synchronous = NORMAL")
