@@ -42,6 +42,7 @@ not-found              404     :class:`RouteNotFound`: no route serves the path;
                                ``path``
 method-not-allowed     405     :class:`MethodNotAllowed`: the path is served, not with this
                                method; ``method``, ``allow`` (also the ``Allow`` header)
+plan-not-found         404     :class:`PlanNotFound`: ``plan_id`` (no stored plan has it)
 payload-too-large      413     :class:`PayloadTooLarge`: ``limit`` (bytes)
 store-full             507     :class:`StoreFull`: a new map would take the store past
                                ``TRACKPLAN_STORE_MAX_BYTES``; ``limit``, ``used``, ``size``
@@ -70,6 +71,7 @@ class it knows, so the most specific row wins and a new subclass inherits its pa
     +-- MapNotFound (also LookupError)      map-not-found      404
     +-- RouteNotFound                       not-found          404
     +-- MethodNotAllowed                    method-not-allowed 405 + Allow
+    +-- PlanNotFound (also LookupError)     plan-not-found     404
     +-- PayloadTooLarge                     payload-too-large  413
     +-- UnreadableBody                      invalid-request    422
     +-- StoreFull                           store-full         507
@@ -114,6 +116,7 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "map-not-found": (404, "Map not found"),
     "not-found": (404, "Not found"),
     "method-not-allowed": (405, "Method not allowed"),
+    "plan-not-found": (404, "Plan not found"),
     "payload-too-large": (413, "Payload too large"),
     "store-full": (507, "Map store full"),
     "overloaded": (503, "Service overloaded"),
@@ -199,6 +202,22 @@ class MethodNotAllowed(ServiceError):
 
     def headers(self) -> dict[str, str]:
         return {"Allow": ", ".join(self.allow)}
+
+
+class PlanNotFound(ServiceError, LookupError):
+    """No stored plan has this ``plan_id`` (never stored, deleted, or evicted by the
+    retention bound)."""
+
+    slug = "plan-not-found"
+
+    def __init__(self, plan_id: str) -> None:
+        super().__init__(f"plan_id: no stored plan has plan_id {echo(plan_id)} (plans are kept "
+                         "until deleted or evicted, oldest first, past TRACKPLAN_PLAN_RETENTION)")
+        self.plan_id = plan_id
+        self.field = "plan_id"
+
+    def extensions(self) -> dict[str, Any]:
+        return {"field": self.field, "plan_id": self.plan_id}
 
 
 class PayloadTooLarge(ServiceError):

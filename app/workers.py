@@ -150,6 +150,7 @@ class WorkerOptions:
     memory_limit: int | None
     service_pid: int
     store_max_bytes: int | None = None
+    plan_retention: int = 10_000
 
     @classmethod
     def of(cls, s: Settings) -> WorkerOptions:
@@ -157,7 +158,7 @@ class WorkerOptions:
                    costmap_cache=s.costmap_cache, costmap_cache_bytes=s.costmap_cache_limit,
                    max_cells=s.max_cells, warmup=s.warmup, log_level=s.log_level,
                    memory_limit=s.worker_memory_limit, service_pid=os.getpid(),
-                   store_max_bytes=s.store_max_bytes)
+                   store_max_bytes=s.store_max_bytes, plan_retention=s.plan_retention)
 
 
 # -- the worker side --------------------------------------------------------------------------
@@ -177,6 +178,7 @@ def _init_worker(options: WorkerOptions) -> None:
         map_cache_bytes=options.map_cache_bytes, costmap_cache_bytes=options.costmap_cache_bytes,
         max_bytes=options.store_max_bytes)
     _WORKER["max_cells"] = options.max_cells
+    _WORKER["plan_retention"] = options.plan_retention
     if options.warmup:
         warm()
 
@@ -243,18 +245,40 @@ def report_summary(report: Any) -> dict[str, Any]:
 
 
 def plan_job(body: bytes | Any) -> JobResult:
-    """Validate a ``PlanRequest`` (its JSON body, or an already validated request) and run it
-    in this worker: 200 with the PlanResponse JSON, or the problem document of whatever the
-    validation or the pipeline raised. A ``MemoryError`` propagates (the worker retires)."""
-    from trackplan.app import schemas, service
+    """Validate a ``PlanRequest`` (its JSON body, an already validated request, or a
+    :class:`~trackplan.app.plan_store.PlanJob`) and run it in this worker, storing the plan
+    (:mod:`trackplan.app.plan_store`): 200 with the PlanResponse JSON, or the problem document
+    of whatever the validation or the pipeline raised. A ``MemoryError`` propagates (the worker
+    retires)."""
+    from trackplan.app import plan_store, schemas, service
 
     try:
-        request = (schemas.PlanRequest.model_validate_json(body)
-                   if isinstance(body, bytes | bytearray) else body)
-        _problem, plan = service.plan_request(request, store=worker_store(),
-                                              max_cells=worker_max_cells())
-        body = schemas.plan_response(plan).model_dump_json().encode()
+        if isinstance(body, plan_store.PlanJob):
+            job = body
+        else:
+            request = (schemas.PlanRequest.model_validate_json(body)
+                       if isinstance(body, bytes | bytearray) else body)
+            job = plan_store.PlanJob(request, retention=_WORKER.get(
+                "plan_retention", plan_store.DEFAULT_RETENTION))
+        problem, plan = service.plan_request(job.request, store=worker_store(),
+                                             max_cells=worker_max_cells())
+        body = plan_store.store_plan(job, problem, plan, worker_store())
         return JobResult(status=200, body=body, report=report_summary(plan.report))
+    except MemoryError:
+        raise
+    except Exception as exc:
+        return problem_result(exc)
+
+
+def export_job(job: Any) -> JobResult:
+    """Export a stored plan in this worker (a :class:`~trackplan.app.plan_store.ExportJob`):
+    200 with the export's bytes (its media type in ``headers``), or the problem document
+    (404 plan-not-found)."""
+    from trackplan.app import plan_store
+
+    try:
+        body, media_type = plan_store.run_export(job, worker_store().path)
+        return JobResult(status=200, body=body, headers={"Content-Type": media_type})
     except MemoryError:
         raise
     except Exception as exc:

@@ -1,4 +1,5 @@
-"""``POST /v1/plans``: plan a timed trajectory in a worker process.
+"""``POST /v1/plans``: plan a timed trajectory in a worker process, which also stores it
+(:mod:`trackplan.app.plan_store`).
 
 The route takes its admission first, then reads the body as bytes and hands them to a worker,
 which validates them (``PlanRequest``) and plans: neither parsing nor validating a large body
@@ -37,7 +38,9 @@ _ROUTE: dict[str, Any] = {
         "A* on the (inflated) map, spline smoothing through the key points, the curvature "
         "check, velocity assignment and NLP timing; returns samples at `options.sample_dt`. "
         "`map` is inline (`rows` or `png_base64`) or `{\"map_id\": ...}` of a stored map. "
-        "Infeasible problems answer 422 with their own problem `type`."
+        "Infeasible problems answer 422 with their own problem `type`. Every plan is stored "
+        "under its `plan_id` (`GET /v1/plans/{plan_id}`; an inline map is stored too); "
+        "`options.include` picks the top-level fields answered."
     ),
     # The real answer to the request example, trimmed (app/schemas/make_examples.py).
     "responses": {200: {"content": {"application/json": {"examples": {"wall": {

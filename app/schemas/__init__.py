@@ -58,7 +58,9 @@ from trackplan.app.schemas.maps import (
     Row,
     RowsMap,
 )
+from trackplan.app.schemas.plan_store import PlanInfo, PlanList
 from trackplan.app.schemas.plans import (
+    RESPONSE_FIELDS,
     KeyPointOut,
     LimitsOut,
     OptionsIn,
@@ -95,7 +97,8 @@ __all__ = [
     "Angle", "ControllerIn", "Coord", "DisturbanceIn", "InitialPoseIn", "InlineMapSpec",
     "KeyPointOut", "LimitsOut", "MapInfo", "MapList", "MapRef", "MapSpec", "OptionsIn", "Origin",
     "OriginOut", "PathOut", "PeaksOut", "PlanRequest",
-    "PlanResponse", "PngMap", "PointIn", "PoseIn", "ProblemDocument", "ReportOut",
+    "PlanInfo", "PlanList", "PlanResponse", "PngMap", "PointIn", "PoseIn", "ProblemDocument",
+    "RESPONSE_FIELDS", "ReportOut",
     "RequestModel", "ResponseBuildError", "ResponseModel", "RobotIn", "Row", "RowsMap",
     "Sample", "SampleIn", "SimMetricsOut", "SimRobotIn", "SimSample", "SimulationRequest",
     "SimulationResponse", "TimingOut", "TrajectoryIn", "TrajectoryOut", "ValidationErrorItem",

@@ -43,6 +43,7 @@ def _plan_response_example() -> dict:
 PLAN_RESPONSE_EXAMPLE: dict = _plan_response_example()
 REPORT_EXAMPLE: dict = PLAN_RESPONSE_EXAMPLE["report"]
 TIMING_EXAMPLE: dict = REPORT_EXAMPLE["timing"]
+PLAN_ID_EXAMPLE = "9c1d7e0b5a3f42d8b6e4a2c0f1e3d5b7a9c8e6f4d2b0a1c3e5f7d9b8a6c4e2f0"
 SIM_SAMPLE_EXAMPLE = {"t": 0.0, "x": -2.0, "y": -1.0, "theta": 3.56, "v": 0.5, "omega": -5.0,
                        "x_ref": 0.0, "y_ref": 0.0, "theta_ref": 0.0, "error": 2.236}
 SIM_METRICS_EXAMPLE = {"rms_error": 0.0, "max_error": 0.0, "final_error": 0.0,
@@ -54,6 +55,11 @@ MAP_ID_EXAMPLE = "1fa3b6158cd5efca89c19d4be2c933d5acb76c1c138e48ffd04bacaf17ce56
 MAP_INFO_EXAMPLE: dict = {
     "map_id": MAP_ID_EXAMPLE, "name": "wall", "rows": 16, "cols": 40, "resolution": 0.1,
     "origin": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "created_at": "2026-01-01T12:00:00Z",
+}
+
+PLAN_INFO_EXAMPLE: dict = {
+    "plan_id": PLAN_ID_EXAMPLE, "map_id": "3f2a9c0d41b7e8aa", "planner_version": "0.2.0",
+    "length": 3.42, "duration": 4.85, "created_at": "2026-01-01T12:00:00Z",
 }
 
 ROBOT_EXAMPLE = {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785,

@@ -132,10 +132,10 @@ def test_unknown_route_and_method_are_problem_json(client: TestClient) -> None:
     assert r.status_code == 404 and problem_type(r) == "not-found"
     assert r.headers["content-type"].startswith("application/problem+json")
     assert r.json()["path"] == "/v2/nothing" and "/v2/nothing" in r.json()["detail"]
-    r = client.get("/v1/plans")
+    r = client.put("/v1/plans")  # GET lists the stored plans, POST plans
     assert r.status_code == 405 and problem_type(r) == "method-not-allowed"
-    assert r.headers["allow"] == "POST" and r.json()["allow"] == ["POST"]
-    assert r.json()["method"] == "GET"
+    assert set(r.headers["allow"].split(", ")) == {"GET", "POST"}
+    assert r.json()["method"] == "PUT"
     # GET and POST /v1/maps are two routes: Allow names the methods of both.
     r = client.put("/v1/maps")
     assert r.status_code == 405 and problem_type(r) == "method-not-allowed"
