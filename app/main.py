@@ -86,6 +86,8 @@ _REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
 # to no operation; the document's description names them.
 _BODY = ("invalid-request", "payload-too-large")
 _STORED = ("invalid-request", "map-not-found", "unavailable")
+_PLAN = ("invalid-request", "plan-not-found", "unavailable")
+_EXPORT = (*_PLAN, "deadline-exceeded", "resource-exhausted", "overloaded")
 ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
     ("post", "/v1/plans"): (
         *_BODY, "map-invalid", "map-too-large", "map-not-found", "start-blocked",
@@ -102,6 +104,14 @@ ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
     ("get", "/v1/maps/{map_id}"): _STORED,
     ("delete", "/v1/maps/{map_id}"): _STORED,
     ("get", "/v1/maps/{map_id}/image"): _STORED,
+    ("get", "/v1/plans"): ("invalid-request", "unavailable"),
+    ("get", "/v1/plans/{plan_id}"): _PLAN,
+    ("get", "/v1/plans/{plan_id}/request"): _PLAN,
+    ("delete", "/v1/plans/{plan_id}"): _PLAN,
+    # exports run in a worker, under admission, deadline and memory budget
+    ("get", "/v1/plans/{plan_id}/vda5050"): _EXPORT,
+    ("get", "/v1/plans/{plan_id}/path"): _EXPORT,
+    ("get", "/v1/plans/{plan_id}/trajectory.csv"): _EXPORT,
     ("get", "/livez"): (),
     ("get", "/readyz"): ("unavailable",),
     ("get", "/metrics"): (),

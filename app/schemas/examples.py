@@ -58,7 +58,7 @@ MAP_INFO_EXAMPLE: dict = {
 }
 
 PLAN_INFO_EXAMPLE: dict = {
-    "plan_id": PLAN_ID_EXAMPLE, "map_id": "3f2a9c0d41b7e8aa", "planner_version": "0.2.0",
+    "plan_id": PLAN_ID_EXAMPLE, "map_id": MAP_ID_EXAMPLE, "planner_version": "0.2.0",
     "length": 3.42, "duration": 4.85, "created_at": "2026-01-01T12:00:00Z",
 }
 

@@ -65,11 +65,12 @@ def trim(response: dict) -> dict:
 
 def build() -> dict:
     """Plan the example request (in this process) and return the trimmed response."""
-    from trackplan.app import schemas, service
+    from trackplan.app import plan_store, schemas, service
 
     request = schemas.PlanRequest.model_validate(schemas.PLAN_REQUEST_EXAMPLE)
     _, plan = service.plan_request(request)
-    return trim(schemas.plan_response(plan).model_dump(mode="json"))
+    plan_id = plan_store.plan_key(plan_store.canonical_request(request))
+    return trim(schemas.plan_response(plan, plan_id=plan_id).model_dump(mode="json"))
 
 
 def stale(committed: Any, fresh: Any, where: str = "") -> list[str]:

@@ -55,6 +55,14 @@ def test_the_example_is_trimmed_real_and_valid() -> None:
     assert any(s.v > 0 for s in samples) and any(s.x != samples[0].x for s in samples)
 
 
+def without_nulls(value):
+    if isinstance(value, dict):
+        return {k: without_nulls(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [without_nulls(v) for v in value]
+    return value
+
+
 def test_openapi_shows_the_committed_example_and_plans_nothing(monkeypatch) -> None:
     from trackplan import planner
 
@@ -64,7 +72,8 @@ def test_openapi_shows_the_committed_example_and_plans_nothing(monkeypatch) -> N
     monkeypatch.setattr(planner, "plan", refuse)
     doc = create_app().openapi()
     ok = doc["paths"]["/v1/plans"]["post"]["responses"]["200"]["content"]["application/json"]
-    assert ok["examples"]["wall"]["value"] == committed()
+    # FastAPI writes the document with exclude_none: the example's nulls are left out there
+    assert ok["examples"]["wall"]["value"] == without_nulls(committed())
 
 
 def test_map_id_examples_are_real_ids() -> None:

@@ -111,4 +111,4 @@ def test_unknown_routes_and_methods_are_their_own_types(client) -> None:
     assert r.status_code == 404 and _slug(r) == "not-found"
     r = client.delete("/v1/plans")
     assert r.status_code == 405 and _slug(r) == "method-not-allowed"
-    assert r.headers["allow"] == "POST"
+    assert r.headers["allow"] == "GET, POST"  # GET lists the stored plans
