@@ -28,7 +28,7 @@ import math
 import re
 import struct
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -602,21 +602,7 @@ def parse_ros_yaml(
         return MapError(f"{source}: {message}",
                         field=doc_field if key is None else field_prefix + key)
 
-    if isinstance(data, bytes | bytearray | memoryview):
-        if len(data) > MAX_YAML_BYTES:
-            raise fail(f"the YAML is {len(data)} bytes, more than the limit of {MAX_YAML_BYTES}")
-        try:
-            text = bytes(data).decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise fail(f"not UTF-8 text (byte {exc.start})") from None
-    elif isinstance(data, str):
-        text = data
-    else:
-        raise fail(f"expected the YAML text, got {type(data).__name__}")
-    if len(text) > MAX_YAML_BYTES:
-        raise fail(f"the YAML is {len(text)} characters, more than the limit of "
-                   f"{MAX_YAML_BYTES}")
-    loader = _MapYamlLoader(text)
+    loader = _MapYamlLoader(_yaml_text(data, fail))
     try:
         root = loader.get_single_node()
         if root is None or not isinstance(root, yaml.MappingNode):
@@ -657,6 +643,32 @@ def parse_ros_yaml(
         if key not in nodes:
             raise fail(f"missing the required key {key!r}", key)
 
+    return _ros_keys(value, fail, field_prefix, require_image)
+
+
+def _yaml_text(data: bytes | str, fail: Callable[..., MapError]) -> str:
+    """The YAML's text, refused past MAX_YAML_BYTES or when it is not UTF-8."""
+    if isinstance(data, bytes | bytearray | memoryview):
+        if len(data) > MAX_YAML_BYTES:
+            raise fail(f"the YAML is {len(data)} bytes, more than the limit of {MAX_YAML_BYTES}")
+        try:
+            text = bytes(data).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise fail(f"not UTF-8 text (byte {exc.start})") from None
+    elif isinstance(data, str):
+        text = data
+    else:
+        raise fail(f"expected the YAML text, got {type(data).__name__}")
+    if len(text) > MAX_YAML_BYTES:
+        raise fail(f"the YAML is {len(text)} characters, more than the limit of "
+                   f"{MAX_YAML_BYTES}")
+    return text
+
+
+def _ros_keys(value: Callable[..., Any], fail: Callable[..., MapError], field_prefix: str,
+              require_image: bool) -> RosMapKeys:
+    """The map_server keys read by ``value(key[, default])``, each checked by type and range
+    before anything repeats it (``fail(message, key)`` builds the error)."""
     image = None
     if require_image:
         image = value("image")

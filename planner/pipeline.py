@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import cachetools
 import numpy as np
 from trackplan.planner import anyangle, search, spline, timing
 from trackplan.planner import costmap as costmap_stage
@@ -60,8 +60,8 @@ SMOOTHED_SPACING_CELLS = 1.0
 REPLAY_THETA_TOL = 0.01  # rad
 REPLAY_POSITION_TOL = 1e-3  # fraction of the path length
 
-_COSTMAP_CACHE: OrderedDict[tuple, costmap_stage.Costmap] = OrderedDict()
 _COSTMAP_CACHE_SIZE = 4
+_COSTMAP_CACHE: cachetools.LRUCache = cachetools.LRUCache(maxsize=_COSTMAP_CACHE_SIZE)
 _COSTMAP_LOCK = threading.Lock()
 
 
@@ -109,15 +109,12 @@ def inflated_costmap(problem: Problem) -> costmap_stage.Costmap:
     """
     key = (problem.grid.content_hash(), *costmap_key(problem.robot, problem.options))
     with _COSTMAP_LOCK:
-        cached = _COSTMAP_CACHE.get(key)
+        cached = _COSTMAP_CACHE.get(key)  # a hit refreshes its recency
         if cached is not None:
-            _COSTMAP_CACHE.move_to_end(key)
             return cached
     result = build_costmap(problem.grid, problem.robot, problem.options)
     with _COSTMAP_LOCK:
         _COSTMAP_CACHE[key] = result
-        while len(_COSTMAP_CACHE) > _COSTMAP_CACHE_SIZE:
-            _COSTMAP_CACHE.popitem(last=False)
     return result
 
 

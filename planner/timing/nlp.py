@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import MutableMapping
 from dataclasses import dataclass
 from typing import Any
 
+import cachetools
 import casadi as ca
 import numpy as np
 from trackplan.planner.timing.constraints import SpeedBounds
@@ -102,29 +102,10 @@ JERK_MODEL_FACTOR = 0.85
 SOLVER_CACHE_SIZE = 32
 
 
-class _LruCache(OrderedDict[tuple, Any]):
-    """A dict that forgets its least recently read or written entry beyond ``maxsize``."""
-
-    def __init__(self, maxsize: int) -> None:
-        super().__init__()
-        self.maxsize = maxsize
-
-    def __getitem__(self, key: tuple) -> Any:
-        value = super().__getitem__(key)
-        self.move_to_end(key)
-        return value
-
-    def __setitem__(self, key: tuple, value: Any) -> None:
-        super().__setitem__(key, value)
-        self.move_to_end(key)
-        while len(self) > self.maxsize:
-            self.popitem(last=False)
-
-
 def _solver_cache() -> MutableMapping[tuple, Any]:
-    """The solver cache: a mapping bounded to SOLVER_CACHE_SIZE least recently used solvers
-    (``cachetools.LRUCache(maxsize=SOLVER_CACHE_SIZE)`` is a drop-in replacement)."""
-    return _LruCache(SOLVER_CACHE_SIZE)
+    """The solver cache: the SOLVER_CACHE_SIZE least recently used solvers (cachetools, the
+    one LRU implementation the project uses)."""
+    return cachetools.LRUCache(maxsize=SOLVER_CACHE_SIZE)
 
 
 _SOLVERS = _solver_cache()
