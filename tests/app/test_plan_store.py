@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import copy
 import gzip
+import importlib.util
 import json
 import math
-import shutil
 import sqlite3
 from datetime import datetime
 from pathlib import Path
@@ -24,7 +24,17 @@ from trackplan.app.store import MapStore
 
 from tests.app.test_api import plan_body, problem_type, wait_ready
 
-FIXTURE_0_1_0 = Path(__file__).resolve().parents[1] / "data" / "stores" / "trackplan-0.1.0.db"
+_MAKE_STORE = Path(__file__).resolve().parents[1] / "data" / "make_store_0_1_0.py"
+
+
+def store_0_1_0(target: Path) -> Path:
+    """A map store file exactly as trackplan 0.1.0 wrote it, at ``target`` (written by
+    tests/data/make_store_0_1_0.py, which imports nothing of trackplan)."""
+    spec = importlib.util.spec_from_file_location("make_store_0_1_0", _MAKE_STORE)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.write_store(target)
 
 
 def request(body: dict | None = None) -> schemas.PlanRequest:
@@ -106,8 +116,7 @@ def test_plans_write_normal_and_maps_full(tmp_path: Path) -> None:
 
 
 def test_a_0_1_0_store_file_is_upgraded_in_place(tmp_path: Path) -> None:
-    path = tmp_path / "old.db"
-    shutil.copy(FIXTURE_0_1_0, path)
+    path = store_0_1_0(tmp_path / "old.db")
     with sqlite3.connect(path) as conn:
         assert conn.execute("PRAGMA user_version").fetchone()[0] == 1
         assert conn.execute("SELECT name FROM sqlite_master WHERE name = 'plans'").fetchone() \

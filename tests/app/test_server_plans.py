@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import copy
 import gzip
-import shutil
 import time
 from pathlib import Path
 
@@ -14,7 +13,7 @@ import httpx
 import pytest
 from trackplan.app import schemas
 
-from tests.app.test_plan_store import FIXTURE_0_1_0
+from tests.app.test_plan_store import store_0_1_0
 from tests.app.test_server import server  # noqa: F401 - the fixture
 
 pytestmark = pytest.mark.slow
@@ -30,8 +29,7 @@ def plan_request(goal_x: float) -> dict:
 
 
 def test_plans_on_a_real_server_over_an_upgraded_0_1_0_file(server, tmp_path: Path) -> None:  # noqa: F811
-    db = tmp_path / "old.db"
-    shutil.copy(FIXTURE_0_1_0, db)
+    db = store_0_1_0(tmp_path / "old.db")
     s = server(db, TRACKPLAN_PLAN_RETENTION="2")
     with httpx.Client(base_url=s.url, timeout=CALL_TIMEOUT) as c:
         assert {m["name"] for m in c.get("/v1/maps").json()["maps"]} == {"api", None}

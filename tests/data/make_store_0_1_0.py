@@ -1,9 +1,9 @@
-"""Writes ``stores/trackplan-0.1.0.db``: a map store file as trackplan 0.1.0 wrote it (run:
-``python tests/data/make_store_0_1_0.py``).
+"""Writes a map store file as trackplan 0.1.0 wrote it (:func:`write_store`; run
+``python tests/data/make_store_0_1_0.py PATH`` to look at one).
 
-The file is committed; the migration test copies it and opens it with the current store,
-which must upgrade it in place (app/migrations.py). Everything here is 0.1.0's, frozen: the
-``maps`` table's DDL, ``PRAGMA user_version = 1``, the masks as
+The migration tests write one into their temporary folder and open it with the current store,
+which must upgrade it in place (app/migrations.py); no database file is committed.
+Everything here is 0.1.0's, frozen: the ``maps`` table's DDL, ``PRAGMA user_version = 1``, the masks as
 ``zlib(np.packbits(mask), 6)`` and the content hash ("trackplan-grid-v1" header, packed
 occupied and unknown bits). Nothing here imports trackplan, so the fixture does not follow
 later changes of the code. It is written in WAL mode as 0.1.0 wrote it, then checkpointed
@@ -20,9 +20,6 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-
-HERE = Path(__file__).resolve().parent
-TARGET = HERE / "stores" / "trackplan-0.1.0.db"
 
 SCHEMA_0_1_0 = """
 CREATE TABLE IF NOT EXISTS maps (
@@ -75,11 +72,12 @@ MAPS = [
 ]
 
 
-def main() -> None:
-    TARGET.parent.mkdir(parents=True, exist_ok=True)
+def write_store(target: Path) -> Path:
+    """Write the 0.1.0 store file at ``target`` (replacing one there); returns ``target``."""
+    target.parent.mkdir(parents=True, exist_ok=True)
     for suffix in ("", "-wal", "-shm"):
-        Path(str(TARGET) + suffix).unlink(missing_ok=True)
-    conn = sqlite3.connect(str(TARGET), isolation_level=None)
+        Path(str(target) + suffix).unlink(missing_ok=True)
+    conn = sqlite3.connect(str(target), isolation_level=None)
     conn.execute("PRAGMA journal_mode = WAL")
     conn.execute("PRAGMA synchronous = FULL")
     conn.execute(SCHEMA_0_1_0)
@@ -94,10 +92,13 @@ def main() -> None:
              resolution, *origin, pack(occupied), pack(unknown), int(occupied.sum()),
              int(unknown.sum()), created))
     conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-    conn.execute("PRAGMA journal_mode = DELETE")  # one self-contained file to commit
+    conn.execute("PRAGMA journal_mode = DELETE")  # one self-contained file
     conn.close()
-    print(f"wrote {TARGET} ({TARGET.stat().st_size} bytes)")
+    return target
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    written = write_store(Path(sys.argv[1] if len(sys.argv) > 1 else "trackplan-0.1.0.db"))
+    print(f"wrote {written} ({written.stat().st_size} bytes)")
