@@ -3,8 +3,8 @@
 
 The migration tests write one into their temporary folder and open it with the current store,
 which must upgrade it in place (app/migrations.py); no database file is committed.
-Everything here is 0.1.0's, frozen: the ``maps`` table's DDL, ``PRAGMA user_version = 1``, the masks as
-``zlib(np.packbits(mask), 6)`` and the content hash ("trackplan-grid-v1" header, packed
+Everything here is 0.1.0's, frozen: the ``maps`` table's DDL, ``PRAGMA user_version = 1``,
+the masks as ``zlib(np.packbits(mask), 6)`` and the content hash ("trackplan-grid-v1" header, packed
 occupied and unknown bits). Nothing here imports trackplan, so the fixture does not follow
 later changes of the code. It is written in WAL mode as 0.1.0 wrote it, then checkpointed
 and put back into rollback-journal mode so that it is one self-contained file (the store
