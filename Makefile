@@ -3,13 +3,8 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
-# import-linter and mypy find a package's modules by its folder, but the folders app/, planner/
-# and control/ install as trackplan.app, ... through setuptools' package-dir mapping (an
-# editable install serves them through an import hook neither tool follows). This tree lays
-# them out as installed (symlinks), so both tools see the real imports across modules.
-IMPORT_TREE := $(VENV)/import-tree
 
-.PHONY: serve test lint imports types bench clean $(IMPORT_TREE)
+.PHONY: serve test lint imports types bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "trackplan needs Python >= 3.11 (set PYTHON=...)")'
@@ -24,21 +19,17 @@ serve: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-$(IMPORT_TREE): $(STAMP)
-	rm -rf $(IMPORT_TREE) && mkdir -p $(IMPORT_TREE)/trackplan
-	for d in app planner control; do ln -s ../../../$$d $(IMPORT_TREE)/trackplan/$$d; done
+# trackplan/app, trackplan/planner and trackplan/control are symlinks to the top-level folders,
+# so the tree is laid out as installed and both tools see trackplan.* from the repository root.
 
 # The layers of docs/architecture.md ([tool.importlinter] in pyproject.toml).
-imports: $(IMPORT_TREE)
-	cp trackplan/*.py $(IMPORT_TREE)/trackplan/
-	cd $(IMPORT_TREE) && PYTHONPATH=. ../bin/lint-imports --config ../../pyproject.toml
+imports: $(STAMP)
+	$(BIN)/lint-imports
 
 # mypy over planner/ and control/ ([tool.mypy] in pyproject.toml), as trackplan.planner and
 # trackplan.control, so calls across modules are checked against the real signatures.
-types: $(IMPORT_TREE)
-	cp trackplan/*.py $(IMPORT_TREE)/trackplan/
-	cd $(IMPORT_TREE) && ../bin/mypy --config-file ../../pyproject.toml \
-	  --cache-dir ../mypy-cache trackplan/planner trackplan/control
+types: $(STAMP)
+	$(BIN)/mypy trackplan/planner trackplan/control
 
 test: lint imports types
 	$(BIN)/python -m pytest
