@@ -27,17 +27,15 @@ the previous answer's ``next_cursor``.
 
 from __future__ import annotations
 
-import base64
-import binascii
-import json
 from dataclasses import dataclass
 from pathlib import PurePath
 from typing import TYPE_CHECKING, Annotated
 
-from fastapi import APIRouter, Path, Query, Request, Response
+from fastapi import APIRouter, Path, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import TypeAdapter
 from starlette.datastructures import UploadFile
+
 from trackplan.app import schemas, workers
 from trackplan.app.deps import (
     PoolDep,
@@ -46,8 +44,9 @@ from trackplan.app.deps import (
     unsupported_media_type,
 )
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE, MapNotFound
+from trackplan.app.paging import LIST_LIMIT_DEFAULT, LIST_LIMIT_MAX, PageDep, read_page
 from trackplan.app.routes.plans import job_response, read_body
-from trackplan.planner.errors import InvalidInput, MapError, echo
+from trackplan.planner.errors import MapError, echo
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.app.store import MapRecord
@@ -229,46 +228,13 @@ async def create_map(request: Request, pool: PoolDep) -> Response:
     return job_response(result)
 
 
-#: ``GET /v1/maps`` pages: ``limit`` default and most.
-LIST_LIMIT_DEFAULT = 100
-LIST_LIMIT_MAX = 1000
-
-
-def encode_cursor(key: tuple[str, str]) -> str:
-    """The opaque ``next_cursor`` of a page's last key ``(created_at, map_id)``."""
-    raw = json.dumps(list(key), separators=(",", ":")).encode()
-    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
-
-
-def decode_cursor(cursor: str) -> tuple[str, str]:
-    """Inverse of :func:`encode_cursor`; raises InvalidInput naming ``cursor``."""
-    try:
-        raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4))
-        created, map_id = json.loads(raw)
-        if not (isinstance(created, str) and isinstance(map_id, str)):
-            raise ValueError("not two strings")
-    except (ValueError, TypeError, RecursionError, binascii.Error):
-        raise InvalidInput(f"cursor: {echo(cursor, 100)} is not a cursor this service gave "
-                           "(pass next_cursor from the previous page as it is)",
-                           field="cursor") from None
-    return created, map_id
-
-
 @router.get("/v1/maps", response_model=schemas.MapList, summary="List the stored maps",
             description="Newest first, in pages of `limit` maps (default "
                         f"{LIST_LIMIT_DEFAULT}, at most {LIST_LIMIT_MAX}); pass the answer's "
                         "`next_cursor` as `cursor` for the next page (null: the last page).")
-async def list_maps(
-    store: StoreDep,
-    limit: Annotated[int, Query(ge=1, le=LIST_LIMIT_MAX,
-                                description="most maps in the page")] = LIST_LIMIT_DEFAULT,
-    cursor: Annotated[str | None, Query(max_length=1000, description="next_cursor of the "
-                                        "previous page; omit for the first page")] = None,
-) -> schemas.MapList:
-    after = decode_cursor(cursor) if cursor is not None else None
-    records, last = await run_in_threadpool(store.page, limit, after)
-    return schemas.MapList(maps=[map_info(r) for r in records],
-                           next_cursor=encode_cursor(last) if last is not None else None)
+async def list_maps(store: StoreDep, page: PageDep) -> schemas.MapList:
+    records, next_cursor = await read_page(store.page, page)
+    return schemas.MapList(maps=[map_info(r) for r in records], next_cursor=next_cursor)
 
 
 @router.get("/v1/maps/{map_id}", response_model=schemas.MapInfo,

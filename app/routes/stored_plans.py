@@ -18,16 +18,12 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query, Response
 from fastapi.concurrency import run_in_threadpool
+
 from trackplan.app import schemas, workers
 from trackplan.app.deps import PlanStoreDep, PoolDep
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE
+from trackplan.app.paging import LIST_LIMIT_DEFAULT, LIST_LIMIT_MAX, PageDep, read_page
 from trackplan.app.plan_store import PARTS, ExportJob, PlanRecord
-from trackplan.app.routes.maps import (
-    LIST_LIMIT_DEFAULT,
-    LIST_LIMIT_MAX,
-    decode_cursor,
-    encode_cursor,
-)
 from trackplan.planner.errors import InvalidInput, echo
 
 router = APIRouter(tags=["plans"])
@@ -63,17 +59,9 @@ def parse_include(values: list[str] | None) -> list[str] | None:
             description="Newest first, in pages of `limit` plans (default "
                         f"{LIST_LIMIT_DEFAULT}, at most {LIST_LIMIT_MAX}); pass the answer's "
                         "`next_cursor` as `cursor` for the next page (null: the last page).")
-async def list_plans(
-    plans: PlanStoreDep,
-    limit: Annotated[int, Query(ge=1, le=LIST_LIMIT_MAX,
-                                description="most plans in the page")] = LIST_LIMIT_DEFAULT,
-    cursor: Annotated[str | None, Query(max_length=1000, description="next_cursor of the "
-                                        "previous page; omit for the first page")] = None,
-) -> schemas.PlanList:
-    after = decode_cursor(cursor) if cursor is not None else None
-    records, last = await run_in_threadpool(plans.page, limit, after)
-    return schemas.PlanList(plans=[plan_info(r) for r in records],
-                            next_cursor=encode_cursor(last) if last is not None else None)
+async def list_plans(plans: PlanStoreDep, page: PageDep) -> schemas.PlanList:
+    records, next_cursor = await read_page(plans.page, page)
+    return schemas.PlanList(plans=[plan_info(r) for r in records], next_cursor=next_cursor)
 
 
 @router.get("/v1/plans/{plan_id}", response_model=schemas.PlanResponse,
