@@ -93,6 +93,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     import signal
 
     import uvicorn
+
     from trackplan.app.main import create_app
     from trackplan.app.settings import get_settings
 

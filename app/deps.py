@@ -14,6 +14,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 from starlette.exceptions import HTTPException
+
 from trackplan.app.plan_store import PlanStore
 from trackplan.app.settings import Settings
 from trackplan.app.state import ServiceState

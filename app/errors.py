@@ -92,6 +92,7 @@ from typing import Any, ClassVar
 
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
+
 from trackplan.planner import errors as pe
 from trackplan.planner.errors import echo, echo_text
 

@@ -50,6 +50,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.gzip import GZipMiddleware
 from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from trackplan import __version__
 from trackplan.app.errors import (
     PROBLEM_CLASSES,
     PROBLEM_MEDIA_TYPE,
@@ -68,8 +70,6 @@ from trackplan.app.settings import Settings, get_settings
 from trackplan.app.state import ServiceState
 from trackplan.app.store import MapStore
 from trackplan.app.workers import WorkerPool
-
-from trackplan import __version__
 
 log = logging.getLogger("trackplan.http")
 

@@ -44,10 +44,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from trackplan import __version__
 from trackplan.app.errors import PlanNotFound, StoreFull
 from trackplan.app.migrations import migrate
-
-from trackplan import __version__
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.app.schemas import PlanRequest, PlanResponse

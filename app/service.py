@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 from urllib.parse import urlsplit, urlunsplit
 
 import numpy as np
+
+from trackplan import planner
 from trackplan.app import schemas
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.maps import check_map_bounds
-
-from trackplan import planner
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.costmap import Costmap

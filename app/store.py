@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+
 from trackplan.app.caches import LRU
 from trackplan.app.errors import MapNotFound, StoreFull
 from trackplan.app.migrations import migrate

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
-from trackplan.planner.search import astar
 
 from bench.baseline import astar_heapq
+from trackplan.planner.search import astar
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 RADIUS = 0.3

@@ -34,6 +34,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
 from trackplan.app import schemas, service
 from trackplan.planner.footprint import (
     BlockedGrid,

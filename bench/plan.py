@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
+
 from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan, timing
 from trackplan.planner.examples import paper_n_shape
 from trackplan.planner.maps import OccupancyGrid

@@ -23,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
+
+from bench.lower_bound import bang_coast_bang, taut_route
 from trackplan.app import schemas, service
 from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
 from trackplan.planner.errors import TrackplanError
 from trackplan.planner.maps import OccupancyGrid
 from trackplan.planner.pipeline import inflated_costmap
-
-from bench.lower_bound import bang_coast_bang, taut_route
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 SCENARIOS = ("synthetic_warehouse", "nav2_depot", "aws_small_warehouse", "nav2_warehouse")

@@ -35,6 +35,7 @@ import sys
 import time
 
 import numpy as np
+
 from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
 from trackplan.planner.errors import TrackplanError
 from trackplan.planner.maps import OccupancyGrid

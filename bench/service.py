@@ -31,6 +31,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 from scipy import ndimage
+
 from trackplan.planner.costmap import inflate
 from trackplan.planner.maps import OccupancyGrid
 

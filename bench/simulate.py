@@ -22,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
 from trackplan.control.references import paper_test1, paper_test2
 from trackplan.control.simulate import Disturbance, Gains, SimRobot, reference_at, simulate
 from trackplan.control.tracking import control_law, saturate, tracking_error
@@ -58,10 +59,9 @@ def python_loop_final_error(reference, robot, gains, dt, duration, pose) -> floa
 
 
 def write_pictures(directory: Path) -> list[Path]:
+    from trackplan import planner
     from trackplan.app.plot import plot_plan, plot_simulation
     from trackplan.planner.examples import paper_n_shape
-
-    from trackplan import planner
 
     directory.mkdir(parents=True, exist_ok=True)
     ref1 = paper_test1(duration=60.0)

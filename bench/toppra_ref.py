@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
 from trackplan.planner.timing import TimingLimits
 
 BIG = 1e6

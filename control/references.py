@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.trajectory import Trajectory
 
@@ -81,9 +82,8 @@ def paper_test1(duration: float = TEST1_PERIOD, dt: float = 0.01) -> Trajectory:
 
 def paper_test2() -> Trajectory:
     """The N-shaped trajectory the planner makes for the paper's Section II-D example."""
-    from trackplan.planner.examples import paper_n_shape
-
     from trackplan import planner
+    from trackplan.planner.examples import paper_n_shape
 
     return planner.plan(paper_n_shape()).trajectory
 

@@ -65,6 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
 from trackplan.control.motion import FORWARD, MOTIONS, REVERSE, motion_at
 from trackplan.control.tracking import (
     Gains,

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
+
 from trackplan.control.motion import FORWARD, REVERSE, TURN, sample_motion
 from trackplan.planner.errors import InvalidInput
 

@@ -44,6 +44,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
 from trackplan.planner.search import Route
 
 Clearance = Callable[[np.ndarray], np.ndarray]

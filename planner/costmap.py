@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput, MapError
 from trackplan.planner.maps import OccupancyGrid, _check_origin, _check_resolution
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from trackplan.planner.maps import OccupancyGrid
 from trackplan.planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
 

@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
+
 from trackplan.planner.errors import InvalidInput
 
 if TYPE_CHECKING:  # pragma: no cover - typing only

@@ -36,6 +36,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 from PIL import Image, UnidentifiedImageError
+
 from trackplan.planner.errors import InvalidInput, MapError, MapTooLarge, echo, echo_text
 
 DEFAULT_MAX_CELLS = 25_000_000

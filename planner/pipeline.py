@@ -15,6 +15,7 @@ from contextlib import contextmanager
 
 import cachetools
 import numpy as np
+
 from trackplan.planner import anyangle, search, spline, timing
 from trackplan.planner import costmap as costmap_stage
 from trackplan.planner.errors import (

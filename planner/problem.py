@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput
 
 if TYPE_CHECKING:  # pragma: no cover - typing only

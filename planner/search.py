@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit
+
 from trackplan.planner.errors import (
     DeadlineExceeded,
     GoalBlocked,

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput
 
 FIELDS = ("t", "x", "y", "theta", "v", "omega", "kappa", "s")

@@ -16,6 +16,7 @@ prevent; meeting it here is a caller error, :class:`CurvatureInfeasible`.
 from __future__ import annotations
 
 import numpy as np
+
 from trackplan.planner.errors import CurvatureInfeasible, InvalidInput
 
 # Relative slack on kappa_max: curvature computed by the spline stage that sits on the limit

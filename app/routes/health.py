@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response
 from pydantic import BaseModel, Field
+
 from trackplan.app.deps import StateDep
 from trackplan.app.errors import NotReady
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends, Request, Response
+
 from trackplan.app import schemas, workers
 from trackplan.app.deps import PoolDep, StateDep, require_json
 from trackplan.app.errors import PROBLEM_MEDIA_TYPE

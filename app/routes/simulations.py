@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends, Request, Response
+
 from trackplan.app import schemas, workers
 from trackplan.app.deps import PoolDep, require_json
 from trackplan.app.routes.plans import job_response, read_body

@@ -31,6 +31,7 @@ import numpy as np
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import RedirectResponse
+
 from trackplan.app.caches import LRU
 from trackplan.app.deps import StoreDep
 from trackplan.app.errors import MapNotFound

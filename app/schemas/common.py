@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
+
 from trackplan.planner.trajectory import MAX_SAMPLES as _PLANNER_MAX_SAMPLES
 
 #: Default map cell limit (25 million cells); the HTTP settings may lower it.

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import BaseModel, ValidationError
+
 from trackplan.app.errors import MapNotFound
 from trackplan.app.schemas.common import DEFAULT_MAX_CELLS, MAX_SIM_STEPS
 from trackplan.app.schemas.maps import MapRef, PngMap, RowsMap

@@ -19,6 +19,7 @@ from pydantic import (
     field_validator,
 )
 from pydantic_core import PydanticCustomError
+
 from trackplan.app.errors import UNION_TAG_PREFIX
 from trackplan.app.schemas.common import Angle, Coord, RequestModel, ResponseModel, example_config
 from trackplan.app.schemas.examples import MAP_ID_EXAMPLE, MAP_INFO_EXAMPLE

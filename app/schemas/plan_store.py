@@ -6,6 +6,7 @@ from __future__ import annotations
 from datetime import datetime
 
 from pydantic import Field
+
 from trackplan.app.schemas.common import ResponseModel, example_config
 from trackplan.app.schemas.examples import PLAN_INFO_EXAMPLE
 

@@ -7,6 +7,7 @@ from typing import Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 from pydantic_core import PydanticCustomError
+
 from trackplan.app.schemas.common import (
     MAX_SIM_DURATION,
     MAX_SIM_STEPS,

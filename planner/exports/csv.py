@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.trajectory import Trajectory
 

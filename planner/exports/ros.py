@@ -13,6 +13,7 @@ import math
 from datetime import datetime
 
 import numpy as np
+
 from trackplan.planner.trajectory import Trajectory
 
 

@@ -33,6 +33,7 @@ from datetime import UTC, datetime
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
+
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.exports.nurbs import Nurbs, fit_nurbs
 from trackplan.planner.trajectory import Trajectory

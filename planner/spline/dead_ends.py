@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
+
 from trackplan.planner.spline.sites import (
     Sites,
     leave_out,

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+
 from trackplan.planner.errors import CurvatureInfeasible, PathCollision
 from trackplan.planner.spline import polish
 from trackplan.planner.spline.checks import check_exact_points

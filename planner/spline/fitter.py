@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sparse
 from scipy.interpolate import BSpline
 from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+
 from trackplan.planner.spline.kkt import solve_constrained
 from trackplan.planner.spline.piecewise import clamped_knots, derivative_operator
 from trackplan.planner.spline.sites import Sites

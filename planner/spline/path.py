@@ -15,6 +15,7 @@ from functools import cached_property
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 from scipy.spatial import cKDTree
+
 from trackplan.planner.errors import CurvatureInfeasible, InvalidInput
 from trackplan.planner.spline.piecewise import (
     PiecewisePolynomial,

@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sparse
 from scipy.interpolate import BSpline
 from scipy.linalg import LinAlgError
+
 from trackplan.planner.errors import CurvatureInfeasible
 from trackplan.planner.spline.kkt import solve_constrained
 from trackplan.planner.spline.path import SmoothPath

@@ -32,6 +32,7 @@ import math
 from typing import NoReturn
 
 import numpy as np
+
 from trackplan.planner.spline.checks import (
     Check,
     check_samples,

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+
 from trackplan.planner.errors import InvalidInput
 
 __all__ = [

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.spline.polish import KAPPA_TARGET
 from trackplan.planner.spline.sites import Clearance, Sites

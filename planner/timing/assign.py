@@ -6,6 +6,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput, SolverFailed
 from trackplan.planner.problem import TimingReport
 from trackplan.planner.timing import nlp

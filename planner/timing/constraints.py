@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.timing.limits import TimingLimits
 from trackplan.planner.timing.path import TimingPath

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.problem import RobotLimits, check_positive_or_none, check_wheels
 from trackplan.planner.velocity import check_speed_limits

@@ -20,6 +20,7 @@ from typing import Any
 import cachetools
 import casadi as ca
 import numpy as np
+
 from trackplan.planner.timing.constraints import SpeedBounds
 from trackplan.planner.timing.limits import TimingLimits
 from trackplan.planner.timing.path import TimingPath

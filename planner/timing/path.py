@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.trajectory import arc_chords
 

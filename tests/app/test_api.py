@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
+
 from trackplan.app import schemas
 from trackplan.app.logs import JsonFormatter
 from trackplan.app.main import create_app

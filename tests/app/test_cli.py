@@ -9,10 +9,10 @@ import math
 
 import numpy as np
 import pytest
-from trackplan.app import schemas
-from trackplan.app.cli import main
 
 from trackplan import __version__
+from trackplan.app import schemas
+from trackplan.app.cli import main
 
 BLOCKED_START = {
     "map": {"resolution": 0.1, "rows": ["..........", "..@@......", ".........."]},
@@ -265,9 +265,8 @@ def test_simulate_both_references_is_a_problem(tmp_path, capsys):
 def test_plan_matches_the_library_on_the_paper_n_shape(tmp_path, capsys, no_store):
     # the same problem through JSON and the CLI, and built directly: the same trajectory (to
     # the NLP's tolerance: a reused solver may be warm-started differently)
-    from trackplan.planner.examples import paper_n_shape
-
     from trackplan import planner
+    from trackplan.planner.examples import paper_n_shape
 
     problem = paper_n_shape()
     grid = problem.grid

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+
 from trackplan.app.settings import Settings
 
 pytestmark = pytest.mark.slow  # external validators; `make test` runs them

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException
+
 from trackplan.app import errors
 from trackplan.app.errors import (
     PROBLEM_BASE,

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 
 import pytest
+
 from trackplan.app import schemas
 from trackplan.app.main import create_app
 from trackplan.app.schemas import make_examples

@@ -22,6 +22,8 @@ import httpx
 import numpy as np
 import pytest
 from PIL import Image
+
+from tests.app.test_server import Server
 from trackplan.app.schemas import ANGLE_BOUND, COORD_BOUND, MAX_SAMPLES
 from trackplan.app.schemas.maps import RowsMap
 from trackplan.app.store import MapStore
@@ -31,8 +33,6 @@ from trackplan.planner.maps import (
     MAX_RESOLUTION,
     OccupancyGrid,
 )
-
-from tests.app.test_server import Server
 
 pytestmark = pytest.mark.slow  # real server processes
 

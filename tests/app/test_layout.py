@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from trackplan.app.caches import LRU, nbytes
 from trackplan.app.errors import (
     PROBLEM_TYPES,

@@ -8,12 +8,12 @@ import copy
 
 import pytest
 from fastapi.testclient import TestClient
+
+from tests.app.test_api import problem_type, wait_ready
 from trackplan.app import schemas
 from trackplan.app.main import create_app
 from trackplan.app.settings import Settings
 from trackplan.planner.problem import AT_REST_IF_A_MAX
-
-from tests.app.test_api import problem_type, wait_ready
 
 
 def body(robot: dict | None = None, options: dict | None = None, drop=()) -> dict:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 from fastapi.testclient import TestClient
+
 from trackplan.app import schemas
 from trackplan.app.errors import PROBLEM_BASE, PROBLEM_TYPES
 from trackplan.app.main import ROUTE_PROBLEMS, create_app

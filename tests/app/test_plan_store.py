@@ -15,14 +15,14 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+
+from tests.app.test_api import plan_body, problem_type, wait_ready
 from trackplan.app import migrations, plan_store, schemas
 from trackplan.app.errors import PlanNotFound
 from trackplan.app.main import create_app
 from trackplan.app.plan_store import PlanStore, assemble, canonical_request, plan_key
 from trackplan.app.settings import Settings
 from trackplan.app.store import MapStore
-
-from tests.app.test_api import plan_body, problem_type, wait_ready
 
 _MAKE_STORE = Path(__file__).resolve().parents[1] / "data" / "make_store_0_1_0.py"
 
@@ -323,10 +323,9 @@ def test_the_csv_and_path_exports(client, planned) -> None:
 def test_the_cli_prints_the_plan_id_writes_exports_and_stores_nothing(
         tmp_path, capsys, monkeypatch, shared_data) -> None:
     jsonschema = pytest.importorskip("jsonschema")
+    from tests.planner.test_exports import SCHEMA_FILES, strict
     from trackplan.app.cli import main
     from trackplan.app.settings import get_settings
-
-    from tests.planner.test_exports import SCHEMA_FILES, strict
 
     db = tmp_path / "absent.db"
     monkeypatch.setenv("TRACKPLAN_DB", str(db))

@@ -5,6 +5,7 @@ import sys
 import numpy as np
 import pytest
 from PIL import Image
+
 from trackplan.app.plot import MISSING_MATPLOTLIB, PlottingUnavailable, plot_plan, plot_simulation
 from trackplan.control.references import paper_test1
 from trackplan.control.simulate import SimRobot, simulate

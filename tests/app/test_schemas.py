@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 from pydantic import BaseModel, TypeAdapter, ValidationError
+
 from trackplan.app import schemas
 from trackplan.app.errors import MapNotFound, problem_for
 from trackplan.planner.errors import InvalidInput, MapTooLarge

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+
 from trackplan.app import schemas
 from trackplan.app.errors import Overloaded, RequestDeadline
 from trackplan.app.settings import Settings

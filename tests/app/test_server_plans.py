@@ -11,10 +11,10 @@ from pathlib import Path
 
 import httpx
 import pytest
-from trackplan.app import schemas
 
 from tests.app.test_plan_store import store_0_1_0
 from tests.app.test_server import server  # noqa: F401 - the fixture
+from trackplan.app import schemas
 
 pytestmark = pytest.mark.slow
 

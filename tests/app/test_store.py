@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from trackplan.app.errors import MapNotFound
 from trackplan.app.store import MapStore, pack_mask, unpack_mask
 from trackplan.planner.maps import OccupancyGrid

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from trackplan.app.errors import StoreFull
 from trackplan.app.store import MapStore
 from trackplan.planner.maps import OccupancyGrid

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
+
 from trackplan.app.main import create_app
 from trackplan.app.routes.viewer import VIEWER_DIR
 from trackplan.app.settings import Settings

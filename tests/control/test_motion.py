@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+
 from trackplan.control.motion import (
     FORWARD,
     MOTIONS,

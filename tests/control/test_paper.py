@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+
 from trackplan.control.references import builtin, paper_test2
 from trackplan.control.simulate import Disturbance, Gains, SimRobot, simulate
 
@@ -116,10 +117,9 @@ def test_planner_trajectory_from_and_to_rest_tracks_itself():
     # (docs/api.md, SimulationRequest)
     import dataclasses
 
+    from trackplan import planner
     from trackplan.planner.examples import paper_n_shape
     from trackplan.planner.problem import PlanOptions, RobotLimits
-
-    from trackplan import planner
 
     problem = dataclasses.replace(
         paper_n_shape(),

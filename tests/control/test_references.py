@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+
 from trackplan.control.references import TEST1_PERIOD, builtin, paper_test1, paper_test2
 from trackplan.planner.errors import InvalidInput
 

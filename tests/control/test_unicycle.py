@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from trackplan.control.unicycle import body_velocity, rollout, step, step_rk4, wheel_speeds
 
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from trackplan.planner import anyangle
 from trackplan.planner.costmap import inflate_grid as inflate
 from trackplan.planner.maps import OccupancyGrid

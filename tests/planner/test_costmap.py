@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import distance_transform_edt
+
 from trackplan.planner.costmap import DEFAULT_BAND, Costmap, inflate, inflate_grid
 from trackplan.planner.errors import InvalidInput, MapError
 from trackplan.planner.maps import OccupancyGrid

@@ -11,6 +11,7 @@ from datetime import UTC, datetime
 
 import numpy as np
 import pytest
+
 from trackplan.planner import Point, Pose, Problem, RobotLimits, plan
 from trackplan.planner.exports import (
     CSV_COLUMNS,

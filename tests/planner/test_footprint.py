@@ -16,6 +16,7 @@ import zlib
 
 import numpy as np
 import pytest
+
 from trackplan.planner.errors import InvalidInput
 from trackplan.planner.footprint import (
     MAX_VERTICES,

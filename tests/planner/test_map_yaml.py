@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 from PIL import Image
+
 from trackplan.planner.errors import MapError, echo, echo_text
 from trackplan.planner.maps import (
     MAX_YAML_BYTES,

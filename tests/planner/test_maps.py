@@ -13,6 +13,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
+
 from trackplan.planner.errors import InvalidInput, MapError, MapTooLarge
 from trackplan.planner.maps import DEFAULT_MAX_CELLS, OccupancyGrid, movingai_cell
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+
 from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
 from trackplan.planner.errors import CurvatureInfeasible, NoPath, PathCollision, PointBlocked
 from trackplan.planner.examples import paper_n_shape

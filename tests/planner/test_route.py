@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from trackplan.planner.errors import (
     DeadlineExceeded,
     GoalBlocked,

@@ -12,6 +12,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from trackplan.planner.errors import (
     DeadlineExceeded,
     GoalBlocked,

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
+
 from trackplan.planner.errors import (
     CurvatureInfeasible,
     GoalBlocked,

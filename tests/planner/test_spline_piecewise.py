@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.interpolate import BSpline
+
 from trackplan.planner.spline import SmoothPath
 from trackplan.planner.spline.piecewise import (
     PiecewisePolynomial,

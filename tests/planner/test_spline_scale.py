@@ -14,6 +14,7 @@ from scipy import sparse
 from scipy.interpolate import make_interp_spline
 from scipy.linalg import LinAlgError, solve
 from scipy.spatial import cKDTree
+
 from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
 from trackplan.planner.maps import OccupancyGrid
 from trackplan.planner.spline import SmoothPath, fit_path, polish, refine

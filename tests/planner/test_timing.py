@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
+
 from trackplan.planner import timing
 from trackplan.planner.errors import CurvatureInfeasible, InvalidInput, SolverFailed
 from trackplan.planner.problem import RobotLimits

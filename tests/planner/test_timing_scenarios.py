@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from trackplan.app import schemas
 from trackplan.planner import plan, timing
 

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
+
 from trackplan.planner.errors import CurvatureInfeasible, InvalidInput
 from trackplan.planner.velocity import spatial_velocities, speed_limits
 
