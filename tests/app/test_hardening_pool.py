@@ -399,7 +399,12 @@ def test_a_job_that_never_started_is_503_and_replaces_nothing(server, big_map) -
     (worker,) = worker_pids(s)
 
     def late():
-        time.sleep(0.3)
+        # queue behind the busy job only once it is admitted (a fixed sleep let the quick plan
+        # overtake it now and then), then give it a moment to reach the worker
+        deadline = time.monotonic() + 30
+        while metric(s, "trackplan_jobs_in_flight") < 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.1)
         t0 = time.monotonic()
         r = httpx.post(f"{s.url}/v1/plans", json=quick_plan(), timeout=60)
         return r, time.monotonic() - t0
