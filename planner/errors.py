@@ -18,6 +18,9 @@ kind of failure.
     ├── NoPath                             a leg of the route has no collision-free path
     ├── PathCollision                      the smoothed curve cannot be kept off obstacles
     ├── CurvatureInfeasible                the curvature limit cannot be met
+    ├── HeadingUnreachable                 a heading the path cannot meet (no turning in place)
+    ├── KeyPointRemoved                    a key point given up under strict_key_points
+    ├── DirectionConflict                  a leg's departure and approach disagree
     ├── SolverFailed                       the timing NLP failed and no fallback is valid
     └── DeadlineExceeded                   the compute budget ran out (A* expansions, wall time)
 """
@@ -196,6 +199,34 @@ class PathCollision(TrackplanError):
 
 class CurvatureInfeasible(TrackplanError):
     """The path's curvature cannot be brought under kappa_max = omega_max / v_min."""
+
+
+class HeadingUnreachable(TrackplanError):
+    """A heading the path cannot meet when the robot may not turn on the spot; ``field``
+    names it (``start.theta``, ``goal.theta``, ``key_points[i].theta``), ``difference`` is
+    the angle (rad) between it and the path's tangent there."""
+
+    def __init__(self, message: str, *, field: str, difference: float) -> None:
+        super().__init__(message, field=field)
+        self.difference = difference
+
+
+class KeyPointRemoved(TrackplanError):
+    """Under ``options.strict_key_points``, a key point the curvature rule gives up;
+    ``index`` says which."""
+
+    def __init__(self, message: str, *, index: int) -> None:
+        super().__init__(message, field=f"key_points[{index}]")
+        self.index = index
+
+
+class DirectionConflict(TrackplanError):
+    """A leg whose departure and approach ask for different directions; ``leg`` is its
+    0-based index (start -> first rest point is leg 0)."""
+
+    def __init__(self, message: str, *, leg: int, field: str | None = None) -> None:
+        super().__init__(message, field=field)
+        self.leg = leg
 
 
 class SolverFailed(TrackplanError):

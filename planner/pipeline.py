@@ -8,32 +8,43 @@ are recorded in the report.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 import cachetools
 import numpy as np
 
-from trackplan.planner import anyangle, search, spline, timing
+from trackplan.planner import anyangle, legs, search, spline, timing
 from trackplan.planner import costmap as costmap_stage
 from trackplan.planner.errors import (
     CurvatureInfeasible,
+    HeadingUnreachable,
     InvalidInput,
+    KeyPointRemoved,
     NoPath,
     PathCollision,
     PointBlocked,
+    TrackplanError,
 )
 from trackplan.planner.problem import (
+    Direction,
     KeyPointResult,
+    Peaks,
     Plan,
     PlanOptions,
     PlanReport,
+    Point,
+    Pose,
     Problem,
     RobotLimits,
+    TimingReport,
 )
-from trackplan.planner.trajectory import Trajectory, arc_positions, replay_errors, sample_times
+from trackplan.planner.trajectory import Trajectory, replay_errors, time_at_arc
 
 # Timing is solved on one of a few standard node counts so each worker process reuses a
 # handful of compiled NLP solvers instead of building one per path length.
@@ -60,6 +71,8 @@ SMOOTHED_SPACING_CELLS = 1.0
 # (v, omega) must land on the returned poses.
 REPLAY_THETA_TOL = 0.01  # rad
 REPLAY_POSITION_TOL = 1e-3  # fraction of the path length
+# rad: a heading the path is held to counts as met within this (docs/api.md, PlanRequest)
+HEADING_MET = 1e-3
 
 _COSTMAP_CACHE_SIZE = 4
 _COSTMAP_CACHE: cachetools.LRUCache = cachetools.LRUCache(maxsize=_COSTMAP_CACHE_SIZE)
@@ -311,21 +324,318 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
 
     ``costmap`` may be passed by callers that cache inflation themselves (the service caches
     per stored map); otherwise :func:`inflated_costmap` is used.
+    The route is split into legs at its rest points and joined with turns on the spot and
+    dwells (:mod:`.legs`); a key point at a dead end is served by stopping and turning when
+    that is faster than the loop (both are planned and timed).
     Raises the ``planner.errors`` exceptions of the stages.
     """
     _check_distinct_ends(problem)
     timer = _StageTimer()
-    warnings: list[str] = []
-    grid, robot, opts = problem.grid, problem.robot, problem.options
-
     with timer("inflation"):
         cmap = costmap if costmap is not None else inflated_costmap(problem)
+    split = legs.split(problem)
+    _check_rests(problem, split)
+    if len(split) > 1:
+        _check_route(problem, cmap)
+    best = _plan_legs(problem, cmap, split, timer)
+    robot = problem.robot
+    if (best.dead_ends and problem.options.rotate_in_place and robot.a_max is not None
+            and robot.alpha_max is not None):
+        try:
+            other = _plan_legs(problem, cmap, legs.split(problem, best.dead_ends), timer)
+        except TrackplanError:
+            pass  # stopping there is an offer: the plan that drives through stands
+        else:
+            best = _dead_end_choice(best, other)
+    strict = [k for k in best.key_points if k.status == "removed"]
+    if problem.options.strict_key_points and strict:
+        i = best.key_points.index(strict[0])
+        raise KeyPointRemoved(
+            f"key_points[{i}] at ({strict[0].x:.3f}, {strict[0].y:.3f}) would be removed (the "
+            f"path misses it by {strict[0].deviation:.3f} m: "
+            f"{_removal_reason(best.warnings, i)}) and options.strict_key_points is set",
+            index=i)
+    return _finish(problem, best, timer)
 
-    key_xy = [(p.x, p.y) for p in problem.key_points]
-    found, fit = _geometry(problem, cmap, key_xy, timer, warnings)
-    warnings.extend(fit.warnings)
-    path = fit.path
 
+@dataclass(frozen=True, eq=False)
+class _LegPlan:
+    """One leg's stages: its grid route, fit, timing nodes, limits, profile and report;
+    ``reverse`` whether it is driven backwards (decided after all legs are fitted when it
+    may go either way)."""
+
+    leg: legs.Leg
+    found: search.Route
+    fit: spline.SplineFit
+    s_nodes: np.ndarray
+    nodes: timing.TimingPath
+    limits: timing.TimingLimits
+    profile: timing.SpeedProfile
+    report: TimingReport
+    reverse: bool | None
+
+
+@dataclass(frozen=True, eq=False)
+class _Planned:
+    """The legs planned and joined: the trajectory, every key point's result, warnings, the
+    legs, the turning and dwell time (s), and the inner key points found at dead ends."""
+
+    trajectory: Trajectory
+    key_points: tuple[KeyPointResult, ...]
+    warnings: tuple[str, ...]
+    legs: tuple[_LegPlan, ...]
+    resting: float
+    turns: int
+    dead_ends: tuple[int, ...]
+
+
+def _check_rests(problem: Problem, split: list[legs.Leg]) -> None:
+    """InvalidInput naming the field when a rest point cannot be served: resting needs an
+    acceleration limit; directions are resolved (DirectionConflict)."""
+    for leg in split:
+        legs.leg_direction(leg)
+    if problem.robot.a_max is None and len(split) > 1:
+        i = split[0].end_key
+        assert i is not None
+        p = problem.key_points[i]
+        what = ("theta" if p.theta is not None else "approach" if p.approach is not None
+                else "dwell" if p.dwell > 0 else "stop")
+        raise InvalidInput(
+            f"key_points[{i}].{what}: the robot comes to rest there, which needs robot.a_max "
+            "(null is the paper's unbounded model, which never stops)",
+            field=f"key_points[{i}].{what}")
+
+
+def _check_route(problem: Problem, cmap: costmap_stage.Costmap) -> None:
+    """The whole route's search, so that a blocked point or a leg without a path is named
+    as the problem numbers them before the legs are planned one by one."""
+    search.route(problem.grid, cmap.lethal, (problem.start.x, problem.start.y),
+                 (problem.goal.x, problem.goal.y), [(p.x, p.y) for p in problem.key_points],
+                 cost=cmap.cost, max_expansions=problem.options.max_expansions,
+                 distance=cmap.distance)
+
+
+def _dead_end_choice(loop: _Planned, turn: _Planned) -> _Planned:
+    """The faster of a plan that loops through (or gives up) its dead-end key points and one
+    that stops and turns on the spot there; the one passing more key points first."""
+    def passed(p: _Planned) -> int:
+        return sum(k.status == "passed" for k in p.key_points)
+
+    pick_turn = (passed(turn), -turn.trajectory.duration) > (passed(loop),
+                                                                -loop.trajectory.duration)
+    names = ", ".join(f"key_points[{i}]" for i in loop.dead_ends)
+    note = (f"{names}: the route turns back there (a dead end); stopping and turning on the "
+            f"spot takes {turn.trajectory.duration:.3f} s in all, passing it without turning "
+            f"on the spot {loop.trajectory.duration:.3f} s"
+            + (f" and misses {passed(turn) - passed(loop)} key point(s)"
+               if passed(turn) > passed(loop) else "")
+            + f": the plan {'stops and turns' if pick_turn else 'drives through'}")
+    chosen = turn if pick_turn else loop
+    return dataclasses.replace(chosen, warnings=(*chosen.warnings, note))
+
+
+def _removal_reason(warnings: tuple[str, ...], i: int) -> str:
+    """The removal warning of key point i, or a generic reason."""
+    for w in warnings:
+        if f"key_points[{i}]" in w and "removed" in w:
+            return w
+    return "the curvature limit"
+
+
+def _finish(problem: Problem, planned: _Planned, timer: _StageTimer) -> Plan:
+    """The Plan of the joined legs, its report aggregated over them (durations add up, the
+    worst leg's deviation, turns and dwells counted in the durations)."""
+    robot, res = problem.robot, problem.grid.resolution
+    trajectory = planned.trajectory
+    warnings = [*planned.warnings, *_replay_warnings(trajectory)]
+    with timer("trajectory"):
+        smoothed = np.concatenate([lp.fit.path.dense(SMOOTHED_SPACING_CELLS * res)
+                                   for lp in planned.legs])
+    grid_path = np.concatenate([lp.found.xy if j == 0 else lp.found.xy[1:]
+                                for j, lp in enumerate(planned.legs)])
+    first = planned.legs[0]
+    start_speed, end_speed = problem.options.boundary_speeds(robot)
+    limits = dataclasses.replace(first.limits, start_speed=start_speed, end_speed=end_speed)
+    report = PlanReport(
+        length=float(sum(lp.fit.path.length for lp in planned.legs)),
+        duration=trajectory.duration,
+        max_abs_kappa=float(np.max(np.abs(trajectory.kappa))),
+        kappa_max=robot.kappa_max,
+        timing=_timing_report([lp.report for lp in planned.legs], planned.resting),
+        stage_times=timer.finish(),
+        warnings=tuple(warnings),
+        limits=limits.as_dict(),
+        peaks=_peaks(planned, robot),
+    )
+    return Plan(trajectory=trajectory, grid_path=grid_path, smoothed=smoothed,
+                key_points=planned.key_points, report=report)
+
+
+def _timing_report(reports: list[TimingReport], resting: float) -> TimingReport:
+    """One report for the legs' timings: counts and durations add up (the turning and dwell
+    time ``resting`` s counted in both durations), the worst leg's deviation; method and
+    status those of the first leg that differs from the first (a fallback shows)."""
+    odd = next((r for r in reports if (r.method, r.status) != (reports[0].method,
+                                                               reports[0].status)), reports[0])
+    nlp = [r.nlp_duration for r in reports]
+    dev = [r.max_relative_dt_deviation for r in reports]
+    return TimingReport(
+        method=odd.method, status=odd.status,
+        iterations=sum(r.iterations for r in reports), points=sum(r.points for r in reports),
+        solve_time=sum(r.solve_time for r in reports),
+        closed_form_duration=sum(r.closed_form_duration for r in reports) + resting,
+        nlp_duration=None if None in nlp else sum(nlp) + resting,  # type: ignore[arg-type]
+        max_relative_dt_deviation=None if None in dev else max(dev),  # type: ignore[type-var]
+    )
+
+
+def _peaks(planned: _Planned, robot: RobotLimits) -> Peaks:
+    """The largest values over the legs' timing models and the turns on the spot (alpha up
+    to alpha_max, the wheels at the turn's peak rate)."""
+    peaks = [timing.profile_peaks(lp.nodes, lp.limits, lp.profile) for lp in planned.legs]
+    turn_alpha = robot.alpha_max if planned.turns and robot.alpha_max is not None else 0.0
+    wheel = None
+    if robot.wheel_speed_max is not None:
+        assert robot.wheel_radius is not None and robot.track_width is not None
+        omega = float(np.max(np.abs(planned.trajectory.omega[
+            planned.trajectory.motion == legs.TURN]), initial=0.0))  # type: ignore[index]
+        wheel = max([p.wheel_speed or 0.0 for p in peaks]
+                    + [omega * 0.5 * robot.track_width / robot.wheel_radius])
+    return Peaks(a=max(p.a for p in peaks), alpha=max([p.alpha for p in peaks] + [turn_alpha]),
+                 jerk=max(p.jerk for p in peaks), wheel_speed=wheel)
+
+
+def _plan_legs(problem: Problem, cmap: costmap_stage.Costmap, split: list[legs.Leg],
+               timer: _StageTimer) -> _Planned:
+    """Every leg through the stages, in order (without turning on the spot a leg starts with
+    the heading the last one ended with), their directions, and the joined trajectory."""
+    warnings: list[str] = []
+    planned: list[_LegPlan] = []
+    heading: float | None = None
+    for leg in split:
+        lp = _plan_leg(problem, cmap, leg, heading, timer, warnings)
+        planned.append(lp)
+        heading = None if lp.reverse is None else _tangents(lp)[1] + math.pi * lp.reverse
+    reverse = _directions(problem, planned)
+    planned = [dataclasses.replace(lp, reverse=rev) for lp, rev in zip(planned, reverse,
+                                                                        strict=True)]
+    with timer("trajectory"):
+        pieces, drive_times, resting, turns = _pieces(problem, planned)
+        trajectory = legs.join(pieces, problem.options.sample_dt)
+    dead = [lp.leg.inner[q] for lp in planned
+            for q in legs.dead_ends(lp.found.xy, lp.found.waypoint_index,
+                                    _spur_gap(problem))]
+    return _Planned(trajectory=trajectory,
+                    key_points=_key_point_results(problem, planned, drive_times),
+                    warnings=tuple(warnings), legs=tuple(planned), resting=resting,
+                    turns=turns, dead_ends=tuple(dead))
+
+
+def _spur_gap(problem: Problem) -> float:
+    """m: lanes closer than this make a dead end (the spline stage's rule: a U-turn of radius
+    1 / kappa_max, at least 3 cells)."""
+    return max(3.0 * problem.grid.resolution, 2.0 / problem.robot.kappa_max)
+
+
+def _tangents(lp: _LegPlan) -> tuple[float, float]:
+    """The leg path's tangent (rad) at its start and its end."""
+    theta = lp.fit.path.evaluate(np.array([0.0, lp.fit.path.length]))[2]
+    return float(theta[0]), float(theta[1])
+
+
+def _leg_ends(problem: Problem, leg: legs.Leg):
+    """(start point, end point, start speed, end speed) of a leg: a Pose or Point each, and
+    m/s or None; the robot is at rest at every rest point."""
+    start_speed, end_speed = problem.options.boundary_speeds(problem.robot)
+    a = problem.start if leg.start_key is None else problem.key_points[leg.start_key]
+    b = problem.goal if leg.end_key is None else problem.key_points[leg.end_key]
+    return (a, b, start_speed if leg.start_key is None else 0.0,
+            end_speed if leg.end_key is None else 0.0)
+
+
+def _heading_field(problem: Problem, leg: legs.Leg, end: int) -> str:
+    key = leg.start_key if end == 0 else leg.end_key
+    if key is None:
+        return "start.theta" if end == 0 else "goal.theta"
+    return (f"key_points[{key}].theta" if problem.key_points[key].theta is not None
+            else f"key_points[{key}]")
+
+
+def _plan_leg(problem: Problem, cmap: costmap_stage.Costmap, leg: legs.Leg,
+              arriving: float | None, timer: _StageTimer, warnings: list[str]) -> _LegPlan:
+    """One leg through the stages. Where the robot may turn on the spot (allowed, and at
+    rest) its end headings are free; elsewhere the fit is held to them (the heading the robot
+    arrives with, ``arriving`` rad, at a rest point without its own) and HeadingUnreachable
+    when it cannot meet them. A leg that may go either way and is held is tried forward,
+    then in reverse."""
+    a, b, v0, v1 = _leg_ends(problem, leg)
+    if math.hypot(b.x - a.x, b.y - a.y) < 1e-3 and not leg.inner:
+        where = "the start" if leg.start_key is None else f"key_points[{leg.start_key}]"
+        field = "goal" if leg.end_key is None else f"key_points[{leg.end_key}]"
+        raise InvalidInput(f"{field} at ({b.x:.3f}, {b.y:.3f}) coincides with {where} (closer "
+                           "than 1 mm): there is no leg to drive between them", field=field)
+    rotate = problem.options.rotate_in_place
+    want0 = a.theta if a.theta is not None or leg.start_key is None else arriving
+    held = (None if rotate and v0 == 0 else want0, None if rotate and v1 == 0 else b.theta)
+    direction = legs.leg_direction(leg)
+    tries = {"forward": [False], "reverse": [True], "any": [False, True]}[direction]
+    undecided = direction == "any" and held == (None, None)
+    for n, rev in enumerate(tries[:1] if undecided else tries):
+        flip = math.pi if rev else 0.0
+        sub = Problem(
+            grid=problem.grid,
+            start=Pose(a.x, a.y, None if held[0] is None else held[0] + flip),
+            goal=Pose(b.x, b.y, None if held[1] is None else held[1] + flip),
+            key_points=tuple(Point(problem.key_points[i].x, problem.key_points[i].y)
+                             for i in leg.inner),
+            robot=problem.robot,
+            options=dataclasses.replace(problem.options, start_speed=v0, end_speed=v1))
+        try:
+            return _leg_stages(problem, sub, cmap, leg, held, None if undecided else rev,
+                               timer, warnings)
+        except HeadingUnreachable:
+            if n == len(tries) - 1:
+                raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _leg_stages(problem: Problem, sub: Problem, cmap: costmap_stage.Costmap, leg: legs.Leg,
+                held: tuple[float | None, float | None], reverse: bool | None,
+                timer: _StageTimer, warnings: list[str]) -> _LegPlan:
+    """The stages on a leg's sub-problem ``sub``; its warnings and errors renumbered to the
+    problem's key points; HeadingUnreachable where a ``held`` heading (rad, the robot's) is
+    not met to 1e-3 rad."""
+    own: list[str] = []
+    try:
+        found, fit = _geometry(sub, cmap, [(p.x, p.y) for p in sub.key_points], timer, own)
+    except PointBlocked as exc:
+        raise legs.renumbered_error(exc, leg) from None
+    ends = fit.path.evaluate(np.array([0.0, fit.path.length]))[2]
+    flip = math.pi if reverse else 0.0
+    for end, want in enumerate(held):
+        if want is None:
+            continue
+        diff = legs.wrap(float(ends[end]) + flip - want)
+        if abs(diff) > HEADING_MET:
+            field = _heading_field(problem, leg, end)
+            raise HeadingUnreachable(
+                f"{field}: the path cannot meet the heading {want:.4f} rad there under "
+                f"kappa_max {problem.robot.kappa_max:.4g} 1/m (its tangent there differs by "
+                f"{diff:.4f} rad) and the robot may not turn on the spot (options."
+                "rotate_in_place false, or it is moving there); allow turning on the spot, "
+                "leave the heading free or move the point", field=field, difference=diff)
+    own.extend(fit.warnings)
+    s_nodes, nodes, limits, profile, report = _time_path(sub, fit.path, timer, own)
+    warnings.extend(legs.renumber(w, leg.inner) for w in own)
+    return _LegPlan(leg=leg, found=found, fit=fit, s_nodes=s_nodes, nodes=nodes, limits=limits,
+                    profile=profile, report=report, reverse=reverse)
+
+
+def _time_path(problem: Problem, path: spline.SmoothPath, timer: _StageTimer,
+               warnings: list[str]):
+    """The velocity and timing stages on ``path``: (node arc lengths (N+1,) m, TimingPath,
+    TimingLimits, SpeedProfile, TimingReport)."""
+    robot, grid, opts = problem.robot, problem.grid, problem.options
     with timer("velocity"):
         s_dense, weight = node_density(path, robot, grid.resolution)
         # the widest step (on straights, weight 2 / v_max per m) must stay within the spacing
@@ -342,49 +652,130 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         start_speed, end_speed = opts.boundary_speeds(robot)
         limits = timing.TimingLimits.from_robot(robot, start_speed=start_speed,
                                                 end_speed=end_speed)
-
     with timer("timing"):
-        profile, timing_report, timing_warnings = timing.assign_time(
+        profile, report, timing_warnings = timing.assign_time(
             nodes, limits, method=opts.timing, max_wall_time=opts.nlp_max_wall_time)
         warnings.extend(timing_warnings)
-
-    with timer("trajectory"):
-        trajectory = _sample(path, s_nodes, profile, opts.sample_dt)
-        warnings.extend(_replay_warnings(trajectory))
-        smoothed = path.dense(SMOOTHED_SPACING_CELLS * grid.resolution)
-
-    key_points = tuple(
-        KeyPointResult(x=k.x, y=k.y, status=k.status, deviation=k.deviation)
-        for k in fit.key_points
-    )
-    report = PlanReport(
-        length=float(path.length),
-        duration=trajectory.duration,
-        max_abs_kappa=float(np.max(np.abs(trajectory.kappa))),
-        kappa_max=robot.kappa_max,
-        timing=timing_report,
-        stage_times=timer.finish(),
-        warnings=tuple(warnings),
-        limits=limits.as_dict(),
-        peaks=timing.profile_peaks(nodes, limits, profile),
-    )
-    return Plan(trajectory=trajectory, grid_path=found.xy, smoothed=smoothed,
-                key_points=key_points, report=report)
+    return s_nodes, nodes, limits, profile, report
 
 
-def _sample(path: spline.SmoothPath, s_nodes: np.ndarray, profile: timing.SpeedProfile,
-            sample_dt: float) -> Trajectory:
-    """Samples at ``sample_dt`` (plus the end) of the path driven with ``profile``.
+def _directions(problem: Problem, planned: list[_LegPlan]) -> list[bool]:
+    """Whether each leg is driven in reverse: as decided, or for the legs that may go either
+    way the choice with the least turning on the spot (:func:`legs.choose_reverse`)."""
+    if all(lp.reverse is not None for lp in planned):
+        return [bool(lp.reverse) for lp in planned]
+    allowed: list[Direction] = ["any" if lp.reverse is None else
+                                "reverse" if lp.reverse else "forward" for lp in planned]
+    headings = [problem.start.theta,
+                *(problem.key_points[lp.leg.end_key].theta for lp in planned[:-1]
+                  if lp.leg.end_key is not None),
+                problem.goal.theta]
+    robot = problem.robot
+    rate, alpha = legs.turn_rate_limit(robot), robot.alpha_max
 
-    omega = kappa * v (docs/paper.md, eq. (1)) with kappa read off the path at each sample's
-    arc length, so theta is the exact integral of omega along the path.
-    """
-    t = sample_times(float(profile.t[-1]), sample_dt)
-    s, v = arc_positions(profile.t, s_nodes, profile.v, profile.a, t)
-    s[-1] = path.length
-    v[-1] = profile.v[-1]
-    x, y, theta, kappa = path.evaluate(s)
-    return Trajectory(t=t, x=x, y=y, theta=theta, v=v, omega=kappa * v, kappa=kappa, s=s)
+    def cost(angle: float) -> float:
+        return (legs.turn_time(angle, rate, alpha) if alpha is not None
+                else abs(angle) / rate)
+
+    return legs.choose_reverse([_tangents(lp) for lp in planned], allowed, headings, cost)
+
+
+def _turn(problem: Problem, x: float, y: float, heading: float, target: float, s0: float,
+          what: str) -> legs.RestPiece | None:
+    """The turn on the spot from ``heading`` to the heading equal to ``target`` mod 2 pi
+    nearest it (None below HEADING_TOL); InvalidInput without robot.alpha_max."""
+    angle = legs.wrap(target - heading)
+    if abs(angle) < legs.HEADING_TOL:
+        return None
+    robot = problem.robot
+    if robot.alpha_max is None:
+        raise InvalidInput(
+            f"turning on the spot at {what} (by {angle:.4f} rad) needs robot.alpha_max (null is "
+            "the paper's unbounded model); give one or set options.rotate_in_place false",
+            field="robot.alpha_max")
+    return legs.RestPiece(x, y, heading, s0,
+                          turn=legs.Turn(angle, legs.turn_rate_limit(robot), robot.alpha_max))
+
+
+def _pieces(problem: Problem, planned: list[_LegPlan]):
+    """The legs, turns and dwells in driving order: (pieces, per leg its (start, end) time
+    s, the time spent at rest between the legs s, the number of turns on the spot)."""
+    pieces: list[legs.DrivePiece | legs.RestPiece] = []
+    drive_times: list[tuple[float, float]] = []
+    clock = s0 = 0.0
+    x, y = problem.start.x, problem.start.y
+    heading = problem.start.theta
+    for j, lp in enumerate(planned):
+        t0, t1 = _tangents(lp)
+        rev = bool(lp.reverse)
+        h0 = t0 + (math.pi if rev else 0.0)
+        if heading is None:
+            heading = h0
+        where = "the start" if lp.leg.start_key is None else f"key_points[{lp.leg.start_key}]"
+        turn = _turn(problem, x, y, heading, h0, s0, where) if _can_turn(lp, 0, problem) \
+            else None
+        if turn is not None:
+            pieces.append(turn)
+            clock += turn.duration
+            heading += turn.turn.angle  # type: ignore[union-attr]
+        shift = 2.0 * math.pi * round((heading - h0) / (2.0 * math.pi))
+        drive = legs.DrivePiece(lp.fit.path, lp.s_nodes, lp.profile.t, lp.profile.v,
+                                lp.profile.a, rev, shift, s0)
+        pieces.append(drive)
+        drive_times.append((clock, clock + drive.duration))
+        clock += drive.duration
+        s0 += lp.fit.path.length
+        heading = t1 + (math.pi if rev else 0.0) + shift
+        x, y = (float(c[0]) for c in lp.fit.path.evaluate(np.array([lp.fit.path.length]))[:2])
+        end = problem.goal if lp.leg.end_key is None else problem.key_points[lp.leg.end_key]
+        where = "the goal" if lp.leg.end_key is None else f"key_points[{lp.leg.end_key}]"
+        if end.theta is not None and _can_turn(lp, 1, problem):
+            turn = _turn(problem, x, y, heading, end.theta, s0, where)
+            if turn is not None:
+                pieces.append(turn)
+                clock += turn.duration
+                heading += turn.turn.angle  # type: ignore[union-attr]
+        dwell = getattr(end, "dwell", 0.0)
+        if j < len(planned) - 1 and dwell > 0:
+            pieces.append(legs.RestPiece(x, y, heading, s0, hold=dwell))
+            clock += dwell
+    resting = clock - sum(b - a for a, b in drive_times)
+    turns = sum(isinstance(p, legs.RestPiece) and p.turn is not None for p in pieces)
+    return pieces, drive_times, resting, turns
+
+
+def _can_turn(lp: _LegPlan, end: int, problem: Problem) -> bool:
+    """Whether the robot may turn on the spot at the leg's start (end 0) or end (1): allowed,
+    and at rest there."""
+    if not problem.options.rotate_in_place:
+        return False
+    return float(lp.profile.v[0 if end == 0 else -1]) == 0.0
+
+
+def _key_point_results(problem: Problem, planned: list[_LegPlan],
+                       drive_times: list[tuple[float, float]]) -> tuple[KeyPointResult, ...]:
+    """Every key point's fate with its arrival and departure times (s): a rest point is
+    reached at its leg's end and left when the next leg starts; a point driven through is
+    passed at the time its arc length is reached (a removed one at its closest point's)."""
+    out: dict[int, KeyPointResult] = {}
+    for j, lp in enumerate(planned):
+        prof = lp.profile
+        for q, k in enumerate(lp.fit.key_points):
+            t = drive_times[j][0] + float(time_at_arc(prof.t, lp.s_nodes, prof.v, prof.a,
+                                                      np.array([k.s]))[0])
+            out[lp.leg.inner[q]] = KeyPointResult(x=k.x, y=k.y, status=k.status,
+                                                  deviation=k.deviation, arrival=t,
+                                                  departure=t)
+        i = lp.leg.end_key
+        if i is not None:
+            p = problem.key_points[i]
+            ex, ey = (float(c[0]) for c in lp.fit.path.evaluate(
+                np.array([lp.fit.path.length]))[:2])
+            out[i] = KeyPointResult(x=p.x, y=p.y, status="passed",
+                                    deviation=math.hypot(ex - p.x, ey - p.y),
+                                    arrival=drive_times[j][1],
+                                    departure=drive_times[j + 1][0])
+    return tuple(out[i] for i in range(len(problem.key_points)))
 
 
 def _replay_warnings(trajectory: Trajectory) -> list[str]:

@@ -20,21 +20,49 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.trajectory import Trajectory
 
 
+#: How a leg is driven (docs/api.md, PlanRequest): forward, in reverse, or whichever is faster.
+DIRECTIONS = ("forward", "reverse", "any")
+Direction = Literal["forward", "reverse", "any"]
+
+
 @dataclass(frozen=True)
 class Pose:
-    """A world position (m) with an optional heading (rad, CCW from +x; None = free)."""
+    """A world position (m) with an optional heading (rad, CCW from +x; None = free).
+
+    direction: how the robot drives next to this pose, "forward", "reverse", "any" or None
+    (not said: forward unless the leg's other end says otherwise). For the start it is the
+    departure (the first leg), for the goal the approach (the last leg).
+    """
 
     x: float
     y: float
     theta: float | None = None
+    direction: Direction | None = None
 
 
 @dataclass(frozen=True)
 class Point:
-    """A world position in m."""
+    """A world position in m the route passes, optionally a rest point.
+
+    theta: rad or None, the heading the robot has there (it stops and turns on the spot when
+    the path's tangent differs). stop: the robot comes to rest there; dwell: s >= 0 it waits
+    there (a dwell > 0 implies stop). approach: how the leg arriving there is driven
+    (:data:`DIRECTIONS`, None: not said). A key point with any of these is a rest point: the
+    route is split into legs there (docs/api.md, "Legs, turns and stops").
+    """
 
     x: float
     y: float
+    theta: float | None = None
+    stop: bool = False
+    dwell: float = 0.0
+    approach: Direction | None = None
+
+    @property
+    def rests(self) -> bool:
+        """Whether the robot comes to rest here (a leg ends here)."""
+        return (self.stop or self.dwell > 0 or self.theta is not None
+                or self.approach is not None)
 
 
 # Documented defaults of an omitted acceleration limit (docs/api.md, PlanRequest): a robot
@@ -145,6 +173,11 @@ class PlanOptions:
     unknown_is_free: treat unknown map cells as free.
     nlp_max_wall_time: s, IPOPT's wall-time limit.
     max_expansions: A* expansion budget over the whole route (None: unlimited).
+    rotate_in_place: the robot turns on the spot (v = 0) where a heading differs from the
+        path's tangent and at a dead end when that is faster than a loop; False: headings
+        are met by the path's shape or the plan fails with HeadingUnreachable.
+    strict_key_points: a key point the curvature rule would give up is KeyPointRemoved
+        instead of a plan that misses it.
     """
 
     timing: Literal["nlp", "closed_form"] = "nlp"
@@ -157,6 +190,8 @@ class PlanOptions:
     unknown_is_free: bool = False
     nlp_max_wall_time: float = 5.0
     max_expansions: int | None = None
+    rotate_in_place: bool = True
+    strict_key_points: bool = False
 
     def boundary_speeds(self, robot: RobotLimits) -> tuple[float | None, float | None]:
         """(start, end) speed, m/s or None (free), with the default resolved for ``robot``."""
@@ -176,16 +211,40 @@ class Problem:
     robot: RobotLimits = field(default_factory=RobotLimits)
     options: PlanOptions = field(default_factory=PlanOptions)
 
+    def __post_init__(self) -> None:
+        check_direction("start.departure", self.start.direction)
+        check_direction("goal.approach", self.goal.direction)
+        for i, p in enumerate(self.key_points):
+            check_direction(f"key_points[{i}].approach", p.approach)
+            if not (isinstance(p.dwell, (int, float)) and math.isfinite(p.dwell)
+                    and p.dwell >= 0):
+                raise InvalidInput(f"key_points[{i}].dwell must be finite and >= 0 s, got "
+                                   f"{p.dwell!r}", field=f"key_points[{i}].dwell")
+            if p.theta is not None and not math.isfinite(p.theta):
+                raise InvalidInput(f"key_points[{i}].theta must be finite, got {p.theta!r}",
+                                   field=f"key_points[{i}].theta")
+
+
+def check_direction(name: str, value: object) -> None:
+    """InvalidInput naming ``name`` unless value is None or one of :data:`DIRECTIONS`."""
+    if value is not None and value not in DIRECTIONS:
+        raise InvalidInput(f"{name} must be one of {', '.join(DIRECTIONS)} or null, got "
+                           f"{value!r}", field=name)
+
 
 @dataclass(frozen=True)
 class KeyPointResult:
     """What became of a key point: status "passed" or "removed"; deviation in m is the
-    smallest distance between the point and the returned path."""
+    smallest distance between the point and the returned path; arrival and departure (s) the
+    times the robot reaches and leaves it (equal where it drives through; for a removed
+    point the time at the path's closest point)."""
 
     x: float
     y: float
     status: Literal["passed", "removed"]
     deviation: float
+    arrival: float | None = None
+    departure: float | None = None
 
 
 @dataclass(frozen=True)

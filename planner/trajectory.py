@@ -13,6 +13,10 @@ import numpy as np
 from trackplan.planner.errors import InvalidInput
 
 FIELDS = ("t", "x", "y", "theta", "v", "omega", "kappa", "s")
+#: What the robot does at a sample, by code (np.int8 indices; the same names and codes as
+#: ``control/motion.py``): driving forward, driving in reverse, turning on the spot, at rest.
+MOTIONS = ("forward", "reverse", "turn", "stop")
+FORWARD, REVERSE, TURN, STOP = range(4)
 
 
 @dataclass(frozen=True, eq=False)
@@ -22,10 +26,13 @@ class Trajectory:
     t: np.ndarray (n,), s, strictly increasing, t[0] = 0 for planned trajectories.
     x, y: np.ndarray (n,), m, world position.
     theta: np.ndarray (n,), rad, heading, continuous (unwrapped).
-    v: np.ndarray (n,), m/s, forward speed.
-    omega: np.ndarray (n,), rad/s, turn rate (= kappa * v, docs/paper.md, eq. (1)).
-    kappa: np.ndarray (n,), 1/m, signed curvature (left turn positive).
-    s: np.ndarray (n,), m, arc length from the start.
+    v: np.ndarray (n,), m/s, speed along the heading (< 0 driving in reverse).
+    omega: np.ndarray (n,), rad/s, turn rate (= kappa * v while driving, docs/paper.md,
+        eq. (1)).
+    kappa: np.ndarray (n,), 1/m, signed curvature (left turn positive); 0 on turns and stops.
+    s: np.ndarray (n,), m, distance travelled from the start (non-decreasing).
+    motion: np.ndarray (n,) np.int8 codes into :data:`MOTIONS`, or None (not said; a client's
+        trajectory).
     """
 
     t: np.ndarray
@@ -36,6 +43,7 @@ class Trajectory:
     omega: np.ndarray
     kappa: np.ndarray
     s: np.ndarray
+    motion: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = None
@@ -58,6 +66,13 @@ class Trajectory:
             object.__setattr__(self, name, arr)
         if n is None or n < 2:
             raise InvalidInput("a trajectory needs at least 2 samples", field="trajectory.samples")
+        if self.motion is not None:
+            codes = np.array(self.motion, dtype=np.int8)
+            if codes.shape != (n,) or np.any((codes < 0) | (codes >= len(MOTIONS))):
+                raise InvalidInput(f"trajectory.motion must be {n} codes in 0..3",
+                                   field="trajectory.motion")
+            codes.setflags(write=False)
+            object.__setattr__(self, "motion", codes)
         bad = np.flatnonzero(np.diff(self.t) <= 0)
         if bad.size:
             i = int(bad[0]) + 1
@@ -125,6 +140,21 @@ def arc_positions(
     s = s_nodes[i] + v_nodes[i] * tau + 0.5 * a_seg[i] * tau**2
     v = v_nodes[i] + a_seg[i] * tau
     return np.clip(s, s_nodes[i], s_nodes[i + 1]), np.clip(v, 0.0, None)
+
+
+def time_at_arc(t_nodes: np.ndarray, s_nodes: np.ndarray, v_nodes: np.ndarray,
+                a_seg: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The times (s) at which arc lengths ``s`` (m, array) are reached under constant
+    acceleration between nodes: the inverse of :func:`arc_positions` (same node arrays)."""
+    s = np.clip(np.asarray(s, dtype=float), s_nodes[0], s_nodes[-1])
+    i = np.clip(np.searchsorted(s_nodes, s, side="right") - 1, 0, s_nodes.size - 2)
+    ds = s - s_nodes[i]
+    v0, a = v_nodes[i], a_seg[i]
+    # ds = v0 tau + a tau^2 / 2; the root with v0 + a tau >= 0, written without cancellation
+    root = np.sqrt(np.maximum(v0**2 + 2.0 * a * ds, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(v0 + root > 0, 2.0 * ds / (v0 + root), 0.0)
+    return np.minimum(t_nodes[i] + tau, t_nodes[i + 1])
 
 
 def arc_chords(theta0: np.ndarray, turn: np.ndarray,
