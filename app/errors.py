@@ -27,6 +27,10 @@ point-blocked          422     any other ``PointBlocked``
 goal-unreachable       422     ``NoPath``: ``leg`` (0-based: start -> key point 0 is leg 0)
 path-collision         422     ``PathCollision``: ``x``, ``y`` where the curve hits
 curvature-infeasible   422     ``CurvatureInfeasible``
+heading-unreachable    422     ``HeadingUnreachable``: ``field`` (``start.theta``,
+                               ``goal.theta``, ``key_points[i].theta``), ``difference`` (rad)
+key-point-removed      422     ``KeyPointRemoved`` (``options.strict_key_points``): ``index``
+direction-conflict     422     ``DirectionConflict``: ``leg`` (0-based), ``field``
 solver-failed          422     ``SolverFailed``: ``solver_status`` (IPOPT's return status)
 deadline-exceeded      422     ``DeadlineExceeded`` or :class:`RequestDeadline`: the problem
                                needs more computation than the per-request budget. 422, not
@@ -111,6 +115,9 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "goal-unreachable": (422, "Goal unreachable"),
     "path-collision": (422, "Path collides with an obstacle"),
     "curvature-infeasible": (422, "Curvature limit infeasible"),
+    "heading-unreachable": (422, "Heading unreachable"),
+    "key-point-removed": (422, "Key point removed"),
+    "direction-conflict": (422, "Direction conflict"),
     "solver-failed": (422, "Timing solver failed"),
     "deadline-exceeded": (422, "Compute deadline exceeded"),
     "resource-exhausted": (422, "Memory budget exceeded"),
@@ -456,6 +463,10 @@ LIBRARY_PROBLEMS: dict[type[pe.TrackplanError], tuple[str, Callable[[Any], dict[
     pe.NoPath: ("goal-unreachable", lambda e: {"field": e.field, "leg": e.leg}),
     pe.PathCollision: ("path-collision", lambda e: {"field": e.field, "x": e.x, "y": e.y}),
     pe.CurvatureInfeasible: ("curvature-infeasible", lambda e: {"field": e.field}),
+    pe.HeadingUnreachable: ("heading-unreachable",
+                            lambda e: {"field": e.field, "difference": e.difference}),
+    pe.KeyPointRemoved: ("key-point-removed", lambda e: {"field": e.field, "index": e.index}),
+    pe.DirectionConflict: ("direction-conflict", lambda e: {"field": e.field, "leg": e.leg}),
     pe.SolverFailed: ("solver-failed",
                       lambda e: {"field": e.field, "solver_status": e.status or None}),
     pe.DeadlineExceeded: ("deadline-exceeded", lambda e: {"field": e.field}),

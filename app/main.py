@@ -92,7 +92,8 @@ ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
     ("post", "/v1/plans"): (
         *_BODY, "map-invalid", "map-too-large", "map-not-found", "start-blocked",
         "goal-blocked", "key-point-blocked", "point-blocked", "goal-unreachable",
-        "path-collision", "curvature-infeasible", "solver-failed", "deadline-exceeded",
+        "path-collision", "curvature-infeasible", "heading-unreachable", "key-point-removed",
+        "direction-conflict", "solver-failed", "deadline-exceeded",
         "resource-exhausted", "overloaded", "unavailable"),
     ("post", "/v1/simulations"): (*_BODY, "deadline-exceeded", "resource-exhausted",
                                   "overloaded", "unavailable"),

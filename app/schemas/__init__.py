@@ -61,6 +61,7 @@ from trackplan.app.schemas.maps import (
 from trackplan.app.schemas.plan_store import PlanInfo, PlanList
 from trackplan.app.schemas.plans import (
     RESPONSE_FIELDS,
+    GoalIn,
     KeyPointOut,
     LimitsOut,
     OptionsIn,
@@ -73,6 +74,7 @@ from trackplan.app.schemas.plans import (
     ReportOut,
     RobotIn,
     Sample,
+    StartIn,
     TimingOut,
     TrajectoryOut,
 )
@@ -97,7 +99,8 @@ __all__ = [
     "Angle", "ControllerIn", "Coord", "DisturbanceIn", "InitialPoseIn", "InlineMapSpec",
     "KeyPointOut", "LimitsOut", "MapInfo", "MapList", "MapRef", "MapSpec", "OptionsIn", "Origin",
     "OriginOut", "PathOut", "PeaksOut", "PlanRequest",
-    "PlanInfo", "PlanList", "PlanResponse", "PngMap", "PointIn", "PoseIn", "ProblemDocument",
+    "GoalIn", "PlanInfo", "PlanList", "PlanResponse", "PngMap", "PointIn", "PoseIn",
+    "ProblemDocument", "StartIn",
     "RESPONSE_FIELDS", "ReportOut",
     "RequestModel", "ResponseBuildError", "ResponseModel", "RobotIn", "Row", "RowsMap",
     "Sample", "SampleIn", "SimMetricsOut", "SimRobotIn", "SimSample", "SimulationRequest",

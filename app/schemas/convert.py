@@ -24,7 +24,7 @@ from trackplan.app.schemas.plans import PlanRequest, PlanResponse
 from trackplan.app.schemas.simulations import SimulationRequest, SimulationResponse, TrajectoryIn
 from trackplan.planner.errors import InvalidInput, MapTooLarge, echo
 from trackplan.planner.problem import PlanOptions, Point, Pose, Problem, RobotLimits
-from trackplan.planner.trajectory import Trajectory
+from trackplan.planner.trajectory import MOTIONS, Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.maps import OccupancyGrid
@@ -90,9 +90,10 @@ def to_problem(
         options[name] = req.options.boundary_speed(name)
     return Problem(
         grid=to_grid(req.map, resolve_map=resolve_map, max_cells=max_cells),
-        start=Pose(req.start.x, req.start.y, req.start.theta),
-        goal=Pose(req.goal.x, req.goal.y, req.goal.theta),
-        key_points=tuple(Point(p.x, p.y) for p in req.key_points),
+        start=Pose(req.start.x, req.start.y, req.start.theta, req.start.departure),
+        goal=Pose(req.goal.x, req.goal.y, req.goal.theta, req.goal.approach),
+        key_points=tuple(Point(p.x, p.y, p.theta, p.stop, p.dwell, p.approach)
+                         for p in req.key_points),
         robot=RobotLimits(**req.robot.model_dump()),
         options=PlanOptions(**options),
     )
@@ -116,9 +117,12 @@ def plan_response(plan: Plan, *, plan_id: str) -> PlanResponse:
     traj = plan.trajectory
     columns = [np.asarray(getattr(traj, name), dtype=float).tolist()
                for name in ("t", "x", "y", "theta", "v", "omega", "kappa", "s")]
+    codes = (traj.motion if traj.motion is not None
+             else np.zeros(len(traj), dtype=np.int8)).tolist()
     samples = [
-        {"t": t, "x": x, "y": y, "theta": th, "v": v, "omega": w, "kappa": k, "s": s}
-        for t, x, y, th, v, w, k, s in zip(*columns, strict=True)
+        {"t": t, "x": x, "y": y, "theta": th, "v": v, "omega": w, "kappa": k, "s": s,
+         "motion": MOTIONS[m]}
+        for t, x, y, th, v, w, k, s, m in zip(*columns, codes, strict=True)
     ]
     report = plan.report
     timing = report.timing
@@ -127,7 +131,8 @@ def plan_response(plan: Plan, *, plan_id: str) -> PlanResponse:
         "trajectory": {"samples": samples},
         "path": {"grid": _xy_pairs(plan.grid_path), "smoothed": _xy_pairs(plan.smoothed)},
         "key_points": [
-            {"x": float(k.x), "y": float(k.y), "status": k.status, "deviation": float(k.deviation)}
+            {"x": float(k.x), "y": float(k.y), "status": k.status, "deviation": float(k.deviation),
+             "arrival": _optional(k.arrival), "departure": _optional(k.departure)}
             for k in plan.key_points
         ],
         "report": {
@@ -178,7 +183,10 @@ def to_trajectory(trajectory_in: TrajectoryIn) -> Trajectory:
     else:
         steps = np.hypot(np.diff(cols["x"]), np.diff(cols["y"]))
         s = np.concatenate([[0.0], np.cumsum(steps)])
-    return Trajectory(kappa=kappa, s=s, **cols)
+    motions = [p.motion for p in samples]
+    motion = (np.array([MOTIONS.index(m) for m in motions], dtype=np.int8)
+              if all(m is not None for m in motions) else None)
+    return Trajectory(kappa=kappa, s=s, motion=motion, **cols)
 
 
 def reference_trajectory(req: SimulationRequest) -> Trajectory:

@@ -13,7 +13,7 @@ from importlib import resources
 # into plan_response_example.json beside this module; tests/app/test_examples.py fails when
 # it is stale. Reading it plans nothing.
 SAMPLE_EXAMPLE = {"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega": 0.0,
-                   "kappa": 0.0, "s": 0.0}
+                   "kappa": 0.0, "s": 0.0, "motion": "forward"}
 LIMITS_EXAMPLE = {"v_min": 0.1, "v_max": 1.0, "omega_max": 0.785, "a_max": 0.5,
                    "alpha_max": 1.0, "jerk_max": None, "wheel_radius": None, "track_width": None,
                    "wheel_speed_max": None, "start_speed": 0.0, "end_speed": 0.0}
@@ -28,7 +28,8 @@ def _plan_response_example() -> dict:
         return {
             "trajectory": {"samples": [SAMPLE_EXAMPLE]},
             "path": {"grid": [[0.1, 0.1]], "smoothed": [[0.1, 0.1]]},
-            "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0}],
+            "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0,
+                            "arrival": 0.2, "departure": 0.2}],
             "report": {"length": 0.0, "duration": 0.0, "max_abs_kappa": 0.0, "kappa_max": 7.85,
                        "timing": {"method": "nlp", "status": "Solve_Succeeded",
                                   "iterations": 1, "points": 2, "solve_time": 0.0,

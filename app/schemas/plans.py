@@ -47,13 +47,48 @@ class PoseIn(RequestModel):
     theta: Angle | None = Field(None, description="rad, CCW from +x; null leaves it free")
 
 
+Approach = Literal["forward", "reverse", "any"]
+
+
+class StartIn(PoseIn):
+    """Where the robot starts: a position, an optional heading and how it leaves."""
+
+    model_config = example_config({"x": 0.5, "y": 0.5, "theta": None})
+
+    departure: Approach | None = Field(
+        None, description="how the first leg is driven: 'forward', 'reverse' (backwards, "
+        "v < 0) or 'any' (whichever is faster); omitted or null: as the leg's end says, "
+        "else forward")
+
+
+class GoalIn(PoseIn):
+    """Where the robot stops: a position, an optional heading and how it arrives."""
+
+    model_config = example_config({"x": 4.5, "y": 0.5, "theta": 3.1416, "approach": "reverse"})
+
+    approach: Approach | None = Field(
+        None, description="how the last leg is driven: 'forward', 'reverse' (docking "
+        "backwards, v < 0) or 'any' (whichever is faster); omitted or null: as the leg's "
+        "start says, else forward")
+
+
 class PointIn(RequestModel):
-    """A world position the route must pass through."""
+    """A world position the route must pass through; with ``theta``, ``stop``, ``dwell`` or
+    ``approach`` the robot comes to rest there (a rest point between two legs)."""
 
     model_config = example_config({"x": 2.0, "y": 1.3})
 
     x: Coord = Field(..., description="m")
     y: Coord = Field(..., description="m")
+    theta: Angle | None = Field(
+        None, description="rad, the heading the robot has there (it stops and turns on the "
+        "spot where the path's tangent differs); null: free")
+    stop: bool = Field(False, description="the robot comes to rest there (needs an a_max)")
+    dwell: float = Field(0.0, ge=0, le=86400,
+                         description="s the robot waits there at rest (> 0 implies stop)")
+    approach: Approach | None = Field(
+        None, description="how the leg arriving there is driven: 'forward', 'reverse' or "
+        "'any'; the robot rests there; null: as the leg's start says, else forward")
 
 
 class RobotIn(RequestModel):
@@ -66,7 +101,9 @@ class RobotIn(RequestModel):
     model_config = example_config(ROBOT_EXAMPLE)
 
     radius: float = Field(0.0, ge=0, le=1e3, description="m; obstacles are inflated by it")
-    v_min: float = Field(..., gt=0, le=RATE_BOUND, description="m/s, the least forward speed (> 0)")
+    v_min: float = Field(..., gt=0, le=RATE_BOUND,
+                         description="m/s, the least |speed| while driving (> 0); below it only "
+                         "when ramping to or from rest")
     v_max: float = Field(..., gt=0, le=RATE_BOUND, description="m/s, >= v_min")
     omega_max: float = Field(..., gt=0, le=RATE_BOUND, description="rad/s, the largest turn rate")
     a_max: float | None = Field(
@@ -146,6 +183,13 @@ class OptionsIn(RequestModel):
     nlp_max_wall_time: float = Field(5.0, gt=0, le=60, description="s, IPOPT's wall-time limit")
     max_expansions: int | None = Field(None, ge=1, le=10**9,
                                        description="A* expansion budget; null: unlimited")
+    rotate_in_place: bool = Field(
+        True, description="turn on the spot (v = 0) where a heading differs from the path's "
+        "tangent, and stop and turn at a dead end when faster than a loop; false: headings "
+        "are met by the path's shape or the plan is 422 heading-unreachable")
+    strict_key_points: bool = Field(
+        False, description="a key point the curvature rule would give up is 422 "
+        "key-point-removed instead of a plan with status 'removed'")
     include: list[ResponseField] | None = Field(
         None, max_length=len(RESPONSE_FIELDS),
         description="the top-level response fields to return (plan_id always is); null: all. "
@@ -164,8 +208,8 @@ class PlanRequest(RequestModel):
     model_config = example_config(PLAN_REQUEST_EXAMPLE)
 
     map: MapSpec = Field(..., description="inline rows, inline png_base64, or a stored map_id")
-    start: PoseIn = Field(..., description="where the robot starts")
-    goal: PoseIn = Field(..., description="where it stops")
+    start: StartIn = Field(..., description="where the robot starts")
+    goal: GoalIn = Field(..., description="where it stops")
     key_points: list[PointIn] = Field(default_factory=list, max_length=MAX_KEY_POINTS,
                                       description="points to pass through, in order")
     robot: RobotIn = Field(..., description="radius and kinematic limits")
@@ -202,10 +246,18 @@ class Sample(ResponseModel):
     x: float = Field(..., description="m")
     y: float = Field(..., description="m")
     theta: float = Field(..., description="rad, heading (continuous, unwrapped)")
-    v: float = Field(..., description="m/s, forward speed")
-    omega: float = Field(..., description="rad/s, turn rate")
-    kappa: float = Field(..., description="1/m, signed curvature (left positive)")
-    s: float = Field(..., description="m, arc length from the start")
+    v: float = Field(..., description="m/s, speed along the heading: |v| in [v_min, v_max] "
+                     "while driving, below v_min only when ramping to or from rest (at the "
+                     "ends, at stops, around turns on the spot); v < 0 on reverse legs; 0 on "
+                     "turn and stop samples")
+    omega: float = Field(..., description="rad/s, turn rate (kappa * v while driving)")
+    kappa: float = Field(..., description="1/m, signed curvature (left positive); 0 on turn "
+                         "and stop samples")
+    s: float = Field(..., description="m, distance travelled from the start (non-decreasing; "
+                     "constant on turn and stop samples)")
+    motion: Literal["forward", "reverse", "turn", "stop"] = Field(
+        "forward", description="what the robot does: drives forward, drives in reverse, turns "
+        "on the spot (v = 0), or stands still")
 
 
 class TrajectoryOut(ResponseModel):
@@ -237,6 +289,10 @@ class KeyPointOut(ResponseModel):
     status: Literal["passed", "removed"] = Field(..., description="'passed' or 'removed' by "
                                                  "the curvature check")
     deviation: float = Field(..., description="m, smallest distance from the trajectory")
+    arrival: float | None = Field(None, description="s, when the robot reaches it (a removed "
+                                  "point: when it is closest)")
+    departure: float | None = Field(None, description="s, when it leaves (after turning and "
+                                    "dwelling there; = arrival where it drives through)")
 
 
 class TimingOut(ResponseModel):

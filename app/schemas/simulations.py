@@ -43,6 +43,9 @@ class SampleIn(RequestModel):
                                 description="1/m; null: omega / v")
     s: float | None = Field(None, ge=-1e9, le=1e9,
                             description="m; null: accumulated from x, y")
+    motion: Literal["forward", "reverse", "turn", "stop"] | None = Field(
+        None, description="as a plan's samples say; informative only: the simulator derives "
+        "each sample's motion from v and omega (docs/api.md, SimulationRequest)")
 
 
 class TrajectoryIn(RequestModel):

@@ -177,7 +177,9 @@ def test_the_request_as_planned_plans_to_the_same_id(client, planned) -> None:
     body, content = planned
     plan_id = json.loads(content)["plan_id"]
     stored = client.get(f"/v1/plans/{plan_id}/request").json()
-    assert stored["start"] == body["start"] and stored["options"]["cost_scaling"] == 3.0
+    # the request as validated: the omitted fields with their defaults
+    assert stored["start"] == {"departure": None, **body["start"]}
+    assert stored["options"]["cost_scaling"] == 3.0
     assert plan_key(stored) == plan_id
 
 
@@ -311,9 +313,11 @@ def test_the_csv_and_path_exports(client, planned) -> None:
     csv = client.get(f"/v1/plans/{plan_id}/trajectory.csv")
     assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
     lines = csv.text.split("\r\n")
-    assert lines[0] == "t,x,y,theta,v,omega,kappa,s" and len(lines) == len(samples) + 2
-    assert [float(v) for v in lines[-2].split(",")] == [samples[-1][c] for c in
-                                                       "t x y theta v omega kappa s".split()]
+    assert lines[0] == "t,x,y,theta,v,omega,kappa,s,motion" and len(lines) == len(samples) + 2
+    *numbers, motion = lines[-2].split(",")
+    assert [float(v) for v in numbers] == [samples[-1][c] for c in
+                                           "t x y theta v omega kappa s".split()]
+    assert motion == samples[-1]["motion"]
     path = client.get(f"/v1/plans/{plan_id}/path").json()
     assert path["header"]["frame_id"] == "map" and len(path["poses"]) == len(samples)
     q = path["poses"][0]["pose"]["orientation"]
@@ -349,5 +353,5 @@ def test_the_cli_prints_the_plan_id_writes_exports_and_stores_nothing(
     order = json.loads(order_file.read_text())
     jsonschema.Draft202012Validator(strict(schema)).validate(order)
     assert order["orderId"] == answer["plan_id"]
-    assert csv_file.read_bytes().startswith(b"t,x,y,theta,v,omega,kappa,s\r\n")
+    assert csv_file.read_bytes().startswith(b"t,x,y,theta,v,omega,kappa,s,motion\r\n")
     assert not db.exists()

@@ -49,10 +49,12 @@ API_PLAN_RESPONSE = json.loads("""
 {
   "plan_id": "9c1d7e0b5a3f42d8b6e4a2c0f1e3d5b7a9c8e6f4d2b0a1c3e5f7d9b8a6c4e2f0",
   "trajectory": {"samples": [
-    {"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega": 0.0, "kappa": 0.0, "s": 0.0}
+    {"t": 0.0, "x": 0.1, "y": 0.1, "theta": 0.0, "v": 1.0, "omega": 0.0, "kappa": 0.0, "s": 0.0,
+     "motion": "forward"}
   ]},
   "path": {"grid": [[0.1, 0.1]], "smoothed": [[0.1, 0.1]]},
-  "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0}],
+  "key_points": [{"x": 0.3, "y": 0.05, "status": "passed", "deviation": 0.0,
+                  "arrival": 0.2, "departure": 0.2}],
   "report": {
     "length": 0.0, "duration": 0.0, "max_abs_kappa": 0.0, "kappa_max": 7.85,
     "timing": {"method": "nlp", "status": "Solve_Succeeded", "iterations": 12, "points": 1000,
