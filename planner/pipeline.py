@@ -612,10 +612,13 @@ def _leg_stages(problem: Problem, sub: Problem, cmap: costmap_stage.Costmap, leg
         raise legs.renumbered_error(exc, leg) from None
     ends = fit.path.evaluate(np.array([0.0, fit.path.length]))[2]
     flip = math.pi if reverse else 0.0
+    cusp = _cusp(fit.path, problem.grid.resolution) if held != (None, None) else 0.0
     for end, want in enumerate(held):
         if want is None:
             continue
         diff = legs.wrap(float(ends[end]) + flip - want)
+        if abs(diff) <= HEADING_MET and abs(cusp) > HEADING_MET:
+            diff = cusp  # met only by a cusp, where the curve's tangent flips: not driveable
         if abs(diff) > HEADING_MET:
             field = _heading_field(problem, leg, end)
             raise HeadingUnreachable(
@@ -629,6 +632,16 @@ def _leg_stages(problem: Problem, sub: Problem, cmap: costmap_stage.Costmap, leg
     warnings.extend(legs.renumber(w, leg.inner) for w in own)
     return _LegPlan(leg=leg, found=found, fit=fit, s_nodes=s_nodes, nodes=nodes, limits=limits,
                     profile=profile, report=report, reverse=reverse)
+
+
+def _cusp(path: spline.SmoothPath, resolution: float) -> float:
+    """The largest turn (rad) of the path's tangent that its curvature does not account for
+    (a cusp, where a fit held to a heading against the route reverses on itself); ~0 on a
+    driveable path."""
+    s = np.linspace(0.0, path.length, max(3, int(path.length / resolution) * 8 + 1))
+    _, _, theta, kappa = path.evaluate(s)
+    jump = np.diff(theta) - 0.5 * (kappa[1:] + kappa[:-1]) * np.diff(s)
+    return float(jump[np.argmax(np.abs(jump))])
 
 
 def _time_path(problem: Problem, path: spline.SmoothPath, timer: _StageTimer,
