@@ -5,6 +5,7 @@ bundled simulator."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -141,7 +142,7 @@ def test_choose_reverse_brute_force():
         def cost(a):
             return turn_time(a, 1.0, 1.0)
 
-        def total(seq):
+        def total(seq, tangents=tangents, headings=headings):
             h = headings[0]
             c = 0.0
             for j, rev in enumerate(seq):
@@ -157,7 +158,6 @@ def test_choose_reverse_brute_force():
 
         choices = [[False] if a == "forward" else [True] if a == "reverse" else [False, True]
                    for a in allowed]
-        import itertools
         best = min(total(list(s)) for s in itertools.product(*choices))
         assert total(choose_reverse(tangents, allowed, headings, cost)) == \
             pytest.approx(best, abs=1e-12)
