@@ -5,6 +5,7 @@ the robot does, and a real ``trackplan serve`` answers the same."""
 from __future__ import annotations
 
 import copy
+import json
 import math
 
 import httpx
@@ -122,3 +123,36 @@ def test_new_problems_and_a_docking_plan_over_http(server):  # noqa: F811
         r = c.post("/v1/plans", json=docking())
         assert r.status_code == 200, r.text
         check_docking(r.json())
+
+
+def test_the_readme_docking_example_plans_as_the_readme_says(client):  # noqa: F811
+    from pathlib import Path
+
+    from trackplan.app.schemas.convert import to_trajectory
+    from trackplan.app.schemas.simulations import TrajectoryIn
+    from trackplan.control.simulate import simulate
+    from trackplan.control.tracking import SimRobot
+
+    request = json.loads((Path(__file__).resolve().parents[2] / "docs" / "examples"
+                          / "docking.json").read_text())
+    r = client.post("/v1/plans", json=request)
+    assert r.status_code == 200, r.text
+    answer = r.json()
+    samples = answer["trajectory"]["samples"]
+    assert answer["report"]["duration"] == pytest.approx(25.41, abs=0.05)
+    assert answer["report"]["length"] == pytest.approx(8.92, abs=0.02)
+    pick, staging = answer["key_points"]
+    assert pick["arrival"] == pytest.approx(8.00, abs=0.05)
+    assert pick["departure"] == pytest.approx(11.95, abs=0.05)
+    assert staging["arrival"] == pytest.approx(19.27, abs=0.05)
+    assert {s["motion"] for s in samples} == {"forward", "reverse", "turn", "stop"}
+    assert samples[0]["theta"] == pytest.approx(math.pi / 2, abs=1e-3)
+    last = samples[-1]
+    assert (last["x"], last["y"]) == (pytest.approx(7.5, abs=1e-9), pytest.approx(3.4, abs=1e-9))
+    assert math.remainder(last["theta"] - math.pi, 2 * math.pi) == pytest.approx(0, abs=1e-3)
+    assert min(s["v"] for s in samples) == pytest.approx(-0.8, abs=1e-3)
+    backing = [s for s in samples if s["t"] > staging["departure"] and s["motion"] != "turn"]
+    assert all(s["v"] <= 0 for s in backing)
+    run = simulate(to_trajectory(TrajectoryIn.model_validate({"samples": samples})),
+                   robot=SimRobot(v_min=0.0, v_max=0.8, omega_max=1.0), dt=0.005)
+    assert run.metrics.max_error <= 1e-4
