@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from trackplan.planner.errors import (
     DirectionConflict,
@@ -39,6 +40,7 @@ from trackplan.planner.errors import (
     StartBlocked,
 )
 from trackplan.planner.problem import Direction, Problem, RobotLimits
+from trackplan.planner.spline.path import SmoothPath
 from trackplan.planner.spline.sites import spur
 from trackplan.planner.trajectory import (
     FORWARD,
@@ -244,13 +246,13 @@ def choose_reverse(tangents: Sequence[tuple[float, float]], allowed: Sequence[Di
 
 @dataclass(frozen=True, eq=False)
 class DrivePiece:
-    """A leg driven along ``path`` (a SmoothPath: ``evaluate(s)``, ``length``) with the node
+    """A leg driven along ``path`` (its SmoothPath) with the node
     arc lengths ``s_nodes`` (m), times ``t_nodes`` (s), speeds ``v_nodes`` (m/s) and segment
     accelerations ``a_seg`` (m/s^2) of its speed profile; ``reverse`` drives it backwards.
     ``theta_shift`` (rad, a multiple of 2 pi) keeps the heading continuous, ``s0`` (m) is the
     distance travelled before it."""
 
-    path: object
+    path: SmoothPath
     s_nodes: np.ndarray
     t_nodes: np.ndarray
     v_nodes: np.ndarray
@@ -278,9 +280,9 @@ class DrivePiece:
         """(x, y, theta, v, omega, kappa, s) at local times tau (s), each (n,)."""
         s, v = arc_positions(self.t_nodes, self.s_nodes, self.v_nodes, self.a_seg, tau)
         end = tau >= self.duration
-        s[end] = self.path.length  # type: ignore[attr-defined]
+        s[end] = self.path.length
         v[end] = self.v_nodes[-1]
-        x, y, tangent, kappa = self.path.evaluate(s)  # type: ignore[attr-defined]
+        x, y, tangent, kappa = self.path.evaluate(s)
         sign = -1.0 if self.reverse else 1.0
         theta = tangent + (math.pi if self.reverse else 0.0) + self.theta_shift
         kappa = sign * kappa
@@ -418,10 +420,11 @@ def dead_ends(xy: np.ndarray, waypoint_index: np.ndarray, gap: float) -> list[in
     if xy.shape[0] < 3:
         return []
     u = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    tree = cKDTree(xy)  # one tree for every key point's spur test
     out = []
     for q, k in enumerate(waypoint_index[1:-1]):
         k = int(k)
-        lo, hi = spur(xy, k, gap)
+        lo, hi = spur(xy, k, gap, tree=tree)
         if min(u[k] - u[lo], u[hi] - u[k]) > 2.0 * gap:
             out.append(q)
     return out

@@ -2,8 +2,9 @@
 
 inflation (costmap) -> search (A* route) -> smoothing (spline fit, key points, collision
 repair, curvature check) -> velocity (nodes and their speed limits) -> timing (closed form
-and NLP) -> trajectory (samples at sample_dt). Each stage's wall time and every warning
-are recorded in the report.
+and NLP) -> trajectory (samples at sample_dt). The stages from search to timing run per leg
+(the route split at its rest points, :mod:`.legs`), and the legs are joined with turns on
+the spot and dwells. Each stage's wall time and every warning are recorded in the report.
 """
 
 from __future__ import annotations
@@ -338,9 +339,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     if len(split) > 1:
         _check_route(problem, cmap)
     best = _plan_legs(problem, cmap, split, timer)
-    robot = problem.robot
-    if (best.dead_ends and problem.options.rotate_in_place and robot.a_max is not None
-            and robot.alpha_max is not None):
+    if best.dead_ends:  # found only where the robot may stop and turn
         try:
             other = _plan_legs(problem, cmap, legs.split(problem, best.dead_ends), timer)
         except TrackplanError:
@@ -522,7 +521,10 @@ def _plan_legs(problem: Problem, cmap: costmap_stage.Costmap, split: list[legs.L
     with timer("trajectory"):
         pieces, drive_times, resting, turns = _pieces(problem, planned)
         trajectory = legs.join(pieces, problem.options.sample_dt)
-    dead = [lp.leg.inner[q] for lp in planned
+    robot = problem.robot
+    may_turn = (problem.options.rotate_in_place and robot.a_max is not None
+                and robot.alpha_max is not None)
+    dead = [lp.leg.inner[q] for lp in planned if may_turn
             for q in legs.dead_ends(lp.found.xy, lp.found.waypoint_index,
                                     _spur_gap(problem))]
     return _Planned(trajectory=trajectory,
@@ -543,7 +545,8 @@ def _tangents(lp: _LegPlan) -> tuple[float, float]:
     return float(theta[0]), float(theta[1])
 
 
-def _leg_ends(problem: Problem, leg: legs.Leg):
+def _leg_ends(problem: Problem, leg: legs.Leg
+              ) -> tuple[Pose | Point, Pose | Point, float | None, float | None]:
     """(start point, end point, start speed, end speed) of a leg: a Pose or Point each, and
     m/s or None; the robot is at rest at every rest point."""
     start_speed, end_speed = problem.options.boundary_speeds(problem.robot)
@@ -645,7 +648,9 @@ def _cusp(path: spline.SmoothPath, resolution: float) -> float:
 
 
 def _time_path(problem: Problem, path: spline.SmoothPath, timer: _StageTimer,
-               warnings: list[str]):
+               warnings: list[str]) -> tuple[np.ndarray, timing.TimingPath,
+                                             timing.TimingLimits, timing.SpeedProfile,
+                                             TimingReport]:
     """The velocity and timing stages on ``path``: (node arc lengths (N+1,) m, TimingPath,
     TimingLimits, SpeedProfile, TimingReport)."""
     robot, grid, opts = problem.robot, problem.grid, problem.options
@@ -710,7 +715,9 @@ def _turn(problem: Problem, x: float, y: float, heading: float, target: float, s
                           turn=legs.Turn(angle, legs.turn_rate_limit(robot), robot.alpha_max))
 
 
-def _pieces(problem: Problem, planned: list[_LegPlan]):
+def _pieces(problem: Problem, planned: list[_LegPlan]
+            ) -> tuple[list[legs.DrivePiece | legs.RestPiece], list[tuple[float, float]], float,
+                       int]:
     """The legs, turns and dwells in driving order: (pieces, per leg its (start, end) time
     s, the time spent at rest between the legs s, the number of turns on the spot)."""
     pieces: list[legs.DrivePiece | legs.RestPiece] = []
