@@ -25,7 +25,8 @@ goal-blocked           422     ``GoalBlocked``: the same extensions
 key-point-blocked      422     ``KeyPointBlocked``: the same plus ``index``
 point-blocked          422     any other ``PointBlocked``
 goal-unreachable       422     ``NoPath``: ``leg`` (0-based: start -> key point 0 is leg 0)
-path-collision         422     ``PathCollision``: ``x``, ``y`` where the curve hits
+path-collision         422     ``PathCollision``: ``x``, ``y`` where the curve hits; ``t``
+                               when a footprint meets an obstacle along the trajectory
 curvature-infeasible   422     ``CurvatureInfeasible``
 solver-failed          422     ``SolverFailed``: ``solver_status`` (IPOPT's return status)
 deadline-exceeded      422     ``DeadlineExceeded`` or :class:`RequestDeadline`: the problem
@@ -454,7 +455,8 @@ LIBRARY_PROBLEMS: dict[type[pe.TrackplanError], tuple[str, Callable[[Any], dict[
     pe.PointBlocked: ("point-blocked", _point),
     pe.InvalidInput: ("invalid-request", _invalid_input),
     pe.NoPath: ("goal-unreachable", lambda e: {"field": e.field, "leg": e.leg}),
-    pe.PathCollision: ("path-collision", lambda e: {"field": e.field, "x": e.x, "y": e.y}),
+    pe.PathCollision: ("path-collision",
+                       lambda e: {"field": e.field, "x": e.x, "y": e.y, "t": e.t}),
     pe.CurvatureInfeasible: ("curvature-infeasible", lambda e: {"field": e.field}),
     pe.SolverFailed: ("solver-failed",
                       lambda e: {"field": e.field, "solver_status": e.status or None}),

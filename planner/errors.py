@@ -185,13 +185,16 @@ class NoPath(TrackplanError):
 
 
 class PathCollision(TrackplanError):
-    """The smoothed path comes closer to an obstacle than the robot radius and cannot be
-    repaired; ``x``, ``y`` give where (world, m)."""
+    """The smoothed path comes closer to an obstacle than the robot radius (or the robot's
+    footprint meets one along the trajectory) and cannot be repaired; ``x``, ``y`` give where
+    (world, m), ``t`` when (s along the trajectory; None where no trajectory was timed yet)."""
 
-    def __init__(self, message: str, *, x: float, y: float, field: str | None = None):
+    def __init__(self, message: str, *, x: float, y: float, t: float | None = None,
+                 field: str | None = None):
         super().__init__(message, field=field)
         self.x = x
         self.y = y
+        self.t = t
 
 
 class CurvatureInfeasible(TrackplanError):

@@ -86,11 +86,12 @@ class _StageTimer:
 
 
 def build_costmap(grid, robot: RobotLimits, options: PlanOptions) -> costmap_stage.Costmap:
-    """The inflated costmap of ``grid`` for this robot radius and these band settings."""
+    """The inflated costmap of ``grid`` for this robot's planning radius (its radius, or its
+    footprint's inscribed radius) and these band settings."""
     return costmap_stage.inflate(
         grid.blocked(unknown_is_free=options.unknown_is_free),
         grid.resolution,
-        robot.radius,
+        robot.planning_radius,
         origin=grid.origin,
         inflation_radius=options.inflation_radius,
         cost_scaling=options.cost_scaling,
@@ -99,7 +100,7 @@ def build_costmap(grid, robot: RobotLimits, options: PlanOptions) -> costmap_sta
 
 def costmap_key(robot: RobotLimits, options: PlanOptions) -> tuple:
     """What besides the map decides the costmap: the cache key's robot and band part."""
-    return (robot.radius, options.inflation_radius, options.cost_scaling,
+    return (robot.planning_radius, options.inflation_radius, options.cost_scaling,
             options.unknown_is_free)
 
 
@@ -311,8 +312,14 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
 
     ``costmap`` may be passed by callers that cache inflation themselves (the service caches
     per stored map); otherwise :func:`inflated_costmap` is used.
-    Raises the ``planner.errors`` exceptions of the stages.
+    Raises the ``planner.errors`` exceptions of the stages. A robot with a footprint is
+    planned as the disc of its inscribed radius and checked with the polygon
+    (``planner/footprint_plan.py``).
     """
+    if problem.robot.footprint is not None:
+        from trackplan.planner.footprint_plan import plan_with_footprint
+
+        return plan_with_footprint(problem, plan, costmap=costmap)
     _check_distinct_ends(problem)
     timer = _StageTimer()
     warnings: list[str] = []

@@ -16,6 +16,7 @@ import numpy as np
 from trackplan.planner.errors import InvalidInput
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
+    from trackplan.planner.footprint import Footprint
     from trackplan.planner.maps import OccupancyGrid
     from trackplan.planner.trajectory import Trajectory
 
@@ -81,6 +82,11 @@ class RobotLimits:
     wheel_radius (m), track_width (m), wheel_speed_max (rad/s per wheel): all three or none
         (the default); each wheel of the differential drive then turns at
         |v +- omega track_width / 2| / wheel_radius <= wheel_speed_max.
+    footprint: the robot's outline (planner/footprint.py), or None (the default: a disc of
+        ``radius``). A Footprint or the polygon's (x, y) vertices in the robot frame (m), which
+        are validated into one. With a footprint, ``radius`` is not used: the search plans
+        with its inscribed radius (:attr:`planning_radius`) and the trajectory is checked with
+        the polygon (docs/api.md, robot.footprint).
     """
 
     radius: float = 0.0
@@ -93,6 +99,7 @@ class RobotLimits:
     wheel_radius: float | None = None
     track_width: float | None = None
     wheel_speed_max: float | None = None
+    footprint: Footprint | None = None
 
     def __post_init__(self) -> None:
         checks = [
@@ -107,6 +114,19 @@ class RobotLimits:
         for name in ("a_max", "alpha_max", "jerk_max"):
             check_positive_or_none(f"robot.{name}", getattr(self, name))
         check_wheels(self.wheel_radius, self.track_width, self.wheel_speed_max)
+        if self.footprint is not None:
+            from trackplan.planner.footprint import Footprint, make_footprint
+
+            if not isinstance(self.footprint, Footprint):
+                object.__setattr__(self, "footprint", make_footprint(self.footprint))
+
+    @property
+    def planning_radius(self) -> float:
+        """m, the disc the search and the costmap plan with: the footprint's inscribed radius
+        when there is a footprint, else ``radius``."""
+        if self.footprint is not None:
+            return self.footprint.inscribed_radius
+        return self.radius
 
     @property
     def kappa_max(self) -> float:

@@ -56,12 +56,17 @@ class PointIn(RequestModel):
     y: Coord = Field(..., description="m")
 
 
+#: Most vertices a robot.footprint may have (as planner.footprint.MAX_VERTICES).
+MAX_FOOTPRINT_VERTICES = 256
+
+
 class RobotIn(RequestModel):
-    """The robot's radius and kinematic limits.
+    """The robot's radius (or footprint) and kinematic limits.
 
     Omitted acceleration limits take documented defaults (a_max 0.5 m/s^2, alpha_max
     1.0 rad/s^2); an explicit null is the paper's unbounded model. The three wheel fields come
-    together or not at all."""
+    together or not at all. A ``footprint`` replaces ``radius`` (a radius > 0 beside it is
+    ignored, with a warning)."""
 
     model_config = example_config(ROBOT_EXAMPLE)
 
@@ -109,6 +114,21 @@ class RobotIn(RequestModel):
                 "robot.wheel_speed_max together; missing {missing}",
                 {"field": f"robot.{missing[0]}",
                  "missing": ", ".join(f"robot.{m}" for m in missing)})
+        return self
+
+    @model_validator(mode="after")
+    def _footprint(self) -> RobotIn:
+        if self.footprint is None:
+            return self
+        from trackplan.planner.errors import InvalidInput
+        from trackplan.planner.footprint import make_footprint
+
+        try:
+            make_footprint([list(p) for p in self.footprint])
+        except InvalidInput as exc:
+            raise PydanticCustomError("footprint_invalid", "{reason}",
+                                      {"field": exc.field or "robot.footprint",
+                                       "reason": exc.message}) from None
         return self
 
 

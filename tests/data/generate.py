@@ -9,6 +9,12 @@ an independent oracle, scipy's Dijkstra on the 8-connected graph without corner 
   205 unknown), 0.05 m cells, origin (-1.0, -0.5, 0). A wall splits the room with a gap at
   the top; a grey patch reads as free with ``free_thresh: 0.25`` (as nav2's depot map does)
   and as unknown with ``free_thresh: 0.196``.
+- ``rosmaps/aisle.pgm`` with ``aisle.yaml``: two 2.9 m x 3.8 m rooms joined by a 2 m long,
+  1.0 m wide aisle (0.05 m cells, origin (0, 0, 0)): a 1.2 m x 0.8 m robot fits through it
+  lengthwise, the disc around it (radius 0.72 m) does not.
+- ``rosmaps/bend.pgm`` with ``bend.yaml``: a 1.0 m wide corridor with a right-angled bend
+  (0.05 m cells, origin (0, 0, 0)), which a disc of 0.4 m passes but a 2.0 m x 0.8 m robot,
+  driving forward, cannot turn through.
 - ``movingai/tiny-32-24.map`` with ``tiny-32-24-random-1.scen``: a 32 x 24 MovingAI map with
   every blocked (``@ O T W``) and free (``. G S``) character, and 40 scenario rows with their
   optimal lengths.
@@ -59,6 +65,46 @@ def write_corridor() -> None:
             "negate: 0\n"
             "occupied_thresh: 0.65\n"
             f"free_thresh: {free_thresh}\n"
+        )
+
+
+# ------------------------------------------------- the footprint maps (aisle, bend)
+FOOTPRINT_RESOLUTION = 0.05
+
+
+def carve(size: tuple[float, float], rooms: list[tuple[float, float, float, float]]) -> np.ndarray:
+    """uint8 image (row 0 at the TOP) of a ``size`` (width, height) m map, 0 (occupied)
+    except the free (254) rectangles ``rooms`` (x0, y0, x1, y1 in m, cell edges)."""
+    res = FOOTPRINT_RESOLUTION
+    cols, rows = round(size[0] / res), round(size[1] / res)
+    img = np.zeros((rows, cols), dtype=np.uint8)
+    for x0, y0, x1, y1 in rooms:
+        c0, c1 = round(x0 / res), round(x1 / res)
+        r0, r1 = round(y0 / res), round(y1 / res)  # rows from the bottom
+        img[rows - r1:rows - r0, c0:c1] = 254
+    return img
+
+
+AISLE_MAP = ((8.0, 4.0), [(0.1, 0.1, 3.0, 3.9), (5.0, 0.1, 7.9, 3.9), (3.0, 1.5, 5.0, 2.5)])
+BEND_MAP = ((5.0, 6.5), [(0.3, 0.5, 4.5, 1.5), (3.5, 0.5, 4.5, 6.2)])
+
+
+def write_footprint_maps() -> None:
+    folder = HERE / "rosmaps"
+    folder.mkdir(exist_ok=True)
+    for name, (size, rooms) in (("aisle", AISLE_MAP), ("bend", BEND_MAP)):
+        img = carve(size, rooms)
+        header = (f"P5\n# CREATOR: tests/data/generate.py {FOOTPRINT_RESOLUTION:.3f} m/pix\n"
+                  f"{img.shape[1]} {img.shape[0]}\n255\n").encode()
+        (folder / f"{name}.pgm").write_bytes(header + img.tobytes())
+        (folder / f"{name}.yaml").write_text(
+            f"image: {name}.pgm\n"
+            "mode: trinary\n"
+            f"resolution: {FOOTPRINT_RESOLUTION}\n"
+            "origin: [0.0, 0.0, 0.0]\n"
+            "negate: 0\n"
+            "occupied_thresh: 0.65\n"
+            "free_thresh: 0.25\n"
         )
 
 
@@ -136,4 +182,5 @@ def write_tiny() -> None:
 
 if __name__ == "__main__":
     write_corridor()
+    write_footprint_maps()
     write_tiny()
