@@ -1,8 +1,16 @@
 """``python -m bench footprint``: what a polygon footprint costs beside the circle.
 
-The case: the AWS small-warehouse plan request of ``../shared/data/scenarios`` planned as the
-circle of a 1.2 x 0.8 m rectangle's inscribed radius (0.4 m, what the search runs on when a
-footprint is given), its trajectory resampled to 2000 poses evenly in time. On those poses:
+The case: the AWS small-warehouse plan request of ``../shared/data/scenarios``, planned whole
+(``service.plan_request``: search, smoothing, timing, samples) twice: with
+``robot.footprint`` a 1.2 x 0.8 m rectangle, and with ``robot.radius`` the rectangle's
+inscribed radius (0.4 m, the disc the search runs on when a footprint is given). The ratio of
+their medians is the issue's target (<= 1.30). One change to the scenario: its start
+(-5.39, -2.01) is 0.59 m from a shelf face, where a 1.2 m long robot fits only facing along the
+shelf (+-y) while the route leaves facing east, so the rectangle is refused there
+(path-collision at t = 0, rightly); both plans start 0.3 m further east (START_SHIFT), where
+the rectangle fits facing its route.
+
+Then the parts, on the circle's trajectory resampled to 2000 poses evenly in time:
 
 - the polygon check (``planner.footprint.colliding_poses``, exact, every pose tested, no early
   exit) against the map's blocked cells;
@@ -15,11 +23,10 @@ footprint is given), its trajectory resampled to 2000 poses evenly in time. On t
   step tested: the cost of a plan that passes);
 - building the blocked-cell table (``BlockedGrid``), once per map.
 
-The issue's target is that the rectangle costs at most 30 % more than the circle on the whole
-plan; the last rows put the footprint's added work (table + motion check) against the plan's
-own wall time. Medians of ``--runs`` runs after one warm-up (numba compile or cache load not
-timed); the plan is timed ``--plan-runs`` times. Skips, saying so, when the shared data is
-absent.
+Medians of ``--runs`` runs after one warm-up (numba compile or cache load not timed); the
+two whole plans are timed ``--plan-runs`` times each, alternating, after a warm-up of each
+(the costmap, shared by both since the disc is the same, and the NLP solver cached). Exits 1
+when the ratio is over the target. Skips, saying so, when the shared data is absent.
 """
 
 from __future__ import annotations
@@ -49,7 +56,8 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 SCENARIO = SHARED / "scenarios" / "aws_small_warehouse.json"
 LENGTH, WIDTH = 1.2, 0.8  # m
 POSES = 2000
-TARGET = 0.30  # the footprint may add at most 30 % to the circle's plan
+TARGET = 1.30  # the rectangle's whole plan may take at most 1.3 times the circle's
+START_SHIFT = 0.3  # m east of the scenario's start (see the module docstring)
 
 
 def median_ms(fn: Callable[[], object], runs: int) -> float:
@@ -72,7 +80,8 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench footprint", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--runs", type=int, default=15, help="timed runs per check")
-    parser.add_argument("--plan-runs", type=int, default=3, help="timed runs of the plan")
+    parser.add_argument("--plan-runs", type=int, default=7,
+                        help="timed runs of each whole plan")
     args = parser.parse_args(argv)
     if not SCENARIO.is_file():
         print(f"<!-- bench footprint skipped: {SCENARIO} is absent -->")
@@ -80,11 +89,23 @@ def main(argv: list[str]) -> int:
 
     fp = rectangle_footprint(LENGTH, WIDTH)
     body = json.loads(SCENARIO.read_text())
-    body = copy.deepcopy(body)
-    body["robot"]["radius"] = fp.inscribed_radius
-    request = schemas.PlanRequest.model_validate(body)
+    body["start"]["x"] += START_SHIFT
+    body["robot"].pop("radius", None)
+    disc_body = copy.deepcopy(body)
+    disc_body["robot"]["radius"] = fp.inscribed_radius
+    rect_body = copy.deepcopy(body)
+    rect_body["robot"]["footprint"] = fp.vertices.tolist()
+    request = schemas.PlanRequest.model_validate(disc_body)
+    rect_request = schemas.PlanRequest.model_validate(rect_body)
     problem, result = service.plan_request(request)  # warm-up (compiles, solver cache)
-    plan_ms = median_ms(lambda: service.plan_request(request), args.plan_runs)
+    _, rect_result = service.plan_request(rect_request)
+    disc_times: list[float] = []
+    rect_times: list[float] = []
+    for _ in range(args.plan_runs):
+        disc_times.append(median_ms(lambda: service.plan_request(request), 1))
+        rect_times.append(median_ms(lambda: service.plan_request(rect_request), 1))
+    plan_ms = statistics.median(disc_times)
+    rect_ms = statistics.median(rect_times)
     traj = result.trajectory
     grid = problem.grid
     costmap = inflated_costmap(problem)
@@ -148,12 +169,16 @@ def main(argv: list[str]) -> int:
           f"hit: {'none' if hit < 0 else f'interval {hit} of {len(traj) - 1}'} |")
     print(f"| blocked-cell table, once per map | {table_ms:.2f} | | |")
     print(f"| inflated costmap, built afresh (the plan caches it per map) | {costmap_ms:.2f} | | |")
-    print(f"| the whole plan as a circle (service.plan_request, costmap cached) | "
-          f"{plan_ms:.0f} | | {args.plan_runs} runs |")
-    share = added / plan_ms
     print(f"| footprint added to the plan (table + full motion check) | {added:.2f} | | "
-          f"{100 * share:.1f} % of the plan (target <= {100 * TARGET:.0f} %) |")
-    return 0 if share <= TARGET else 1
+          f"{100 * added / plan_ms:.1f} % of the circle's plan |")
+    print(f"| the whole plan, circle r = {r_in:g} m (service.plan_request) | {plan_ms:.0f} | | "
+          f"{args.plan_runs} runs, {result.trajectory.length:.2f} m |")
+    print(f"| the whole plan, {LENGTH} x {WIDTH} m rectangle | {rect_ms:.0f} | | "
+          f"{args.plan_runs} runs, {rect_result.trajectory.length:.2f} m, "
+          f"{len(rect_result.report.warnings)} warnings |")
+    ratio = rect_ms / plan_ms
+    print(f"| rectangle / circle, whole plan | {ratio:.2f} x | | target <= {TARGET:.2f} |")
+    return 0 if ratio <= TARGET else 1
 
 
 if __name__ == "__main__":

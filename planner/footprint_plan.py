@@ -50,7 +50,7 @@ from trackplan.planner.footprint import (
     colliding_poses,
     motion_steps,
 )
-from trackplan.planner.problem import Plan, Point, Problem
+from trackplan.planner.problem import Plan, Point, Pose, Problem
 
 #: The repair's discs, as fractions of the way from the inscribed to the circumscribed radius.
 REPAIR_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0, 1.0)
@@ -157,7 +157,7 @@ def guide_points(problem: Problem, zone: Costmap,
     min_run = max(2, int(np.ceil(radius / grid.resolution)))
     guides: list[int] = []
     edges = np.flatnonzero(np.diff(inside.astype(np.int8)))
-    starts = [int(e) + 1 for e in edges if inside[e + 1]]
+    starts = ([0] if inside[0] else []) + [int(e) + 1 for e in edges if inside[e + 1]]
     for a in starts:
         b = a
         while b + 1 < len(inside) and inside[b + 1]:
@@ -206,6 +206,36 @@ def _attempts(problem: Problem) -> list[tuple[str | None, Problem, bool]]:
     return attempts
 
 
+#: Headings tried where a start or goal heading is free (every 5 degrees).
+END_HEADINGS = 72
+
+
+def fitting_headings(footprint: Footprint, grid: BlockedGrid, pose: Pose) -> np.ndarray:
+    """The headings (rad) at which the footprint at ``pose`` meets no blocked cell (exact
+    test): the pose's own heading when it has one, else END_HEADINGS headings in [-pi, pi)."""
+    if pose.theta is not None:
+        headings = np.array([pose.theta], dtype=float)
+    else:
+        headings = np.linspace(-np.pi, np.pi, END_HEADINGS, endpoint=False)
+    poses = np.column_stack([np.full_like(headings, pose.x), np.full_like(headings, pose.y),
+                             headings])
+    return headings[~colliding_poses(footprint, poses, grid)]
+
+
+def _check_ends(footprint: Footprint, grid: BlockedGrid, problem: Problem) -> None:
+    """PathCollision (naming ``start`` or ``goal``) when the footprint fits there at no
+    heading (at the given one, when the pose has one): no route can repair that."""
+    for name, pose, t in (("start", problem.start, 0.0), ("goal", problem.goal, None)):
+        if fitting_headings(footprint, grid, pose).size:
+            continue
+        facing = (f"facing {pose.theta:.3f} rad" if pose.theta is not None
+                  else f"at any of {END_HEADINGS} headings 5 degrees apart")
+        raise PathCollision(
+            f"the footprint does not fit at the {name} ({pose.x:.3f}, {pose.y:.3f}) {facing}: "
+            "it meets a blocked cell (or leaves the map) there", x=pose.x, y=pose.y, t=t,
+            field=name)
+
+
 def plan_with_footprint(problem: Problem, plan_disc: PlanFn, *, costmap=None) -> Plan:
     """Plan ``problem`` (whose robot has a footprint) with ``plan_disc`` (the pipeline's plan
     for a disc robot) as the module docstring describes.
@@ -227,6 +257,7 @@ def plan_with_footprint(problem: Problem, plan_disc: PlanFn, *, costmap=None) ->
             f"search planned with its inscribed radius ({fp.inscribed_radius:.3f} m)")
     check_time = time.perf_counter()
     grid = blocked_grid(problem)
+    _check_ends(fp, grid, problem)
     check_time = time.perf_counter() - check_time
     first_hit: FootprintHit | None = None
     first_plan: Plan | None = None
@@ -269,13 +300,19 @@ def plan_with_footprint(problem: Problem, plan_disc: PlanFn, *, costmap=None) ->
         if first_hit is None:
             first_hit, first_plan = hit, result
     assert first_hit is not None and first_plan is not None
+    hint = ""
+    if first_hit.index == 0 and problem.start.theta is None:
+        fits = fitting_headings(fp, grid, problem.start)
+        if fits.size:
+            hint = (f"; at the start it fits facing only some headings (e.g. {fits[0]:.3f} "
+                    "rad), not the route's")
     raise PathCollision(
         f"the footprint ({len(fp.vertices)} vertices, inscribed radius "
         f"{fp.inscribed_radius:.3f} m, circumscribed {fp.circumscribed_radius:.3f} m) meets a "
         f"blocked cell near ({first_hit.x:.3f}, {first_hit.y:.3f}) at t = {first_hit.t:.2f} s "
         f"(heading {first_hit.theta:.3f} rad), and no route keeping more clearance (crossing "
         "narrow places by the shortest way, discs up to the circumscribed radius) keeps it "
-        "clear",
+        f"clear{hint}",
         x=first_hit.x, y=first_hit.y, t=first_hit.t, field="robot.footprint")
 
 

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 from pydantic_core import PydanticCustomError
@@ -58,6 +58,8 @@ class PointIn(RequestModel):
 
 #: Most vertices a robot.footprint may have (as planner.footprint.MAX_VERTICES).
 MAX_FOOTPRINT_VERTICES = 256
+#: One footprint vertex: [x, y] in m, robot frame.
+Vertex = Annotated[list[Coord], Field(min_length=2, max_length=2)]
 
 
 class RobotIn(RequestModel):
@@ -93,6 +95,13 @@ class RobotIn(RequestModel):
     wheel_speed_max: float | None = Field(
         None, gt=0, le=1e5, description="rad/s per wheel: |v +- omega track_width / 2| / "
         "wheel_radius stays under it; needs wheel_radius and track_width")
+    footprint: list[Vertex] | None = Field(
+        None, min_length=3, max_length=MAX_FOOTPRINT_VERTICES,
+        description="the robot's outline, a simple polygon of [x, y] vertices in m in the robot "
+        "frame (x forward, y left, origin at the centre of rotation, which must lie inside), "
+        "either orientation, as nav2 takes it; null or omitted: a disc of radius. With a "
+        "footprint the search plans with its inscribed radius and the whole trajectory is "
+        "checked with the polygon (turns in place included); radius is then not used")
 
     @field_validator("v_max")
     @classmethod
@@ -124,7 +133,7 @@ class RobotIn(RequestModel):
         from trackplan.planner.footprint import make_footprint
 
         try:
-            make_footprint([list(p) for p in self.footprint])
+            make_footprint(self.footprint)
         except InvalidInput as exc:
             raise PydanticCustomError("footprint_invalid", "{reason}",
                                       {"field": exc.field or "robot.footprint",
