@@ -79,7 +79,8 @@ class InitialPoseIn(RequestModel):
 
 
 class SimRobotIn(RequestModel):
-    """The simulated robot's limits; the wheel fields add a differential-drive model."""
+    """The simulated robot's limits; the wheel fields add a differential-drive model, a_max and
+    alpha_max limit how fast its commands change (none by default)."""
 
     model_config = example_config({"v_min": 0.5, "v_max": 1.5, "omega_max": 5.0})
 
@@ -91,6 +92,15 @@ class SimRobotIn(RequestModel):
     track_width: float | None = Field(None, ge=1e-4, le=100, description="m, wheel to wheel")
     wheel_speed_max: float | None = Field(None, gt=0, le=1e5,
                                           description="rad/s per wheel; needs the two above")
+    a_max: float | None = Field(
+        None, gt=0, le=RATE_BOUND,
+        description="m/s^2, how fast the commanded v may change (consecutive commands differ "
+        "by at most a_max times the time between them); null or omitted: no limit (the "
+        "paper's robot, as in its Test 1)")
+    alpha_max: float | None = Field(
+        None, gt=0, le=RATE_BOUND,
+        description="rad/s^2, how fast the commanded omega may change; null or omitted: no "
+        "limit")
 
     @field_validator("v_max")
     @classmethod
