@@ -94,6 +94,53 @@ def rates(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 #: The map's legend sits below it (outside: it never hides the path), in this many columns.
 LEGEND_COLUMNS = 3
+#: The robot's outline is drawn at this many poses evenly spaced in time (ends included).
+FOOTPRINT_POSES = 12
+
+
+def outline(robot: Any, x: float, y: float, theta: float) -> np.ndarray | None:
+    """The robot's outline (k, 2) in the world at pose (x m, y m, theta rad): its
+    ``footprint`` polygon moved there, or a 48-gon of its ``radius``; None for a point robot."""
+    footprint = getattr(robot, "footprint", None)
+    if footprint is not None:
+        return footprint.at(x, y, theta)
+    radius = float(getattr(robot, "radius", 0.0) or 0.0)
+    if radius <= 0:
+        return None
+    a = np.linspace(0.0, 2 * math.pi, 48, endpoint=False)
+    return np.column_stack([x + radius * np.cos(a), y + radius * np.sin(a)])
+
+
+def footprint_indices(t: np.ndarray, count: int = FOOTPRINT_POSES) -> np.ndarray:
+    """Indices of the samples nearest ``count`` times evenly spaced from the first sample's
+    to the last's (each once)."""
+    t = np.asarray(t, dtype=float)
+    marks = np.linspace(t[0], t[-1], max(2, count))
+    idx = np.clip(np.searchsorted(t, marks), 0, t.size - 1)
+    return np.unique(idx)
+
+
+def _draw_robot(ax: Any, problem: Any, traj: Any) -> None:
+    """The robot's outline at even times along the trajectory and the samples where it turns
+    on the spot (``control.motion.sample_motion``: v = 0, omega != 0)."""
+    from matplotlib.patches import Polygon
+
+    from trackplan.control.motion import TURN, sample_motion
+
+    label = f"robot outline, every {traj.duration / max(1, FOOTPRINT_POSES - 1):.1f} s"
+    for i in footprint_indices(traj.t):
+        shape = outline(problem.robot, float(traj.x[i]), float(traj.y[i]), float(traj.theta[i]))
+        if shape is None:
+            return
+        ax.add_patch(Polygon(shape, closed=True, fill=False, edgecolor="tab:purple",
+                             linewidth=0.8, alpha=0.8, zorder=3.5, label=label,
+                             gid="footprint"))
+        label = "_nolegend_"
+    turning = np.flatnonzero(sample_motion(traj) == TURN)
+    if turning.size:
+        ax.plot(traj.x[turning], traj.y[turning], linestyle="none", marker="D", markersize=7,
+                markerfacecolor="none", markeredgecolor="tab:red", zorder=4.5,
+                label="turning on the spot", gid="turning")
 
 
 def plan_figure(problem: Problem, plan: Plan) -> Any:
@@ -112,6 +159,7 @@ def plan_figure(problem: Problem, plan: Plan) -> Any:
     sc = ax.scatter(traj.x, traj.y, c=traj.v, s=6, cmap="viridis", zorder=3,
                     label="trajectory samples")
     fig.colorbar(sc, ax=ax, shrink=0.6, label="v (m/s)")
+    _draw_robot(ax, problem, traj)
     for status, marker, color in (("passed", "o", "green"), ("removed", "x", "red")):
         points = [k for k in plan.key_points if k.status == status]
         if not points:
@@ -158,7 +206,9 @@ def plan_figure(problem: Problem, plan: Plan) -> Any:
 
 def plot_plan(problem: Problem, plan: Plan, path: str | Path) -> Path:
     """Write a PNG of ``plan``: the map with the grid path, the smoothed path, the key points
-    (passed: green, removed: red), the trajectory coloured by v and a legend below the map;
+    (passed: green, removed: red), the trajectory coloured by v, the robot's outline (its
+    footprint, or its radius) at FOOTPRINT_POSES even times, the samples where it turns on the
+    spot, and a legend below the map;
     and v, omega, kappa, a and alpha over t (a and alpha by finite differences of the
     samples, at the midpoints) with the robot's limits dotted (a_max, alpha_max when set).
     Returns the path written; raises PlottingUnavailable without matplotlib."""

@@ -139,3 +139,61 @@ def test_plot_plan_has_a_and_alpha_panels_and_the_legend_outside_the_map():
     assert top <= label.y0, "and below its x label"
     width, height = fig.canvas.get_width_height()
     assert box.y0 >= 0 and box.x0 >= 0 and box.x1 <= width, "and inside the picture"
+
+
+def test_plot_plan_draws_the_footprint_along_the_path_and_the_turns_in_place():
+    import dataclasses
+    import math
+
+    from trackplan.app.plot import FOOTPRINT_POSES, plan_figure
+
+    problem, plan = small_plan()
+    # drive 1 s along x, turn on the spot by 1 rad in 2 s, drive 1 s along the new heading
+    t = np.arange(0.0, 4.0 + 1e-9, 0.05)
+    v = np.where((t > 1.0) & (t < 3.0), 0.0, 0.4)
+    omega = np.where((t > 1.0) & (t < 3.0), 0.5, 0.0)
+    theta = np.concatenate([[0.0], np.cumsum(0.5 * (omega[1:] + omega[:-1]) * 0.05)])
+    x = 1.2 + np.concatenate([[0.0], np.cumsum(v[1:] * np.cos(theta[1:]) * 0.05)])
+    y = -0.3 + np.concatenate([[0.0], np.cumsum(v[1:] * np.sin(theta[1:]) * 0.05)])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    traj = Trajectory(t=t, x=x, y=y, theta=theta, v=v, omega=omega,
+                      kappa=np.divide(omega, v, out=np.zeros_like(v), where=v != 0), s=s)
+    agv = [(0.3, 0.2), (-0.3, 0.2), (-0.3, -0.2), (0.3, -0.2)]
+    problem = dataclasses.replace(problem, robot=RobotLimits(
+        v_min=0.1, v_max=1.0, omega_max=0.785, footprint=agv))
+    plan = dataclasses.replace(plan, trajectory=traj)
+    fig = plan_figure(problem, plan)
+    fig.canvas.draw()
+    map_ax = fig.axes[0]
+    outlines = [p for p in map_ax.patches if p.get_gid() == "footprint"]
+    assert len(outlines) == FOOTPRINT_POSES
+    # each outline is the rectangle moved to a sample's pose (the transform done here), at
+    # times evenly spaced to within a sample
+    body = np.array(agv)
+    matched = []
+    for patch in outlines:
+        xy = patch.get_xy()[:4]
+        for i in range(len(t)):
+            c, sn = math.cos(theta[i]), math.sin(theta[i])
+            world = np.column_stack([x[i] + c * body[:, 0] - sn * body[:, 1],
+                                     y[i] + sn * body[:, 0] + c * body[:, 1]])
+            if np.allclose(xy, world, atol=1e-9):
+                matched.append(t[i])
+                break
+        else:
+            raise AssertionError(f"an outline at no sample's pose: {xy.tolist()}")
+    matched = np.sort(matched)
+    assert matched[0] == 0.0 and matched[-1] == t[-1]
+    assert np.all(np.abs(np.diff(matched) - t[-1] / (FOOTPRINT_POSES - 1)) <= 0.05 + 1e-9)
+    # the turning marks sit exactly on the samples with v = 0 and omega != 0
+    (marks,) = [line for line in map_ax.lines if line.get_gid() == "turning"]
+    mx, my = marks.get_data()
+    turning = (v == 0) & (omega != 0)
+    np.testing.assert_array_equal(mx, x[turning])
+    np.testing.assert_array_equal(my, y[turning])
+    labels = [text.get_text() for text in map_ax.get_legend().get_texts()]
+    assert "turning on the spot" in labels
+    assert any(label.startswith("robot outline") for label in labels)
+    # the a and alpha panels follow the turn: alpha jumps where it starts
+    charts = [ax for ax in fig.axes[1:] if ax.get_label() != "<colorbar>"]
+    assert [ax.get_ylabel() for ax in charts][-2:] == ["a (m/s^2)", "alpha (rad/s^2)"]
