@@ -106,7 +106,8 @@ def first_collision(footprint: Footprint, trajectory, grid: BlockedGrid) -> Foot
         return None
     t = np.asarray(trajectory.t, dtype=float)
     if len(poses) == 1:
-        return FootprintHit(0, *(float(c) for c in poses[0]), float(t[0]))
+        x0, y0, th0 = (float(c) for c in poses[0])
+        return FootprintHit(0, x0, y0, th0, float(t[0]))
     tol = DEFAULT_TOLERANCE_CELLS * grid.resolution
     m = int(motion_steps(poses[i:i + 2], footprint.circumscribed_radius, tol)[0])
     f = np.linspace(0.0, 1.0, m + 1)
