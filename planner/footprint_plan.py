@@ -1,4 +1,5 @@
-"""Planning a robot with a footprint: the disc of its inscribed radius, checked with the polygon.
+"""Planning a robot with a footprint: the disc of its inscribed radius, checked with the polygon
+(docs/paper.md, "Planning with a footprint"; docs/api.md, PlanRequest).
 
 A robot given as a polygon (``RobotLimits.footprint``, docs/api.md, robot.footprint) is planned
 in three steps:
@@ -41,7 +42,7 @@ import numpy as np
 
 from trackplan.planner import search
 from trackplan.planner.costmap import Costmap
-from trackplan.planner.errors import CurvatureInfeasible, NoPath, PathCollision, PointBlocked
+from trackplan.planner.errors import NoPath, PathCollision, PointBlocked, TrackplanError
 from trackplan.planner.footprint import (
     DEFAULT_TOLERANCE_CELLS,
     BlockedGrid,
@@ -261,7 +262,6 @@ def plan_with_footprint(problem: Problem, plan_disc: PlanFn, *, costmap=None) ->
     _check_ends(fp, grid, problem)
     check_time = time.perf_counter() - check_time
     first_hit: FootprintHit | None = None
-    first_plan: Plan | None = None
     for k, (how, disc_problem, zone) in enumerate(_attempts(problem)):
         cmap = costmap if k == 0 else None
         own_index: list[int] | None = None
@@ -277,15 +277,14 @@ def plan_with_footprint(problem: Problem, plan_disc: PlanFn, *, costmap=None) ->
             if own_index is not None:
                 result = dataclasses.replace(
                     result, key_points=tuple(result.key_points[i] for i in own_index))
-        except (PointBlocked, NoPath):
+        except TrackplanError as exc:
             if k == 0:
                 raise
-            if disc_problem.robot.radius > fp.inscribed_radius:
-                break  # a wider disc does not fit the map either
-            continue
-        except (CurvatureInfeasible, PathCollision):
-            if k == 0:
-                raise
+            # a repair that fails (a budget, the timing, a curve) leaves the next one to try;
+            # a wider disc that no longer fits ends the repair: wider ones fit no better
+            if isinstance(exc, PointBlocked | NoPath) and \
+                    disc_problem.robot.radius > fp.inscribed_radius:
+                break
             continue
         t0 = time.perf_counter()
         hit = first_collision(fp, result.trajectory, grid)
@@ -299,8 +298,8 @@ def plan_with_footprint(problem: Problem, plan_disc: PlanFn, *, costmap=None) ->
                     f"its inscribed radius; repaired: {how}")
             return _with_notes(result, notes, check_time, started)
         if first_hit is None:
-            first_hit, first_plan = hit, result
-    assert first_hit is not None and first_plan is not None
+            first_hit = hit
+    assert first_hit is not None  # the first attempt either raised or was checked
     hint = ""
     if first_hit.index == 0 and problem.start.theta is None:
         fits = fitting_headings(fp, grid, problem.start)
