@@ -205,12 +205,6 @@ def warm() -> float:
             plan(problem)
         except Exception:  # a failed warm-up only costs the first request its build time
             log.warning("warm-up plan (%s timing) failed", timing, exc_info=True)
-    try:
-        from trackplan.planner.footprint import warm as warm_footprint
-
-        warm_footprint()
-    except Exception:  # as above: only the first footprint plan pays then
-        log.warning("warm-up of the footprint checks failed", exc_info=True)
     elapsed = time.perf_counter() - t0
     log.info("worker %d warmed in %.2f s", os.getpid(), elapsed)
     return elapsed

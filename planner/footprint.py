@@ -629,16 +629,3 @@ def _motion_kernel(verts, convex, params, counts, poses, steps):
             if _pose_hits(verts, convex, params, counts, x, y, th, work):
                 return i
     return -1
-
-
-def warm() -> None:
-    """Load (or compile) the kernels once, on a tiny grid with a convex and a non-convex
-    footprint, so a process's first footprint plan does not pay for it."""
-    grid = BlockedGrid.build(np.zeros((8, 8), dtype=np.bool_), 0.25, (0.0, 0.0, 0.0))
-    poses = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.5], [1.2, 1.0, 0.5]])
-    square = [(0.2, 0.2), (-0.2, 0.2), (-0.2, -0.2), (0.2, -0.2)]
-    notch = [(0.2, 0.2), (0.0, 0.05), (-0.2, 0.2), (-0.2, -0.2), (0.2, -0.2)]
-    for points in (square, notch):
-        fp = make_footprint(points)
-        colliding_poses(fp, poses, grid)
-        check_trajectory(fp, poses, grid)
