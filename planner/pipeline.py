@@ -100,11 +100,12 @@ class _StageTimer:
 
 
 def build_costmap(grid, robot: RobotLimits, options: PlanOptions) -> costmap_stage.Costmap:
-    """The inflated costmap of ``grid`` for this robot radius and these band settings."""
+    """The inflated costmap of ``grid`` for this robot's planning radius (its radius, or its
+    footprint's inscribed radius) and these band settings."""
     return costmap_stage.inflate(
         grid.blocked(unknown_is_free=options.unknown_is_free),
         grid.resolution,
-        robot.radius,
+        robot.planning_radius,
         origin=grid.origin,
         inflation_radius=options.inflation_radius,
         cost_scaling=options.cost_scaling,
@@ -113,7 +114,7 @@ def build_costmap(grid, robot: RobotLimits, options: PlanOptions) -> costmap_sta
 
 def costmap_key(robot: RobotLimits, options: PlanOptions) -> tuple:
     """What besides the map decides the costmap: the cache key's robot and band part."""
-    return (robot.radius, options.inflation_radius, options.cost_scaling,
+    return (robot.planning_radius, options.inflation_radius, options.cost_scaling,
             options.unknown_is_free)
 
 
@@ -328,8 +329,14 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     The route is split into legs at its rest points and joined with turns on the spot and
     dwells (:mod:`.legs`); a key point at a dead end is served by stopping and turning when
     that is faster than the loop (both are planned and timed).
-    Raises the ``planner.errors`` exceptions of the stages.
+    Raises the ``planner.errors`` exceptions of the stages. A robot with a footprint is
+    planned as the disc of its inscribed radius and checked with the polygon
+    (``planner/footprint_plan.py``).
     """
+    if problem.robot.footprint is not None:
+        from trackplan.planner.footprint_plan import plan_with_footprint
+
+        return plan_with_footprint(problem, plan, costmap=costmap)
     _check_distinct_ends(problem)
     timer = _StageTimer()
     with timer("inflation"):

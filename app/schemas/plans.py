@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 from pydantic_core import PydanticCustomError
@@ -91,12 +91,19 @@ class PointIn(RequestModel):
         "'any'; the robot rests there; null: as the leg's start says, else forward")
 
 
+#: Most vertices a robot.footprint may have (as planner.footprint.MAX_VERTICES).
+MAX_FOOTPRINT_VERTICES = 256
+#: One footprint vertex: [x, y] in m, robot frame.
+Vertex = Annotated[list[Coord], Field(min_length=2, max_length=2)]
+
+
 class RobotIn(RequestModel):
-    """The robot's radius and kinematic limits.
+    """The robot's radius (or footprint) and kinematic limits.
 
     Omitted acceleration limits take documented defaults (a_max 0.5 m/s^2, alpha_max
     1.0 rad/s^2); an explicit null is the paper's unbounded model. The three wheel fields come
-    together or not at all."""
+    together or not at all. A ``footprint`` replaces ``radius`` (a radius > 0 beside it is
+    ignored, with a warning)."""
 
     model_config = example_config(ROBOT_EXAMPLE)
 
@@ -125,6 +132,13 @@ class RobotIn(RequestModel):
     wheel_speed_max: float | None = Field(
         None, gt=0, le=1e5, description="rad/s per wheel: |v +- omega track_width / 2| / "
         "wheel_radius stays under it; needs wheel_radius and track_width")
+    footprint: list[Vertex] | None = Field(
+        None, min_length=3, max_length=MAX_FOOTPRINT_VERTICES,
+        description="the robot's outline, a simple polygon of [x, y] vertices in m in the robot "
+        "frame (x forward, y left, origin at the centre of rotation, which must lie inside), "
+        "either orientation, as nav2 takes it; null or omitted: a disc of radius. With a "
+        "footprint the search plans with its inscribed radius and the whole trajectory is "
+        "checked with the polygon (turns in place included); radius is then not used")
 
     @field_validator("v_max")
     @classmethod
@@ -146,6 +160,21 @@ class RobotIn(RequestModel):
                 "robot.wheel_speed_max together; missing {missing}",
                 {"field": f"robot.{missing[0]}",
                  "missing": ", ".join(f"robot.{m}" for m in missing)})
+        return self
+
+    @model_validator(mode="after")
+    def _footprint(self) -> RobotIn:
+        if self.footprint is None:
+            return self
+        from trackplan.planner.errors import InvalidInput
+        from trackplan.planner.footprint import make_footprint
+
+        try:
+            make_footprint(self.footprint)
+        except InvalidInput as exc:
+            raise PydanticCustomError("footprint_invalid", "{reason}",
+                                      {"field": exc.field or "robot.footprint",
+                                       "reason": exc.message}) from None
         return self
 
 
