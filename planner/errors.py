@@ -15,9 +15,12 @@ kind of failure.
     │       ├── StartBlocked
     │       ├── GoalBlocked
     │       └── KeyPointBlocked
+    │   ├── ZoneInvalid                    a zone of a zone set is malformed or off its map
+    │   └── PointInBlockedZone             a start / goal / key point is in a BLOCKED zone
     ├── NoPath                             a leg of the route has no collision-free path
     ├── PathCollision                      the smoothed curve cannot be kept off obstacles
     ├── CurvatureInfeasible                the curvature limit cannot be met
+    ├── ZoneViolated                       the smoothed trajectory breaks a zone's rule
     ├── SolverFailed                       the timing NLP failed and no fallback is valid
     └── DeadlineExceeded                   the compute budget ran out (A* expansions, wall time)
 """
@@ -208,3 +211,35 @@ class SolverFailed(TrackplanError):
 
 class DeadlineExceeded(TrackplanError):
     """The request's compute budget (A* expansions or wall time) ran out."""
+
+
+class ZoneInvalid(InvalidInput):
+    """A zone set or one of its zones is malformed (a missing or mistyped field, fewer than
+    3 vertices, a self-intersecting polygon, an unknown type) or leaves its map; ``zone_id``
+    names the zone (None for the set's own fields), ``field`` the field."""
+
+    def __init__(self, message: str, *, zone_id: str | None = None,
+                 field: str | None = None) -> None:
+        super().__init__(message, field=field)
+        self.zone_id = zone_id
+
+
+class PointInBlockedZone(InvalidInput):
+    """A start, goal or key point lies inside a BLOCKED zone (or within the robot radius of
+    one); ``x``, ``y`` (world, m) and ``zone_id`` say where and which."""
+
+    def __init__(self, message: str, *, x: float, y: float, zone_id: str,
+                 field: str | None = None) -> None:
+        super().__init__(message, field=field)
+        self.x = x
+        self.y = y
+        self.zone_id = zone_id
+
+
+class ZoneViolated(TrackplanError):
+    """The final trajectory breaks a zone's rule (a direction, a speed limit) that the
+    search and the timing could not keep after smoothing; ``zone_id`` names the zone."""
+
+    def __init__(self, message: str, *, zone_id: str, field: str | None = None) -> None:
+        super().__init__(message, field=field)
+        self.zone_id = zone_id
