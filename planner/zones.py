@@ -384,14 +384,15 @@ def _check_simple(v: np.ndarray, field: str, zone_id: str, index: int) -> None:
     eps = 1e-12 * scale * scale
     short = np.hypot(d[:, 0], d[:, 1]) <= 1e-12 * scale
     if np.any(short):
-        j = int(np.argmax(short))
-        raise _fail(f"vertices {j} and {(j + 1) % k} coincide (a zero-length edge)", field,
-                    zone_id, index)
+        first = int(np.argmax(short))
+        raise _fail(f"vertices {first} and {(first + 1) % k} coincide (a zero-length edge)",
+                    field, zone_id, index)
     area = 0.5 * float(np.sum(_cross(v[:, 0], v[:, 1], nxt[:, 0], nxt[:, 1])))
     if abs(area) <= eps:
         raise _fail("the polygon has no area (its vertices are collinear)", field, zone_id,
                     index)
-    i, j = np.triu_indices(k, 1)
+    pairs = np.triu_indices(k, 1)
+    i, j = np.asarray(pairs[0]), np.asarray(pairs[1])
     p, r, q, s = v[i], d[i], v[j], d[j]
     qp = q - p
     rxs = _cross(r[:, 0], r[:, 1], s[:, 0], s[:, 1])
