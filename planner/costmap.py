@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
@@ -65,6 +66,10 @@ class Costmap:
         of the nearest blocked cell in each padded cell's column. col_tie: bool, same shape,
         True when another blocked cell is equally far on the other side. (None: computed from
         ``distance == 0`` on first use.)
+    search_cost: float32 (rows, cols) or None: ``cost`` with the PENALTY / PRIORITY zones'
+        additions (planner/zones.py, search_costs); None without such zones.
+    directions: a planner.zones.DirectionField (the DIRECTED / BIDIRECTED rules per cell) or
+        None.
     """
 
     lethal: np.ndarray
@@ -77,6 +82,14 @@ class Costmap:
     cost_scaling: float = 3.0
     col_nearest: np.ndarray | None = None
     col_tie: np.ndarray | None = None
+    search_cost: np.ndarray | None = None
+    directions: Any = None
+
+    @property
+    def step_cost(self) -> np.ndarray:
+        """The search's step-cost array: ``search_cost`` (the band with the zones' costs,
+        planner/zones.py) when set, else ``cost``."""
+        return self.cost if self.search_cost is None else self.search_cost
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -16,7 +16,7 @@ from contextlib import contextmanager
 import cachetools
 import numpy as np
 
-from trackplan.planner import anyangle, search, spline, timing
+from trackplan.planner import anyangle, search, spline, timing, zones
 from trackplan.planner import costmap as costmap_stage
 from trackplan.planner.errors import (
     CurvatureInfeasible,
@@ -85,22 +85,28 @@ class _StageTimer:
         return {**self.times, "total": time.perf_counter() - self._start}
 
 
-def build_costmap(grid, robot: RobotLimits, options: PlanOptions) -> costmap_stage.Costmap:
-    """The inflated costmap of ``grid`` for this robot radius and these band settings."""
-    return costmap_stage.inflate(
-        grid.blocked(unknown_is_free=options.unknown_is_free),
+def build_costmap(grid, robot: RobotLimits, options: PlanOptions,
+                  zone_set: zones.ZoneSet | None = None) -> costmap_stage.Costmap:
+    """The inflated costmap of ``grid`` for this robot radius and these band settings, with
+    the zone set's BLOCKED zones blocked before inflation and its search layers
+    (planner/zones.py)."""
+    cmap = costmap_stage.inflate(
+        zones.blocked_with_zones(grid.blocked(unknown_is_free=options.unknown_is_free),
+                                 zone_set, grid),
         grid.resolution,
         robot.radius,
         origin=grid.origin,
         inflation_radius=options.inflation_radius,
         cost_scaling=options.cost_scaling,
     )
+    return zones.with_search_layers(cmap, zone_set, grid)
 
 
-def costmap_key(robot: RobotLimits, options: PlanOptions) -> tuple:
-    """What besides the map decides the costmap: the cache key's robot and band part."""
+def costmap_key(robot: RobotLimits, options: PlanOptions,
+                zone_set: zones.ZoneSet | None = None) -> tuple:
+    """What besides the map decides the costmap: the cache key's robot, band and zone part."""
     return (robot.radius, options.inflation_radius, options.cost_scaling,
-            options.unknown_is_free)
+            options.unknown_is_free, zones.zones_hash(zone_set))
 
 
 def inflated_costmap(problem: Problem) -> costmap_stage.Costmap:
@@ -108,12 +114,13 @@ def inflated_costmap(problem: Problem) -> costmap_stage.Costmap:
 
     A small per-process LRU: repeated plans on one site map skip the distance transform.
     """
-    key = (problem.grid.content_hash(), *costmap_key(problem.robot, problem.options))
+    key = (problem.grid.content_hash(),
+           *costmap_key(problem.robot, problem.options, problem.zones))
     with _COSTMAP_LOCK:
         cached = _COSTMAP_CACHE.get(key)  # a hit refreshes its recency
         if cached is not None:
             return cached
-    result = build_costmap(problem.grid, problem.robot, problem.options)
+    result = build_costmap(problem.grid, problem.robot, problem.options, problem.zones)
     with _COSTMAP_LOCK:
         _COSTMAP_CACHE[key] = result
     return result
@@ -155,12 +162,13 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
         wide[r0:row + margin_cells + 1, c0:col + margin_cells + 1] = False
     wide |= cmap.lethal
     try:
-        return search.route(grid, wide, ends[0], ends[1], key_xy, cost=cmap.cost,
-                            max_expansions=problem.options.max_expansions)
-    except (PointBlocked, NoPath):
-        return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, cost=cmap.cost,
+        return search.route(grid, wide, ends[0], ends[1], key_xy, cost=cmap.step_cost,
                             max_expansions=problem.options.max_expansions,
-                            distance=cmap.distance)
+                            directions=cmap.directions)
+    except (PointBlocked, NoPath):
+        return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, cost=cmap.step_cost,
+                            max_expansions=problem.options.max_expansions,
+                            distance=cmap.distance, directions=cmap.directions)
 
 
 def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
@@ -314,6 +322,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     Raises the ``planner.errors`` exceptions of the stages.
     """
     _check_distinct_ends(problem)
+    zones.check_problem(problem)
     timer = _StageTimer()
     warnings: list[str] = []
     grid, robot, opts = problem.grid, problem.robot, problem.options
@@ -338,7 +347,8 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
             # to replay (drift warnings), for under 0.03 % of time. Evenly spaced, as many.
             weight = s_dense
         s_nodes = timing_nodes(s_dense, weight, n)
-        nodes = timing.TimingPath.from_curve(path, s_nodes)
+        nodes = zones.cap_timing_path(problem, path,
+                                      timing.TimingPath.from_curve(path, s_nodes))
         start_speed, end_speed = opts.boundary_speeds(robot)
         limits = timing.TimingLimits.from_robot(robot, start_speed=start_speed,
                                                 end_speed=end_speed)
@@ -352,6 +362,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         trajectory = _sample(path, s_nodes, profile, opts.sample_dt)
         warnings.extend(_replay_warnings(trajectory))
         smoothed = path.dense(SMOOTHED_SPACING_CELLS * grid.resolution)
+        warnings.extend(zones.check_plan(problem, trajectory, smoothed))
 
     key_points = tuple(
         KeyPointResult(x=k.x, y=k.y, status=k.status, deviation=k.deviation)

@@ -18,6 +18,7 @@ from trackplan.planner.errors import InvalidInput
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.maps import OccupancyGrid
     from trackplan.planner.trajectory import Trajectory
+    from trackplan.planner.zones import ZoneSet
 
 
 @dataclass(frozen=True)
@@ -167,7 +168,8 @@ class PlanOptions:
 
 @dataclass(frozen=True)
 class Problem:
-    """Everything :func:`planner.plan` needs."""
+    """Everything :func:`planner.plan` needs. zones: the map's zone set
+    (planner/zones.py), or None."""
 
     grid: OccupancyGrid
     start: Pose
@@ -175,6 +177,7 @@ class Problem:
     key_points: tuple[Point, ...] = ()
     robot: RobotLimits = field(default_factory=RobotLimits)
     options: PlanOptions = field(default_factory=PlanOptions)
+    zones: ZoneSet | None = None
 
 
 @dataclass(frozen=True)

@@ -169,12 +169,32 @@ def _octile(r, c, gr, gc):
     return (dr - dc) + 1.4142135623730951 * dc
 
 
+@njit(cache=True, inline="always")
+def _direction_rule(kind, c, s, mx, my, rules):
+    """(allowed, added cost per unit length) of a move along the unit vector (mx, my) at a
+    cell with direction rule ``kind`` (planner/zones.py's codes) and direction (c, s)."""
+    dot = mx * c + my * s
+    if kind == 0:
+        return True, 0.0
+    if kind == 1:  # DIRECTED SOFT: a cost against the direction
+        return True, rules[0] * max(0.0, -dot)
+    if kind == 2:  # DIRECTED RESTRICTED: never against it
+        return dot > rules[1], 0.0
+    if kind == 3:  # DIRECTED STRICT: only along it
+        return dot >= rules[2], 0.0
+    if kind == 4:  # BIDIRECTED SOFT: a cost across the axis
+        return True, rules[0] * math.sqrt(max(0.0, 1.0 - dot * dot))
+    return abs(dot) >= rules[2], 0.0  # BIDIRECTED RESTRICTED: along the axis only
+
+
 @njit(cache=True, nogil=True)
 def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
-            g, heap_f, heap_g, heap_i, pos, came, state):
+            g, heap_f, heap_g, heap_i, pos, came, state, dkind, dcos, dsin, use_dir, rules):
     """A* over flat indices of the row-major grid ``occ`` (bool, flat); returns
     (status, expansions). The heap arrays have one slot more than there are cells (the
-    +inf sentinel); ``state`` must come in zeroed (all unseen)."""
+    +inf sentinel); ``state`` must come in zeroed (all unseen). With ``use_dir`` the
+    per-cell direction rules (dkind, dcos, dsin, flat; rules = (soft weight, restricted
+    minimum cosine, strict minimum cosine)) judge every move at both of its cells."""
     n = occ.size
     height = n // width
     gr = goal // width
@@ -188,6 +208,10 @@ def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
            np.uint64(-1 - width))
     step = (1.0, 1.0, 1.0, 1.0, 1.4142135623730951, 1.4142135623730951,
             1.4142135623730951, 1.4142135623730951)
+    # unit vector of each move in the grid frame (x along the columns, y along the rows)
+    h = 0.7071067811865476
+    mx = (0.0, 0.0, 1.0, -1.0, h, -h, h, -h)
+    my = (1.0, -1.0, 0.0, 0.0, h, h, -h, -h)
     target = np.uint64(goal)
 
     g[np.uint64(start)] = 0.0
@@ -236,6 +260,14 @@ def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
             w = step[d]
             if use_cost:
                 w *= 1.0 + 0.5 * (cost[cur] + cost[nb])
+            if use_dir:
+                ok_a, extra_a = _direction_rule(dkind[cur], dcos[cur], dsin[cur], mx[d], my[d],
+                                                rules)
+                ok_b, extra_b = _direction_rule(dkind[nb], dcos[nb], dsin[nb], mx[d], my[d],
+                                                rules)
+                if not (ok_a and ok_b):
+                    continue
+                w += step[d] * 0.5 * (extra_a + extra_b)
             gn = gcur + w
             if s == _UNSEEN:
                 g[nb] = gn
@@ -336,6 +368,23 @@ def _check_cost(cost: Any, shape: tuple[int, int]) -> np.ndarray:
     return np.ascontiguousarray(cost).ravel()
 
 
+def _direction_arrays(directions: Any, shape: tuple[int, int]
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel's flat direction arrays and rule constants (1-entry dummies without)."""
+    from trackplan.planner import zones
+
+    rules = np.array([zones.SOFT_WEIGHT, zones.RESTRICTED_MIN_COS,
+                      math.cos(zones.STRICT_TOLERANCE) - 1e-9])
+    if directions is None:
+        return np.zeros(1, np.uint8), np.zeros(1), np.zeros(1), rules
+    if directions.kind.shape != shape:
+        raise InvalidInput(f"directions have shape {directions.kind.shape}, the grid {shape}",
+                           field="directions")
+    return (np.ascontiguousarray(directions.kind, dtype=np.uint8).ravel(),
+            np.ascontiguousarray(directions.cos, dtype=np.float64).ravel(),
+            np.ascontiguousarray(directions.sin, dtype=np.float64).ravel(), rules)
+
+
 def astar(
     occupied: np.ndarray,
     start: tuple[int, int],
@@ -343,12 +392,16 @@ def astar(
     *,
     cost: np.ndarray | None = None,
     max_expansions: int | None = None,
+    directions: Any = None,
 ) -> SearchResult:
     """Optimal 8-connected path on ``occupied`` from ``start`` to ``goal`` (both (row, col)).
 
     occupied: bool, shape (rows, cols); True is blocked. cost: optional float array of the
     same shape, >= 0, scaling each step by ``1 + (cost[a] + cost[b]) / 2``. max_expansions:
-    raise :class:`DeadlineExceeded` rather than expand more cells than this.
+    raise :class:`DeadlineExceeded` rather than expand more cells than this. directions:
+    optional :class:`~trackplan.planner.zones.DirectionField` of the same shape: a move is
+    allowed only where the rules of both its cells allow it, and each adds half its SOFT
+    cost (>= 0, so the heuristic stays admissible).
 
     Raises StartBlocked / GoalBlocked (outside the array or blocked; x, y are the column and
     row, ``nearest_free`` in cells, ``nearest_free_point`` its (column, row)), NoPath,
@@ -389,8 +442,10 @@ def astar(
     state = np.zeros(n, dtype=np.uint8)
     si = s[0] * width + s[1]
     ti = t[0] * width + t[1]
+    dkind, dcos, dsin, rules = _direction_arrays(directions, occ.shape)
     status, expansions = _kernel(occ.ravel(), flat_cost, use_cost, width, si, ti, budget,
-                                 g, heap_f, heap_g, heap_i, pos, came, state)
+                                 g, heap_f, heap_g, heap_i, pos, came, state,
+                                 dkind, dcos, dsin, directions is not None, rules)
     if status == _DEADLINE:
         raise DeadlineExceeded(
             f"A* from {s} to {t} (row, col) stopped after max_expansions = {budget} expansions",
@@ -475,6 +530,7 @@ def route(
     cost: np.ndarray | None = None,
     max_expansions: int | None = None,
     distance: np.ndarray | None = None,
+    directions: Any = None,
 ) -> Route:
     """Optimal grid route start -> each key point in order -> goal, in world coordinates.
 
@@ -486,7 +542,7 @@ def route(
     route, over all legs. distance: optional, the costmap's distance (m) from each cell to
     the nearest blocked cell (0 on one); read only to say whether a blocked route point is in
     an obstacle or only in the inflation (without it, the grid's ``occupied`` and
-    ``unknown`` say).
+    ``unknown`` say). directions: optional per-cell direction rules (see :func:`astar`).
 
     Raises StartBlocked, GoalBlocked, KeyPointBlocked(index=i) for a point outside the map or
     in a lethal cell (message with its world coordinates, whether it lies in an obstacle or
@@ -531,7 +587,8 @@ def route(
     for leg in range(len(named) - 1):
         a, b = tuple(cells[leg]), tuple(cells[leg + 1])
         try:
-            res = astar(lethal, a, b, cost=cost, max_expansions=budget)
+            res = astar(lethal, a, b, cost=cost, max_expansions=budget,
+                        directions=directions)
         except NoPath:
             raise NoPath(f"no path from {_describe(*named[leg])} to "
                          f"{_describe(*named[leg + 1])}", leg=leg,

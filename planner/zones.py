@@ -759,3 +759,82 @@ def zone_set_or_none(data: Any, *, prefix: str = "") -> ZoneSet | None:
     if data is None or isinstance(data, ZoneSet):
         return data
     return parse_zone_set(data, prefix=prefix)
+
+
+# --------------------------------------------------------------------------- the pipeline's calls
+#: Plan-time errors name the zones as a plan request carries them.
+PLAN_PREFIX = "zones."
+#: The path is sampled this many cells apart to find the timing segments a SPEED_LIMIT zone
+#: reaches (node_speed_caps: a segment counts when a sample is within half this of the zone).
+CAP_SAMPLE_CELLS = 0.25
+
+
+def zones_hash(zone_set: ZoneSet | None) -> str:
+    """The zone set's content hash, or ``"zones:none"`` without one (the costmap cache's and
+    the plan id's zone part)."""
+    return "zones:none" if zone_set is None else zone_set.content_hash()
+
+
+def blocked_with_zones(blocked: np.ndarray, zone_set: ZoneSet | None,
+                       grid: OccupancyGrid) -> np.ndarray:
+    """The map's blocked cells (rows, cols) with the BLOCKED zones' cells added (a new array
+    when there are any)."""
+    extra = blocked_cells(zone_set, grid)
+    return blocked if extra is None else (np.asarray(blocked, dtype=bool) | extra)
+
+
+def with_search_layers(cmap: Any, zone_set: ZoneSet | None, grid: OccupancyGrid) -> Any:
+    """The costmap ``cmap`` with its ``search_cost`` (PENALTY / PRIORITY, 0 on lethal cells)
+    and ``directions`` (DIRECTED / BIDIRECTED) set from the zone set; ``cmap`` itself when
+    the set has none of those zones."""
+    from dataclasses import replace
+
+    cost = search_costs(zone_set, grid, cmap.cost)
+    field = direction_field(zone_set, grid, prefix=PLAN_PREFIX)
+    if cost is cmap.cost and field is None:
+        return cmap
+    search_cost = None if cost is cmap.cost else np.where(cmap.lethal, np.float32(0), cost)
+    return replace(cmap, search_cost=search_cost, directions=field)
+
+
+def check_problem(problem: Any) -> None:
+    """Before planning: every zone on the map (:func:`check_on_map`) and the start, the key
+    points and the goal out of the BLOCKED zones by the robot radius (:func:`check_points`)."""
+    zone_set = problem.zones
+    if zone_set is None:
+        return
+    check_on_map(zone_set, problem.grid, prefix=PLAN_PREFIX)
+    points = [("start", problem.start.x, problem.start.y)]
+    points += [(f"key_points[{i}]", p.x, p.y) for i, p in enumerate(problem.key_points)]
+    points.append(("goal", problem.goal.x, problem.goal.y))
+    check_points(zone_set, points, radius=problem.robot.radius)
+
+
+def cap_timing_path(problem: Any, curve: Any, nodes: Any) -> Any:
+    """The timing path ``nodes`` (a planner.timing.TimingPath of ``curve``) with the
+    SPEED_LIMIT zones' per-node caps (:func:`node_speed_caps`) as its ``v_cap``; ``nodes``
+    itself without such zones on the way."""
+    from dataclasses import replace
+
+    if problem.zones is None or not problem.zones.of_type("SPEED_LIMIT"):
+        return nodes
+    length = float(nodes.s[-1] - nodes.s[0])
+    h = CAP_SAMPLE_CELLS * problem.grid.resolution
+    s = np.union1d(np.linspace(nodes.s[0], nodes.s[-1], max(2, int(length / h) + 2)),
+                   nodes.s)
+    x, y = curve.evaluate(s)[:2]
+    caps = node_speed_caps(problem.zones, np.column_stack([x, y]), s, nodes.s,
+                           problem.robot.v_min, prefix=PLAN_PREFIX)
+    if caps is None or not np.any(np.isfinite(caps)):
+        return nodes
+    return replace(nodes, v_cap=caps)
+
+
+def check_plan(problem: Any, trajectory: Trajectory, path_xy: np.ndarray) -> list[str]:
+    """After planning: :func:`check_trajectory` (raises :class:`ZoneViolated`) and the
+    warnings of :func:`crossing_warnings` on the samples and the dense path (m, 2)."""
+    if problem.zones is None:
+        return []
+    check_trajectory(problem.zones, trajectory, prefix=PLAN_PREFIX)
+    pts = np.vstack([np.column_stack([trajectory.x, trajectory.y]), path_xy])
+    return crossing_warnings(problem.zones, pts)

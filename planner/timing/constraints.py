@@ -130,9 +130,25 @@ def speed_bounds(path: TimingPath, limits: TimingLimits) -> SpeedBounds:
     upper2 = np.empty(path.n + 1)
     upper2[0], upper2[-1] = left[0], right[-1]
     upper2[1:-1] = np.minimum(right[:-1], left[1:])
+    upper2 = _capped(path, limits, upper2)
     lower = speed_lower_bounds(path.s, limits.v_min, a_max=limits.a_max,
                                v_start=limits.start_speed, v_end=limits.end_speed)
     return SpeedBounds(upper=np.sqrt(np.maximum(upper2, floor2)), lower=lower, points=points)
+
+
+def _capped(path: TimingPath, limits: TimingLimits, upper2: np.ndarray) -> np.ndarray:
+    """upper2 (N+1,) m^2/s^2 lowered to the path's per-node cap v_cap^2 (a lower node bound
+    only lowers the chord of b between the nodes, so the box stays exact). InvalidInput
+    naming v_cap where it is below v_min."""
+    cap = path.v_cap
+    if not np.any(np.isfinite(cap)):
+        return upper2
+    low = cap < limits.v_min * (1 - 1e-12)
+    if np.any(low):
+        i = int(np.argmax(low))
+        raise InvalidInput(f"the speed cap {cap[i]:g} m/s at s = {path.s[i]:.4f} m is below "
+                           f"v_min = {limits.v_min} m/s", field="v_cap")
+    return np.minimum(upper2, np.square(cap))
 
 
 def _first_place(mask: np.ndarray, what: str, s: np.ndarray) -> list[str]:

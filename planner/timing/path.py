@@ -145,6 +145,12 @@ class TimingPath:
         |kappa_pts| of the point and its neighbours, exact where kappa is linear between
         points).
 
+    v_cap: np.ndarray (N+1,), m/s, an extra speed cap per node (> 0, inf where none; default
+        none): the node box's upper bound is at most v_cap, and as b = v^2 is linear between
+        the nodes, a segment whose two nodes are capped stays under the cap all along (site
+        speed limits, planner/zones.py). Every timing method honours it through the node
+        bounds (:func:`~trackplan.planner.timing.constraints.speed_bounds`).
+
     Derived: ``n`` (N), ``ds`` (N,) m, ``kappa_seg`` (N,) 1/m (the curvature of the arc each
     segment is timed as by eq. (8), (theta_{i+1} - theta_i) / ds_i) and ``kappa_abs_max``
     (N+1,) 1/m (the largest |kappa| at the constraint points of the node's two segments).
@@ -161,6 +167,7 @@ class TimingPath:
     dkappa_pts: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
     kappa_abs_pts: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
     start_xy: tuple[float, float] = (0.0, 0.0)
+    v_cap: np.ndarray = field(default_factory=lambda: _UNSET, repr=False)
 
     def __post_init__(self) -> None:
         s = np.asarray(self.s, dtype=float)
@@ -178,6 +185,22 @@ class TimingPath:
         for name in ("dx", "dy"):
             object.__setattr__(self, name, _node_array(name, getattr(self, name), (s.size - 1,)))
         self._set_points()
+        self._set_cap()
+
+    def _set_cap(self) -> None:
+        """Validate (or default to inf) v_cap."""
+        if self.v_cap is _UNSET:
+            cap = np.full(self.s.size, np.inf)
+        else:
+            cap = np.array(self.v_cap, dtype=float)
+            if cap.shape != self.s.shape:
+                raise InvalidInput(f"v_cap must have shape {self.s.shape}, got {cap.shape}",
+                                   field="v_cap")
+            if np.any(np.isnan(cap)) or np.any(cap <= 0):
+                raise InvalidInput("v_cap must be > 0 (inf: no cap) at every node",
+                                   field="v_cap")
+        cap.setflags(write=False)
+        object.__setattr__(self, "v_cap", cap)
 
     def xy_at(self, node: int) -> tuple[float, float]:
         """World position (m) of timing node ``node``: start_xy plus the chords before it, so
