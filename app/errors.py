@@ -43,6 +43,15 @@ not-found              404     :class:`RouteNotFound`: no route serves the path;
 method-not-allowed     405     :class:`MethodNotAllowed`: the path is served, not with this
                                method; ``method``, ``allow`` (also the ``Allow`` header)
 plan-not-found         404     :class:`PlanNotFound`: ``plan_id`` (no stored plan has it)
+zones-not-found        404     :class:`ZonesNotFound`: the stored map has no zone set;
+                               ``map_id``
+zone-invalid           422     ``ZoneInvalid``: a zone set that breaks the VDA 5050 3.0
+                               ``zoneSet`` rules or leaves its map; ``field``, ``zone_id``
+point-in-blocked-zone  422     ``PointInBlockedZone``: the start, a key point or the goal in
+                               a BLOCKED zone (or within the robot radius of one); ``field``,
+                               ``x``, ``y``, ``zone_id``
+zone-violated          422     ``ZoneViolated``: the smoothed trajectory breaks a DIRECTED /
+                               BIDIRECTED or SPEED_LIMIT zone's rule; ``field``, ``zone_id``
 payload-too-large      413     :class:`PayloadTooLarge`: ``limit`` (bytes)
 store-full             507     :class:`StoreFull`: a new map would take the store past
                                ``TRACKPLAN_STORE_MAX_BYTES``; ``limit``, ``used``, ``size``
@@ -118,6 +127,10 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "not-found": (404, "Not found"),
     "method-not-allowed": (405, "Method not allowed"),
     "plan-not-found": (404, "Plan not found"),
+    "zones-not-found": (404, "Zone set not found"),
+    "zone-invalid": (422, "Invalid zone"),
+    "point-in-blocked-zone": (422, "Point in a blocked zone"),
+    "zone-violated": (422, "Zone rule violated"),
     "payload-too-large": (413, "Payload too large"),
     "store-full": (507, "Map store full"),
     "overloaded": (503, "Service overloaded"),
@@ -203,6 +216,21 @@ class MethodNotAllowed(ServiceError):
 
     def headers(self) -> dict[str, str]:
         return {"Allow": ", ".join(self.allow)}
+
+
+class ZonesNotFound(ServiceError, LookupError):
+    """The stored map ``map_id`` has no zone set."""
+
+    slug = "zones-not-found"
+
+    def __init__(self, map_id: str) -> None:
+        super().__init__(f"map_id: the stored map {echo(map_id)} has no zone set (PUT one at "
+                         "/v1/maps/{map_id}/zones)")
+        self.map_id = map_id
+        self.field = "map_id"
+
+    def extensions(self) -> dict[str, Any]:
+        return {"field": self.field, "map_id": self.map_id}
 
 
 class PlanNotFound(ServiceError, LookupError):
@@ -452,7 +480,12 @@ LIBRARY_PROBLEMS: dict[type[pe.TrackplanError], tuple[str, Callable[[Any], dict[
     pe.GoalBlocked: ("goal-blocked", _point),
     pe.KeyPointBlocked: ("key-point-blocked", lambda e: {**_point(e), "index": e.index}),
     pe.PointBlocked: ("point-blocked", _point),
+    pe.ZoneInvalid: ("zone-invalid", lambda e: {"field": e.field, "zone_id": e.zone_id}),
+    pe.PointInBlockedZone: ("point-in-blocked-zone",
+                            lambda e: {"field": e.field, "x": e.x, "y": e.y,
+                                       "zone_id": e.zone_id}),
     pe.InvalidInput: ("invalid-request", _invalid_input),
+    pe.ZoneViolated: ("zone-violated", lambda e: {"field": e.field, "zone_id": e.zone_id}),
     pe.NoPath: ("goal-unreachable", lambda e: {"field": e.field, "leg": e.leg}),
     pe.PathCollision: ("path-collision", lambda e: {"field": e.field, "x": e.x, "y": e.y}),
     pe.CurvatureInfeasible: ("curvature-infeasible", lambda e: {"field": e.field}),

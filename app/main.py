@@ -93,7 +93,8 @@ ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
         *_BODY, "map-invalid", "map-too-large", "map-not-found", "start-blocked",
         "goal-blocked", "key-point-blocked", "point-blocked", "goal-unreachable",
         "path-collision", "curvature-infeasible", "solver-failed", "deadline-exceeded",
-        "resource-exhausted", "overloaded", "unavailable"),
+        "resource-exhausted", "overloaded", "unavailable", "zone-invalid",
+        "point-in-blocked-zone", "zone-violated"),
     ("post", "/v1/simulations"): (*_BODY, "deadline-exceeded", "resource-exhausted",
                                   "overloaded", "unavailable"),
     # uploads are decoded and stored by the workers, under admission, deadline and budget
@@ -104,6 +105,12 @@ ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
     ("get", "/v1/maps/{map_id}"): _STORED,
     ("delete", "/v1/maps/{map_id}"): _STORED,
     ("get", "/v1/maps/{map_id}/image"): _STORED,
+    # zone sets are validated against the decoded map in a worker
+    ("put", "/v1/maps/{map_id}/zones"): (*_BODY, "map-not-found", "zone-invalid",
+                                         "deadline-exceeded", "resource-exhausted",
+                                         "overloaded", "unavailable"),
+    ("get", "/v1/maps/{map_id}/zones"): (*_STORED, "zones-not-found"),
+    ("delete", "/v1/maps/{map_id}/zones"): (*_STORED, "zones-not-found"),
     ("get", "/v1/plans"): ("invalid-request", "unavailable"),
     ("get", "/v1/plans/{plan_id}"): _PLAN,
     ("get", "/v1/plans/{plan_id}/request"): _PLAN,
@@ -484,7 +491,15 @@ def _openapi(app: FastAPI) -> dict:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The trackplan service with ``settings`` (default:
     :func:`trackplan.app.settings.get_settings`)."""
-    from trackplan.app.routes import health, maps, plans, simulations, stored_plans, viewer
+    from trackplan.app.routes import (
+        health,
+        maps,
+        plans,
+        simulations,
+        stored_plans,
+        viewer,
+        zones,
+    )
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)
@@ -514,7 +529,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = state
     # Trailing-slash redirects come from _slash_redirect (a relative Location) instead.
     app.router.redirect_slashes = False
-    for module in (plans, stored_plans, simulations, maps, health, viewer):
+    for module in (plans, stored_plans, simulations, maps, zones, health, viewer):
         app.include_router(module.router)
     app.state.schema_routes = [*plans.schema_router.routes, *simulations.schema_router.routes]
     _install_handlers(app)

@@ -10,7 +10,8 @@ version  written by          what it holds
 =======  ==================  ===================================================================
 0        (an empty file)     nothing
 1        trackplan 0.1.0     ``maps``: content-addressed occupancy grids (:mod:`.store`)
-2        this version        ``plans``: stored plans with their requests (:mod:`.plan_store`)
+2        trackplan 0.2 dev   ``plans``: stored plans with their requests (:mod:`.plan_store`)
+3        this version        ``zone_sets``: one VDA 5050 zone set per stored map (:mod:`.store`)
 =======  ==================  ===================================================================
 
 :func:`migrate` runs the missing steps in one ``BEGIN IMMEDIATE`` transaction and reads the
@@ -64,10 +65,25 @@ _PLANS_V2 = (
     "CREATE INDEX IF NOT EXISTS plans_by_created ON plans (created_at DESC, plan_id)",
 )
 
+# One zone set per map (PUT replaces it); data is the zoneSet JSON as given (zlib), zones_hash
+# its content hash (planner/zones.py). No foreign key: MapStore.delete removes both rows in
+# one transaction.
+_ZONE_SETS_V3 = (
+    """
+    CREATE TABLE IF NOT EXISTS zone_sets (
+        map_id       TEXT PRIMARY KEY,
+        zones_hash   TEXT NOT NULL,
+        data         BLOB NOT NULL,
+        updated_at   TEXT NOT NULL
+    )
+    """,
+)
+
 #: version -> the statements that take a file from the version before to it.
 STEPS: dict[int, tuple[str, ...]] = {
     1: (_MAPS_V1,),
     2: _PLANS_V2,
+    3: _ZONE_SETS_V3,
 }
 #: The version this code writes.
 SCHEMA_VERSION = max(STEPS)

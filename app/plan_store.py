@@ -328,10 +328,13 @@ def store_plan(job: PlanJob, problem: Problem, plan: Plan, maps: MapStore) -> by
     """Store a successful plan (and its inline map) in the file of ``maps``; returns the
     response JSON the client asked for (``options.include``)."""
     from trackplan.app import schemas
+    from trackplan.planner.zones import zones_hash
 
     request = job.request
     canonical = canonical_request(request)
-    plan_id = plan_key(canonical)
+    # the zone set the plan honoured (a stored map's, or the request's own) is in its id
+    zhash = zones_hash(problem.zones)
+    plan_id = plan_key(canonical, zones_hash=zhash)
     map_id = map_id_of(request, problem)
     if getattr(request.map, "map_id", None) is None and map_id not in maps:
         name = getattr(request.map, "name", None)
@@ -346,7 +349,7 @@ def store_plan(job: PlanJob, problem: Problem, plan: Plan, maps: MapStore) -> by
     process_store(maps.path).put(
         plan_id, map_id=map_id, request_json=canonical_json(canonical), parts=parts,
         length=float(plan.report.length), duration=float(plan.report.duration),
-        retention=job.retention)
+        retention=job.retention, zones_hash=zhash)
     return assemble(plan_id, parts, request.options.include)
 
 
@@ -360,6 +363,19 @@ class ExportJob:
     kind: str
     plan_id: str
     options: dict[str, Any]
+
+
+def _zone_map_id(request: dict, map_id: str, path: str | Path) -> str | None:
+    """The site's name for the plan's map: the ``mapId`` of the request's own zone set, else
+    of the zone set stored for its map now (None: neither)."""
+    zones = request.get("zones")
+    if isinstance(zones, dict) and isinstance(zones.get("mapId"), str) and zones["mapId"]:
+        return zones["mapId"]
+    # the zone_sets table is in the same file (app/store.py writes it)
+    row = process_store(path).connection().execute(
+        "SELECT data FROM zone_sets WHERE map_id = ?", (map_id,)).fetchone()
+    value = json.loads(zlib.decompress(row[0])).get("mapId") if row else None
+    return value if isinstance(value, str) and value else None
 
 
 def run_export(job: ExportJob, path: str | Path) -> tuple[bytes, str]:
@@ -377,7 +393,8 @@ def run_export(job: ExportJob, path: str | Path) -> tuple[bytes, str]:
     elif job.kind == "vda5050":
         request = json.loads(store.request(job.plan_id))
         options = dict(job.options)
-        options["map_id"] = options.get("map_id") or record.map_id
+        options["map_id"] = (options.get("map_id") or _zone_map_id(request, record.map_id, path)
+                             or record.map_id)
         options["order_id"] = options.get("order_id") or job.plan_id
         data = service.vda5050_order(request, response, **options)
     else:  # pragma: no cover - the routes name only the kinds above

@@ -26,6 +26,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.maps import OccupancyGrid
     from trackplan.planner.problem import Plan, PlanOptions, Problem, RobotLimits
     from trackplan.planner.trajectory import Trajectory
+    from trackplan.planner.zones import ZoneSet
 
 
 class MapSource(Protocol):
@@ -34,7 +35,10 @@ class MapSource(Protocol):
 
     def load(self, map_id: str) -> OccupancyGrid: ...
 
-    def costmap(self, map_id: str, robot: RobotLimits, options: PlanOptions) -> Costmap: ...
+    def costmap(self, map_id: str, robot: RobotLimits, options: PlanOptions,
+                zone_set: ZoneSet | None = None) -> Costmap: ...
+
+    def zones(self, map_id: str) -> ZoneSet | None: ...
 
 
 def plan_request(
@@ -50,14 +54,18 @@ def plan_request(
     than ``max_samples`` samples.
     """
     resolve = store.load if store is not None else None
-    problem = schemas.to_problem(request, resolve_map=resolve, max_cells=max_cells)
+    # a stored map's zone set comes from the store (a request's own only with an inline map)
+    resolve_zones = getattr(store, "zones", None)
+    problem = schemas.to_problem(request, resolve_map=resolve, max_cells=max_cells,
+                                 resolve_zones=resolve_zones)
     costmap = None
     if isinstance(request.map, schemas.MapRef):
         # A map stored before the ROS upload applied the bounds would fail deep in the fitter.
         check_map_bounds(problem.grid, field="map.map_id")
     if store is not None and isinstance(request.map, schemas.MapRef):
         # stored maps keep their inflation cached by map_id (TRACKPLAN_COSTMAP_CACHE)
-        costmap = store.costmap(request.map.map_id, problem.robot, problem.options)
+        costmap = store.costmap(request.map.map_id, problem.robot, problem.options,
+                                problem.zones)
     plan = planner.plan(problem, costmap=costmap)
     n = len(plan.trajectory)
     if n > max_samples:

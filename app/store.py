@@ -36,6 +36,7 @@ its content hash.
 
 from __future__ import annotations
 
+import json
 import sqlite3
 import threading
 import zlib
@@ -54,6 +55,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.costmap import Costmap
     from trackplan.planner.maps import OccupancyGrid
     from trackplan.planner.problem import PlanOptions, RobotLimits
+    from trackplan.planner.zones import ZoneSet
 
 BUSY_TIMEOUT_MS = 30_000
 _INFO_COLUMNS = (
@@ -241,11 +243,12 @@ class MapStore:
         return self._used_bytes(self.connection())
 
     def delete(self, map_id: str) -> bool:
-        """Remove a map; True if it existed."""
+        """Remove a map and its zone set; True if the map existed."""
         conn = self.connection()
         conn.execute("BEGIN IMMEDIATE")
         try:
             cursor = conn.execute("DELETE FROM maps WHERE map_id = ?", (map_id,))
+            conn.execute("DELETE FROM zone_sets WHERE map_id = ?", (map_id,))
             conn.execute("COMMIT")
         except BaseException:
             conn.execute("ROLLBACK")
@@ -322,21 +325,73 @@ class MapStore:
         self._grids.put(map_id, grid)
         return grid
 
-    def costmap(self, map_id: str, robot: RobotLimits, options: PlanOptions) -> Costmap:
-        """The inflated costmap of a stored map for this robot and these band settings,
-        cached per (map_id, :func:`planner.pipeline.costmap_key`).
+    def costmap(self, map_id: str, robot: RobotLimits, options: PlanOptions,
+                zone_set: ZoneSet | None = None) -> Costmap:
+        """The inflated costmap of a stored map for this robot, these band settings and this
+        zone set, cached per (map_id, :func:`planner.pipeline.costmap_key`, which holds the
+        zone set's content hash).
 
         Raises :class:`trackplan.app.errors.MapNotFound`.
         """
         from trackplan.planner.pipeline import build_costmap, costmap_key
 
         grid = self.load(map_id)
-        key = (map_id, *costmap_key(robot, options))
+        key = (map_id, *costmap_key(robot, options, zone_set))
         cached = self._costmaps.get(key)
         if cached is None:
-            cached = build_costmap(grid, robot, options)
+            cached = build_costmap(grid, robot, options, zone_set)
             self._costmaps.put(key, cached)
         return cached
+
+    # -- zone sets (one per map; planner/zones.py validates them) ------------------------------
+    def put_zones(self, map_id: str, zone_set: ZoneSet) -> None:
+        """Store (or replace) the zone set of the stored map ``map_id``; raises
+        :class:`trackplan.app.errors.MapNotFound`."""
+        data = zlib.compress(json.dumps(zone_set.data, separators=(",", ":"),
+                                        ensure_ascii=False).encode(), 6)
+        now = datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+        conn = self.connection()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            if conn.execute("SELECT 1 FROM maps WHERE map_id = ?", (map_id,)).fetchone() is None:
+                raise _not_found(map_id)
+            conn.execute("INSERT OR REPLACE INTO zone_sets (map_id, zones_hash, data, "
+                         "updated_at) VALUES (?, ?, ?, ?)",
+                         (map_id, zone_set.content_hash(), data, now))
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+
+    def zones_data(self, map_id: str) -> dict | None:
+        """The zone set JSON data of ``map_id`` as stored, or None without one; raises
+        :class:`trackplan.app.errors.MapNotFound` for an unknown map."""
+        if map_id not in self:
+            raise _not_found(map_id)
+        row = self.connection().execute(
+            "SELECT data FROM zone_sets WHERE map_id = ?", (map_id,)).fetchone()
+        return None if row is None else json.loads(zlib.decompress(row[0]))
+
+    def zones(self, map_id: str) -> ZoneSet | None:
+        """The parsed zone set of ``map_id`` (None without one); raises MapNotFound."""
+        from trackplan.planner.zones import parse_zone_set
+
+        data = self.zones_data(map_id)
+        return None if data is None else parse_zone_set(data, prefix="zones.")
+
+    def delete_zones(self, map_id: str) -> bool:
+        """Remove the zone set of ``map_id``; True if it had one; raises MapNotFound."""
+        if map_id not in self:
+            raise _not_found(map_id)
+        conn = self.connection()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            cursor = conn.execute("DELETE FROM zone_sets WHERE map_id = ?", (map_id,))
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        return cursor.rowcount > 0
 
 
 def _unknown_mask(grid: OccupancyGrid) -> np.ndarray:

@@ -29,6 +29,7 @@ from trackplan.planner.trajectory import Trajectory
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.maps import OccupancyGrid
     from trackplan.planner.problem import Plan
+    from trackplan.planner.zones import ZoneSet
 
 
 class ResponseBuildError(RuntimeError):
@@ -82,8 +83,12 @@ def to_problem(
     *,
     resolve_map: Callable[[str], OccupancyGrid] | None = None,
     max_cells: int = DEFAULT_MAX_CELLS,
+    resolve_zones: Callable[[str], ZoneSet | None] | None = None,
 ) -> Problem:
-    """The ``planner.Problem`` of a validated request."""
+    """The ``planner.Problem`` of a validated request; its zones are the request's own
+    (inline map) or, for a stored map, ``resolve_zones(map_id)`` (None: none)."""
+    from trackplan.planner.zones import parse_zone_set
+
     options = {k: v for k, v in req.options.model_dump().items() if k in _OPTION_FIELDS}
     # an omitted boundary speed is not a null one (docs/api.md, PlanRequest)
     for name in ("start_speed", "end_speed"):
@@ -95,6 +100,9 @@ def to_problem(
         key_points=tuple(Point(p.x, p.y) for p in req.key_points),
         robot=RobotLimits(**req.robot.model_dump()),
         options=PlanOptions(**options),
+        zones=(parse_zone_set(req.zones, prefix="zones.") if req.zones is not None
+               else resolve_zones(req.map.map_id)
+               if resolve_zones is not None and isinstance(req.map, MapRef) else None),
     )
 
 

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 from pydantic_core import PydanticCustomError
@@ -170,6 +170,19 @@ class PlanRequest(RequestModel):
                                       description="points to pass through, in order")
     robot: RobotIn = Field(..., description="radius and kinematic limits")
     options: OptionsIn = Field(default_factory=OptionsIn, description="how to plan")
+    zones: dict[str, Any] | None = Field(
+        None, description="the map's site zones, a VDA 5050 3.0 `zoneSet` object (`mapId`, "
+        "`zoneSetId`, `zones`; docs/api.md, Zones), only with an inline map: a stored map's "
+        "zone set is PUT at /v1/maps/{map_id}/zones. Bad zones are 422 zone-invalid")
+
+    @model_validator(mode="after")
+    def _zones_need_an_inline_map(self) -> PlanRequest:
+        if self.zones is not None and getattr(self.map, "map_id", None) is not None:
+            raise PydanticCustomError(
+                "zones_with_map_id",
+                "zones go with an inline map; a stored map's zone set is PUT at "
+                "/v1/maps/{{map_id}}/zones", {"field": "zones"})
+        return self
 
     @model_validator(mode="after")
     def _speeds(self) -> PlanRequest:

@@ -477,6 +477,9 @@ def test_every_request_body_example_works(client: TestClient) -> None:
                 continue
             examples = content["application/json"].get("examples")
             assert examples, f"{method} {path} has no example"
+            if "{map_id}" in path:  # a stored map's sub-resource: on the example map
+                stored = client.post("/v1/maps", json=schemas.grid_map_example())
+                path = path.replace("{map_id}", stored.json()["map_id"])
             for name, example in examples.items():
                 r = client.request(method, path, json=example["value"])
                 assert r.status_code in (200, 201), (path, name, r.text)

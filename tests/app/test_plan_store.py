@@ -122,7 +122,7 @@ def test_a_0_1_0_store_file_is_upgraded_in_place(tmp_path: Path) -> None:
         assert conn.execute("SELECT name FROM sqlite_master WHERE name = 'plans'").fetchone() \
             is None
     maps = MapStore(path)
-    assert migrations.version(maps.connection()) == migrations.SCHEMA_VERSION == 2
+    assert migrations.version(maps.connection()) == migrations.SCHEMA_VERSION == 3
     records = maps.list()
     assert {r.name for r in records} == {"api", None}
     for record in records:  # the 0.1.0 rows decode, and their ids are their content hashes
@@ -132,7 +132,9 @@ def test_a_0_1_0_store_file_is_upgraded_in_place(tmp_path: Path) -> None:
     assert len(plans) == 1
     maps.close()
     plans.close()
-    assert migrations.migrate(sqlite3.connect(path, isolation_level=None)) == (2, 2)
+    conn = sqlite3.connect(path, isolation_level=None)
+    assert migrations.migrate(conn) == (3, 3)
+    assert conn.execute("SELECT name FROM sqlite_master WHERE name = 'zone_sets'").fetchone()
 
 
 def test_a_newer_store_file_is_refused(tmp_path: Path) -> None:
