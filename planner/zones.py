@@ -387,10 +387,6 @@ def _check_simple(v: np.ndarray, field: str, zone_id: str, index: int) -> None:
         first = int(np.argmax(short))
         raise _fail(f"vertices {first} and {(first + 1) % k} coincide (a zero-length edge)",
                     field, zone_id, index)
-    area = 0.5 * float(np.sum(_cross(v[:, 0], v[:, 1], nxt[:, 0], nxt[:, 1])))
-    if abs(area) <= eps:
-        raise _fail("the polygon has no area (its vertices are collinear)", field, zone_id,
-                    index)
     pairs = np.triu_indices(k, 1)
     i, j = np.asarray(pairs[0]), np.asarray(pairs[1])
     p, r, q, s = v[i], d[i], v[j], d[j]
@@ -417,6 +413,9 @@ def _check_simple(v: np.ndarray, field: str, zone_id: str, index: int) -> None:
         a, b = int(i[m]), int(j[m])
         raise _fail(f"the polygon intersects itself: edge {a} ({a}-{(a + 1) % k}) meets edge "
                     f"{b} ({b}-{(b + 1) % k})", field, zone_id, index)
+    area = 0.5 * float(np.sum(_cross(v[:, 0], v[:, 1], nxt[:, 0], nxt[:, 1])))
+    if abs(area) <= eps:
+        raise _fail("the polygon has no area", field, zone_id, index)
 
 
 def points_in_polygon(xy: np.ndarray, vertices: np.ndarray) -> np.ndarray:
