@@ -782,6 +782,16 @@ def blocked_with_zones(blocked: np.ndarray, zone_set: ZoneSet | None,
     return blocked if extra is None else (np.asarray(blocked, dtype=bool) | extra)
 
 
+def body_blocked(problem: Any) -> np.ndarray:
+    """bool (rows, cols): the cells the robot's body may not overlap, the map's blocked cells
+    (unknown ones unless options.unknown_is_free) with the BLOCKED zones' cells: what a
+    footprint check (planner/footprint.py, BlockedGrid.build) must run against for the
+    footprint to keep out of BLOCKED zones as the radius does."""
+    grid = problem.grid
+    return blocked_with_zones(grid.blocked(unknown_is_free=problem.options.unknown_is_free),
+                              problem.zones, grid)
+
+
 def with_search_layers(cmap: Any, zone_set: ZoneSet | None, grid: OccupancyGrid) -> Any:
     """The costmap ``cmap`` with its ``search_cost`` (PENALTY / PRIORITY, 0 on lethal cells)
     and ``directions`` (DIRECTED / BIDIRECTED) set from the zone set; ``cmap`` itself when

@@ -249,3 +249,116 @@ def test_content_hash_ignores_key_order():
     assert zones.parse_zone_set(a).content_hash() == zones.parse_zone_set(b).content_hash()
     a["zones"][4]["maximumSpeed"] = 0.31
     assert zones.parse_zone_set(a).content_hash() != zones.parse_zone_set(b).content_hash()
+
+
+def _line(speed: float = 0.5, heading: float = 0.0):
+    from trackplan.planner.trajectory import Trajectory
+
+    s = np.linspace(0.0, 4.0, 401)
+    x, y = 0.0 + s * math.cos(heading), 2.0 + s * math.sin(heading)
+    z = np.zeros_like(s)
+    return Trajectory(t=s / speed, x=x, y=y, theta=np.full_like(s, heading),
+                      v=np.full_like(s, speed), omega=z, kappa=z, s=s)
+
+
+def _one(zone_type: str, **fields) -> zones.ZoneSet:
+    return zones.parse_zone_set({"mapId": "m", "zoneSetId": "s", "zones": [
+        {"zoneId": "z", "zoneType": zone_type, "vertices": copy.deepcopy(SQUARE), **fields}]})
+
+
+@pytest.mark.parametrize(("zone_type", "fields", "heading", "ok"), [
+    ("DIRECTED", {"direction": 0.0, "directedLimitation": "RESTRICTED"}, 0.0, True),
+    ("DIRECTED", {"direction": math.pi, "directedLimitation": "RESTRICTED"}, 0.0, False),
+    ("DIRECTED", {"direction": 1.5, "directedLimitation": "RESTRICTED"}, 0.0, True),
+    ("DIRECTED", {"direction": 0.7, "directedLimitation": "STRICT"}, 0.0, True),
+    ("DIRECTED", {"direction": 0.9, "directedLimitation": "STRICT"}, 0.0, False),
+    ("DIRECTED", {"direction": math.pi, "directedLimitation": "SOFT"}, 0.0, True),
+    ("BIDIRECTED", {"direction": math.pi, "bidirectedLimitation": "RESTRICTED"}, 0.0, True),
+    ("BIDIRECTED", {"direction": 1.2, "bidirectedLimitation": "RESTRICTED"}, 0.0, False),
+    ("BIDIRECTED", {"direction": 1.2, "bidirectedLimitation": "SOFT"}, 0.0, True),
+    ("SPEED_LIMIT", {"maximumSpeed": 0.5}, 0.0, True),
+    ("SPEED_LIMIT", {"maximumSpeed": 0.45}, 0.0, False),
+])
+def test_the_trajectory_check(zone_type, fields, heading, ok):
+    from trackplan.planner.errors import ZoneViolated
+
+    zs, traj = _one(zone_type, **fields), _line(heading=heading)
+    if ok:
+        zones.check_trajectory(zs, traj)
+    else:
+        with pytest.raises(ZoneViolated) as err:
+            zones.check_trajectory(zs, traj, prefix="zones.")
+        assert err.value.zone_id == "z" and err.value.field.startswith("zones.zones[0]")
+
+
+def test_crossing_warnings_name_only_the_crossed_unplanned_zones():
+    zs = zones.parse_zone_set({"mapId": "m", "zoneSetId": "s", "zones": [
+        zone("lg", "LINE_GUIDED"), zone("cr", "COORDINATED_REPLANNING"),
+        dict(zone("far", "RELEASE", releaseLossBehavior="STOP"),
+             vertices=[{"x": 5, "y": 5}, {"x": 6, "y": 5}, {"x": 6, "y": 6}]),
+        zone("b", "BLOCKED")]})
+    traj = _line()
+    warnings = zones.crossing_warnings(zs, np.column_stack([traj.x, traj.y]))
+    assert len(warnings) == 2 and "'lg'" in warnings[0] and "'cr'" in warnings[1]
+
+
+def test_direction_zones_may_not_overlap():
+    grid = OccupancyGrid(np.zeros((40, 40), dtype=bool), resolution=0.1)
+    zs = zones.parse_zone_set({"mapId": "m", "zoneSetId": "s", "zones": [
+        zone("a", "DIRECTED", direction=0.0, directedLimitation="SOFT"),
+        dict(zone("b", "BIDIRECTED", direction=0.0, bidirectedLimitation="SOFT"),
+             vertices=[{"x": 2.5, "y": 2.5}, {"x": 3.5, "y": 2.5}, {"x": 3.5, "y": 3.5}])]})
+    with pytest.raises(ZoneInvalid) as err:
+        zones.direction_field(zs, grid, prefix="zones.")
+    assert err.value.zone_id == "b" and "'a'" in str(err.value)
+
+
+def test_speed_caps_reach_every_segment_near_the_zone():
+    """Brute force: a segment is capped exactly when some point of it, sampled at 1 mm, lies
+    within the zone (plus the tolerance of half the sampling step)."""
+    zs = _one("SPEED_LIMIT", maximumSpeed=0.3)
+    s_nodes = np.linspace(0.0, 4.0, 17)
+    s = np.union1d(np.linspace(0.0, 4.0, 81), s_nodes)
+    xy = np.column_stack([s, np.full_like(s, 2.0)])
+    caps = zones.node_speed_caps(zs, xy, s, s_nodes, 0.1)
+    fine = np.linspace(0.0, 4.0, 4001)
+    inside = (fine >= 1.0) & (fine <= 3.0)
+    for i in range(16):
+        seg = inside[(fine >= s_nodes[i]) & (fine <= s_nodes[i + 1])]
+        if seg.any():
+            assert caps[i] == caps[i + 1] == 0.3
+    assert np.all(np.isinf(caps[(s_nodes < 1.0 - 0.25 - 0.05) | (s_nodes > 3.0 + 0.25 + 0.05)]))
+    with pytest.raises(ZoneInvalid) as err:
+        zones.node_speed_caps(zs, xy, s, s_nodes, 0.35, prefix="zones.")
+    assert err.value.field == "zones.zones[0].maximumSpeed"
+
+
+def test_a_footprint_against_the_body_blocked_cells_stays_out_of_blocked_zones():
+    """The footprint checks (planner/footprint.py) on zones.body_blocked refuse every pose
+    whose rectangle overlaps the BLOCKED zone (brute force: its area sampled densely)."""
+    from trackplan.planner import footprint as fp
+    from trackplan.planner.problem import Pose, Problem
+
+    grid = OccupancyGrid(np.zeros((40, 40), dtype=bool), resolution=0.1)
+    zs = zones.parse_zone_set({"mapId": "m", "zoneSetId": "s", "zones": [
+        dict(zone("b", "BLOCKED"), vertices=[{"x": 1.52, "y": 1.47}, {"x": 2.33, "y": 1.61},
+                                            {"x": 1.91, "y": 2.38}])]})
+    problem = Problem(grid=grid, start=Pose(0.5, 0.5), goal=Pose(3.5, 3.5), zones=zs)
+    blocked = fp.BlockedGrid.build(zones.body_blocked(problem), grid.resolution, grid.origin)
+    shape = fp.rectangle_footprint(0.6, 0.3)
+    rng = np.random.default_rng(2)
+    poses = np.column_stack([rng.uniform(0.6, 3.4, 300), rng.uniform(0.6, 3.4, 300),
+                             rng.uniform(-np.pi, np.pi, 300)])
+    hits = np.asarray(fp.colliding_poses(shape, poses, blocked), dtype=bool)
+    a, b = np.meshgrid(np.linspace(-0.3, 0.3, 31), np.linspace(-0.15, 0.15, 16))
+    body = np.column_stack([a.ravel(), b.ravel()])
+    z = zs.zones[0]
+    overlapping = 0
+    for (x, y, th), hit in zip(poses, hits, strict=True):
+        c, s = math.cos(th), math.sin(th)
+        pts = np.column_stack([x + c * body[:, 0] - s * body[:, 1],
+                               y + s * body[:, 0] + c * body[:, 1]])
+        if np.any(z.contains(pts)):
+            assert hit, (x, y, th)
+            overlapping += 1
+    assert overlapping >= 10 and not hits.all()
