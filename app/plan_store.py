@@ -68,11 +68,15 @@ _KEY_PREFIX = b"trackplan-plan-v1\0"
 # -- the content address ----------------------------------------------------------------------
 def canonical_request(request: PlanRequest) -> dict[str, Any]:
     """The request as planned: the validated model as JSON data (defaults filled in, numbers
-    as the model holds them) without ``options.include``."""
+    as the model holds them) without ``options.include`` (and without ``zones`` when it has
+    none)."""
     data = request.model_dump(mode="json")
     options = data.get("options")
     if isinstance(options, dict):
         options.pop("include", None)
+    if data.get("zones", 0) is None:
+        # a request without zones keeps the id it had before requests could carry them
+        del data["zones"]
     return data
 
 
