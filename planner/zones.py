@@ -504,20 +504,43 @@ def _local(zone: Zone, grid: OccupancyGrid) -> np.ndarray:
     return np.ascontiguousarray(grid.world_to_local(zone.vertices), dtype=np.float64)
 
 
-def cells_touched(zone: Zone, grid: OccupancyGrid) -> np.ndarray:
-    """bool (rows, cols): every cell whose closed square meets the closed polygon (widened
-    by 1e-9 cells, so a polygon along a cell border marks both sides)."""
-    out = np.zeros(grid.shape, dtype=np.bool_)
+def zone_window(zone: Zone, grid: OccupancyGrid, *, touched: bool
+                ) -> tuple[tuple[slice, slice], np.ndarray]:
+    """((rows, cols) slices of the grid, bool mask over them): the cells of the polygon's
+    bounding box (plus a cell, clipped to the grid) that it touches (``touched``: every cell
+    whose closed square meets the closed polygon, widened by 1e-9 cells, so a polygon along a
+    cell border marks both sides) or whose centre lies inside it. Only the window is
+    allocated, so many small zones on a large map cost their own size."""
     poly = _local(zone, grid)
-    _fill_centres(poly, grid.rows, grid.cols, out)
-    _touch_edges(poly, grid.rows, grid.cols, 1e-9, out)
+    r0 = max(int(math.floor(float(poly[:, 1].min()))) - 1, 0)
+    c0 = max(int(math.floor(float(poly[:, 0].min()))) - 1, 0)
+    r1 = min(int(math.floor(float(poly[:, 1].max()))) + 1, grid.rows - 1)
+    c1 = min(int(math.floor(float(poly[:, 0].max()))) + 1, grid.cols - 1)
+    where = (slice(r0, max(r1 + 1, r0)), slice(c0, max(c1 + 1, c0)))
+    out = np.zeros((max(r1 - r0 + 1, 0), max(c1 - c0 + 1, 0)), dtype=np.bool_)
+    if out.size == 0:
+        return where, out
+    shifted = np.ascontiguousarray(poly - np.array([c0, r0], dtype=float))
+    _fill_centres(shifted, out.shape[0], out.shape[1], out)
+    if touched:
+        _touch_edges(shifted, out.shape[0], out.shape[1], 1e-9, out)
+    return where, out
+
+
+def cells_touched(zone: Zone, grid: OccupancyGrid) -> np.ndarray:
+    """bool (rows, cols): every cell whose closed square meets the closed polygon (see
+    :func:`zone_window`)."""
+    out = np.zeros(grid.shape, dtype=np.bool_)
+    where, mask = zone_window(zone, grid, touched=True)
+    out[where] = mask
     return out
 
 
 def cells_centred(zone: Zone, grid: OccupancyGrid) -> np.ndarray:
     """bool (rows, cols): the cells whose centre lies inside the polygon."""
     out = np.zeros(grid.shape, dtype=np.bool_)
-    _fill_centres(_local(zone, grid), grid.rows, grid.cols, out)
+    where, mask = zone_window(zone, grid, touched=False)
+    out[where] = mask
     return out
 
 
@@ -529,7 +552,8 @@ def blocked_cells(zone_set: ZoneSet | None, grid: OccupancyGrid) -> np.ndarray |
         return None
     out = np.zeros(grid.shape, dtype=bool)
     for zone in blocked:
-        out |= cells_touched(zone, grid)
+        where, mask = zone_window(zone, grid, touched=True)
+        out[where] |= mask
     return out
 
 
@@ -548,18 +572,22 @@ def search_costs(zone_set: ZoneSet | None, grid: OccupancyGrid,
         keep = np.ones(grid.shape, dtype=np.float32)
         for zone in priorities:
             assert zone.factor is not None
-            inside = cells_centred(zone, grid)
-            keep[inside] = np.minimum(keep[inside], np.float32(1.0 - zone.factor))
-        cost = (cost + np.float32(PRIORITY_BAND)) * keep
-    if penalties:
-        extra = np.zeros(grid.shape, dtype=np.float32)
-        for zone in penalties:
-            assert zone.factor is not None
-            inside = cells_centred(zone, grid)
-            extra[inside] = np.maximum(extra[inside],
-                                       np.float32(PENALTY_BASE ** zone.factor - 1.0))
-        cost += extra
-    return np.maximum(cost, np.float32(0.0))
+            where, inside = zone_window(zone, grid, touched=False)
+            window = keep[where]
+            window[inside] = np.minimum(window[inside], np.float32(1.0 - zone.factor))
+        cost += np.float32(PRIORITY_BAND)
+        cost *= keep
+    for zone in penalties:
+        assert zone.factor is not None
+        where, inside = zone_window(zone, grid, touched=False)
+        window = cost[where]
+        # overlapping penalties: the largest one counts, added once to the (priority) band
+        extra = np.float32(PENALTY_BASE ** zone.factor - 1.0)
+        base = np.asarray(band, dtype=np.float32)[where]
+        if priorities:
+            base = (base + np.float32(PRIORITY_BAND)) * keep[where]
+        window[inside] = np.maximum(window[inside], base[inside] + extra)
+    return cost
 
 
 @dataclass(frozen=True, eq=False)
@@ -593,17 +621,18 @@ def direction_field(zone_set: ZoneSet | None, grid: OccupancyGrid, *,
     yaw = grid.origin[2]
     for zone in directed:
         assert zone.direction is not None and zone.limitation is not None
-        inside = cells_centred(zone, grid)
-        clash = inside & (owner >= 0)
+        where, inside = zone_window(zone, grid, touched=False)
+        mine = owner[where]
+        clash = inside & (mine >= 0)
         if np.any(clash):
-            other = zone_set.zones[int(owner[clash][0])]  # type: ignore[union-attr]
+            other = zone_set.zones[int(mine[clash][0])]  # type: ignore[union-attr]
             raise _fail(f"overlaps {other.zone_type} zone {echo_text(other.zone_id, 80)!r}: "
                         "two direction zones may not share a cell",
                         f"{prefix}zones[{zone.index}].vertices", zone.zone_id, zone.index)
-        kind[inside] = _KINDS[(zone.zone_type, zone.limitation)]
-        cos[inside] = math.cos(zone.direction - yaw)
-        sin[inside] = math.sin(zone.direction - yaw)
-        owner[inside] = zone.index
+        kind[where][inside] = _KINDS[(zone.zone_type, zone.limitation)]
+        cos[where][inside] = math.cos(zone.direction - yaw)
+        sin[where][inside] = math.sin(zone.direction - yaw)
+        mine[inside] = zone.index
     return DirectionField(kind=kind, cos=cos, sin=sin, zone_index=owner)
 
 
