@@ -84,6 +84,11 @@ def _path_not_found(map_id: str) -> MapNotFound:
     return exc
 
 
+def _no_constant(name: str) -> None:
+    """JSON has no NaN or Infinity (Python's reader would take them)."""
+    raise ValueError(f"{name} is not a JSON number")
+
+
 def put_zones_job(job: ZonesPut) -> workers.JobResult:
     """In a worker: parse, validate (on the decoded map) and store a zone set; 200 with it,
     or the problem document."""
@@ -96,7 +101,7 @@ def put_zones_job(job: ZonesPut) -> workers.JobResult:
         except MapNotFound:
             raise _path_not_found(job.map_id) from None
         try:
-            data = json.loads(job.body)
+            data = json.loads(job.body, parse_constant=_no_constant)
         except (ValueError, RecursionError) as exc:
             raise UnreadableBody(str(exc)) from None
         zone_set = parse_zone_set(data)

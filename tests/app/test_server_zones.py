@@ -88,6 +88,9 @@ def test_zones_over_http(depot) -> None:
     assert problem(c.put(url, content=b"{not json",
                          headers={"content-type": "application/json"}), 422,
                    "invalid-request")["field"] == "body"
+    nan = json.dumps(good).replace('"v1"', '"v1", "note": NaN').encode()
+    assert problem(c.put(url, content=nan, headers={"content-type": "application/json"}), 422,
+                   "invalid-request")["field"] == "body"
     problem(c.put("/v1/maps/nope/zones", json=good), 404, "map-not-found")
     problem(c.get(url), 404, "zones-not-found")  # nothing bad was stored
 
