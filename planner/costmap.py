@@ -70,6 +70,8 @@ class Costmap:
         additions (planner/zones.py, search_costs); None without such zones.
     directions: a planner.zones.DirectionField (the DIRECTED / BIDIRECTED rules per cell) or
         None.
+    zone_cells: bool (rows, cols) or None: the cells of the zones that weigh or rule the
+        search (PENALTY, PRIORITY, DIRECTED, BIDIRECTED), None without such zones.
     """
 
     lethal: np.ndarray
@@ -84,6 +86,7 @@ class Costmap:
     col_tie: np.ndarray | None = None
     search_cost: np.ndarray | None = None
     directions: Any = None
+    zone_cells: np.ndarray | None = None
 
     @property
     def step_cost(self) -> np.ndarray:

@@ -201,7 +201,7 @@ def _sites(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
         dead_end_reach=max(DEAD_END_REACH_TURNS / robot.kappa_max,
                            DEAD_END_REACH_CELLS * problem.grid.resolution),
     )
-    if sites is None:
+    if sites is None or not zones.sites_follow_route(cmap, problem.grid, found.cells, sites.xy):
         return None
     return search.Route(cells=found.cells, xy=sites.xy, waypoint_index=sites.waypoint_index,
                         length=found.length, expansions=found.expansions)

@@ -91,6 +91,10 @@ STRICT_TOLERANCE = math.pi / 4
 #: direction (cosine above this), so the smoothed curve keeps a margin; the trajectory is
 #: then checked against 90 degrees itself.
 RESTRICTED_MIN_COS = 1e-6
+#: RESTRICTED and STRICT rules reach this many cells beyond their polygon in the search
+#: (into cells no direction zone holds), as far as the smoothed curve may cut the grid
+#: route's corners (the pipeline keeps the same margin from obstacles).
+DIRECTION_MARGIN_CELLS = 2.0
 #: Samples that move less than this (m) between neighbours have no heading of travel
 #: (turning in place, stops): the direction rules do not judge them.
 MIN_TRAVEL = 1e-6
@@ -619,8 +623,15 @@ def direction_field(zone_set: ZoneSet | None, grid: OccupancyGrid, *,
     sin = np.zeros(grid.shape)
     owner = np.full(grid.shape, -1, dtype=np.int32)
     yaw = grid.origin[2]
-    for zone in directed:
+
+    def claim(zone: Zone, where: tuple[slice, slice], cells: np.ndarray) -> None:
         assert zone.direction is not None and zone.limitation is not None
+        kind[where][cells] = _KINDS[(zone.zone_type, zone.limitation)]
+        cos[where][cells] = math.cos(zone.direction - yaw)
+        sin[where][cells] = math.sin(zone.direction - yaw)
+        owner[where][cells] = zone.index
+
+    for zone in directed:
         where, inside = zone_window(zone, grid, touched=False)
         mine = owner[where]
         clash = inside & (mine >= 0)
@@ -629,11 +640,42 @@ def direction_field(zone_set: ZoneSet | None, grid: OccupancyGrid, *,
             raise _fail(f"overlaps {other.zone_type} zone {echo_text(other.zone_id, 80)!r}: "
                         "two direction zones may not share a cell",
                         f"{prefix}zones[{zone.index}].vertices", zone.zone_id, zone.index)
-        kind[where][inside] = _KINDS[(zone.zone_type, zone.limitation)]
-        cos[where][inside] = math.cos(zone.direction - yaw)
-        sin[where][inside] = math.sin(zone.direction - yaw)
-        mine[inside] = zone.index
+        claim(zone, where, inside)
+    # the rules that forbid moves reach DIRECTION_MARGIN_CELLS beyond their zone, into cells
+    # no zone holds (in the set's order), so the smoothed curve, which may cut the grid
+    # route's corners by about that much, does not clip the zone the wrong way
+    for zone in directed:
+        if zone.limitation == "SOFT":
+            continue
+        where, ring = margin_window(zone, grid, DIRECTION_MARGIN_CELLS)
+        claim(zone, where, ring & (owner[where] < 0))
     return DirectionField(kind=kind, cos=cos, sin=sin, zone_index=owner)
+
+
+def margin_window(zone: Zone, grid: OccupancyGrid, cells: float
+                  ) -> tuple[tuple[slice, slice], np.ndarray]:
+    """((rows, cols) slices, bool mask): the cells whose centre lies outside the polygon but
+    within ``cells`` cells of it."""
+    poly = _local(zone, grid)
+    pad = int(math.ceil(cells)) + 1
+    r0 = max(int(math.floor(float(poly[:, 1].min()))) - pad, 0)
+    c0 = max(int(math.floor(float(poly[:, 0].min()))) - pad, 0)
+    r1 = min(int(math.floor(float(poly[:, 1].max()))) + pad, grid.rows - 1)
+    c1 = min(int(math.floor(float(poly[:, 0].max()))) + pad, grid.cols - 1)
+    where = (slice(r0, max(r1 + 1, r0)), slice(c0, max(c1 + 1, c0)))
+    out = np.zeros((max(r1 - r0 + 1, 0), max(c1 - c0 + 1, 0)), dtype=bool)
+    if out.size == 0:
+        return where, out
+    inside = np.zeros(out.shape, dtype=np.bool_)
+    _fill_centres(np.ascontiguousarray(poly - np.array([c0, r0], dtype=float)),
+                  out.shape[0], out.shape[1], inside)
+    rr, cc = np.nonzero(~inside)
+    centres = np.column_stack([cc + 0.5, rr + 0.5])
+    for i in range(0, len(centres), 65536):  # bounded memory: cells x edges per chunk
+        chunk = slice(i, i + 65536)
+        near = polygon_distance(centres[chunk], poly - np.array([c0, r0], dtype=float)) <= cells
+        out[rr[chunk][near], cc[chunk][near]] = True
+    return where, out
 
 
 # --------------------------------------------------------------------------- points, timing
@@ -832,7 +874,59 @@ def with_search_layers(cmap: Any, zone_set: ZoneSet | None, grid: OccupancyGrid)
     if cost is cmap.cost and field is None:
         return cmap
     search_cost = None if cost is cmap.cost else np.where(cmap.lethal, np.float32(0), cost)
-    return replace(cmap, search_cost=search_cost, directions=field)
+    cells = np.zeros(grid.shape, dtype=bool) if field is None else field.kind != NO_RULE
+    assert zone_set is not None
+    for zone in zone_set.of_type("PRIORITY", "PENALTY"):
+        where, mask = zone_window(zone, grid, touched=False)
+        cells[where] |= mask
+    return replace(cmap, search_cost=search_cost, directions=field, zone_cells=cells)
+
+
+def _visited(cells: np.ndarray, zone_cells: np.ndarray) -> np.ndarray:
+    """bool mask of the zone cells among the (k, 2) (row, col) cells (off-grid ones dropped),
+    grown by one cell (8-neighbourhood)."""
+    rows, cols = zone_cells.shape
+    ok = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
+    cells = cells[ok]
+    hit = np.zeros(zone_cells.shape, dtype=bool)
+    hit[cells[:, 0], cells[:, 1]] = True
+    hit &= zone_cells
+    grown = hit.copy()
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            grown[max(dr, 0):rows + min(dr, 0), max(dc, 0):cols + min(dc, 0)] |= hit[
+                max(-dr, 0):rows + min(-dr, 0), max(-dc, 0):cols + min(-dc, 0)]
+    return grown
+
+
+def sites_follow_route(cmap: Any, grid: OccupancyGrid, route_cells: np.ndarray,
+                       sites_xy: np.ndarray) -> bool:
+    """Whether the any-angle route's polyline ``sites_xy`` (m, 2) keeps to the grid route's
+    zones: pulled taut on the obstacles alone, it could cut through a PENALTY zone the search
+    went round, leave a PRIORITY zone it kept to, or cross a DIRECTED zone against its
+    direction. Accepted when the search zones' cells the polyline passes (sampled every
+    quarter cell) and those of ``route_cells`` (k, 2) lie within a cell of each other; True
+    without such zones."""
+    zone_cells = getattr(cmap, "zone_cells", None)
+    if zone_cells is None or not np.any(zone_cells):
+        return True
+    pts = np.asarray(sites_xy, dtype=float).reshape(-1, 2)
+    seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+    dense = [pts[:1]]
+    for a, b, length in zip(pts[:-1], pts[1:], seg, strict=True):
+        n = max(1, int(np.ceil(length / (0.25 * grid.resolution))))
+        dense.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    line = grid.world_to_cell(np.vstack(dense))
+    route = np.asarray(route_cells, dtype=np.int64).reshape(-1, 2)
+    # each one's zone cells, grown by a cell, must hold the other's
+    on_line, on_route = _visited(line, zone_cells), _visited(route, zone_cells)
+    line_cells = np.zeros(zone_cells.shape, dtype=bool)
+    ok = grid.in_bounds(line)
+    line_cells[line[ok, 0], line[ok, 1]] = True
+    route_mask = np.zeros(zone_cells.shape, dtype=bool)
+    route_mask[route[:, 0], route[:, 1]] = True
+    return bool(np.all(on_route[line_cells & zone_cells])
+                and np.all(on_line[route_mask & zone_cells]))
 
 
 def check_problem(problem: Any) -> None:

@@ -50,6 +50,22 @@ def _centres_in(zone: dict, grid: OccupancyGrid) -> np.ndarray:
     return poly.contains_points(centres).reshape(grid.shape)
 
 
+def _edge_distance(zone: dict, grid: OccupancyGrid) -> np.ndarray:
+    """(rows, cols) m: from each cell centre to the polygon's boundary (edges sampled every
+    0.5 mm; exact to that)."""
+    rows, cols = np.mgrid[0:grid.rows, 0:grid.cols]
+    centres = np.column_stack([(cols.ravel() + 0.5) * RES, (rows.ravel() + 0.5) * RES])
+    v = np.array([(p["x"], p["y"]) for p in zone["vertices"]])
+    pts = np.vstack([a + np.linspace(0, 1, int(np.hypot(*(b - a)) / 5e-4) + 2)[:, None] * (b - a)
+                     for a, b in zip(v, np.roll(v, -1, axis=0), strict=True)])
+    out = np.empty(len(centres))
+    for i in range(0, len(centres), 200):
+        d = np.hypot(centres[i:i + 200, None, 0] - pts[None, :, 0],
+                     centres[i:i + 200, None, 1] - pts[None, :, 1])
+        out[i:i + 200] = d.min(axis=1)
+    return out.reshape(grid.shape)
+
+
 def _rule(zone: dict | None, mx: float, my: float) -> tuple[bool, float]:
     """The documented rule (docs/api.md, Zones) of a move along (mx, my) in a cell of zone."""
     if zone is None or zone["zoneType"] not in ("DIRECTED", "BIDIRECTED"):
@@ -85,6 +101,15 @@ def _graph(grid, band, data):
             extra[inside] = np.maximum(extra[inside], 1000.0 ** z["penaltyFactor"] - 1)
         else:
             owner[inside] = i
+    # RESTRICTED / STRICT rules reach DIRECTION_MARGIN_CELLS beyond their polygon, into
+    # cells no direction zone holds, in the set's order
+    for i, z in enumerate(data["zones"]):
+        limitation = z.get("directedLimitation") or z.get("bidirectedLimitation")
+        if limitation in (None, "SOFT"):
+            continue
+        near = (_edge_distance(z, grid) <= zones.DIRECTION_MARGIN_CELLS * RES + 1e-9) & ~(
+            _centres_in(z, grid))
+        owner[near & (owner < 0)] = i
     cost = (band + (zones.PRIORITY_BAND if has_priority else 0.0)) * keep + extra
     rows, cols, weights = [], [], []
     for r in range(h):
@@ -193,3 +218,32 @@ def test_penalty_one_is_crossed_only_without_a_detour():
     cmap = build_costmap(grid, RobotLimits(radius=0.0), PlanOptions(), zs)
     res = search.astar(cmap.lethal, (2, 5), (17, 5), cost=cmap.step_cost)
     assert 5 in res.cells[res.cells[:, 0] == 10][:, 1]
+
+
+@pytest.mark.parametrize(("zone_type", "fields"), [
+    ("PENALTY", {"penaltyFactor": 1.0}),
+    ("DIRECTED", {"direction": math.pi, "directedLimitation": "RESTRICTED"}),
+])
+def test_the_taut_route_does_not_cut_through_zones_the_search_went_round(zone_type, fields):
+    """On an open floor the any-angle route, pulled taut on obstacles alone, would run
+    straight through the zone between start and goal; the plan goes round it as the search
+    did (the smoothed curve may clip a PENALTY zone's corner by a cell or two; a one-way zone
+    driven against is never entered)."""
+    from trackplan.planner import plan
+    from trackplan.planner.problem import Pose, Problem
+
+    grid = OccupancyGrid(np.zeros((100, 100), dtype=bool), resolution=0.1)
+    zs = zones.parse_zone_set({"mapId": "m", "zoneSetId": "s", "zones": [
+        {"zoneId": "z", "zoneType": zone_type, "vertices": rect(4, 3, 6, 7), **fields}]})
+    result = plan(Problem(grid=grid, start=Pose(1, 5), goal=Pose(9, 5),
+                          robot=RobotLimits(radius=0.2), zones=zs))
+    xy = np.column_stack([result.trajectory.x, result.trajectory.y])
+    inside = MplPath([(4, 3), (6, 3), (6, 7), (4, 7)]).contains_points(xy)
+    assert result.report.length > 9.0  # round it: straight through would be 8 m
+    if zone_type == "DIRECTED":
+        assert not inside.any()
+    else:
+        assert inside.mean() < 0.05
+        depth = np.max(np.minimum.reduce([xy[inside, 0] - 4, 6 - xy[inside, 0],
+                                          xy[inside, 1] - 3, 7 - xy[inside, 1]]), initial=0.0)
+        assert depth <= 0.2
