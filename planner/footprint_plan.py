@@ -134,9 +134,16 @@ def zone_costmap(cmap: Costmap, radius: float) -> Costmap:
     the map allows and crosses it by the shortest way where it must (straight into an aisle,
     along its axis). Lethal cells stay lethal (cost 0, never entered)."""
     zone = (np.asarray(cmap.distance) < radius) & ~np.asarray(cmap.lethal)
-    cost = np.asarray(cmap.cost, dtype=np.float32) + np.float32(ZONE_PENALTY) * zone
+    penalty = np.float32(ZONE_PENALTY) * zone
+    cost = np.asarray(cmap.cost, dtype=np.float32) + penalty
     cost.flags.writeable = False
-    return dataclasses.replace(cmap, cost=cost)
+    # the search steps on search_cost where site zones weigh it (planner/zones.py): the
+    # penalty goes on both, so neither hides the other
+    search_cost = None
+    if cmap.search_cost is not None:
+        search_cost = np.asarray(cmap.search_cost, dtype=np.float32) + penalty
+        search_cost.flags.writeable = False
+    return dataclasses.replace(cmap, cost=cost, search_cost=search_cost)
 
 
 def guide_points(problem: Problem, zone: Costmap,

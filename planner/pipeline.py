@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cachetools
 import numpy as np
 
-from trackplan.planner import anyangle, legs, search, spline, timing
+from trackplan.planner import anyangle, legs, search, spline, timing, zones
 from trackplan.planner import costmap as costmap_stage
 from trackplan.planner.errors import (
     CurvatureInfeasible,
@@ -99,23 +99,29 @@ class _StageTimer:
         return {**self.times, "total": time.perf_counter() - self._start}
 
 
-def build_costmap(grid, robot: RobotLimits, options: PlanOptions) -> costmap_stage.Costmap:
+def build_costmap(grid, robot: RobotLimits, options: PlanOptions,
+                  zone_set: zones.ZoneSet | None = None) -> costmap_stage.Costmap:
     """The inflated costmap of ``grid`` for this robot's planning radius (its radius, or its
-    footprint's inscribed radius) and these band settings."""
-    return costmap_stage.inflate(
-        grid.blocked(unknown_is_free=options.unknown_is_free),
+    footprint's inscribed radius) and these band settings, with
+    the zone set's BLOCKED zones blocked before inflation and its search layers
+    (planner/zones.py)."""
+    cmap = costmap_stage.inflate(
+        zones.blocked_with_zones(grid.blocked(unknown_is_free=options.unknown_is_free),
+                                 zone_set, grid),
         grid.resolution,
         robot.planning_radius,
         origin=grid.origin,
         inflation_radius=options.inflation_radius,
         cost_scaling=options.cost_scaling,
     )
+    return zones.with_search_layers(cmap, zone_set, grid)
 
 
-def costmap_key(robot: RobotLimits, options: PlanOptions) -> tuple:
-    """What besides the map decides the costmap: the cache key's robot and band part."""
+def costmap_key(robot: RobotLimits, options: PlanOptions,
+                zone_set: zones.ZoneSet | None = None) -> tuple:
+    """What besides the map decides the costmap: the cache key's robot, band and zone part."""
     return (robot.planning_radius, options.inflation_radius, options.cost_scaling,
-            options.unknown_is_free)
+            options.unknown_is_free, zones.zones_hash(zone_set))
 
 
 def inflated_costmap(problem: Problem) -> costmap_stage.Costmap:
@@ -123,12 +129,13 @@ def inflated_costmap(problem: Problem) -> costmap_stage.Costmap:
 
     A small per-process LRU: repeated plans on one site map skip the distance transform.
     """
-    key = (problem.grid.content_hash(), *costmap_key(problem.robot, problem.options))
+    key = (problem.grid.content_hash(),
+           *costmap_key(problem.robot, problem.options, problem.zones))
     with _COSTMAP_LOCK:
         cached = _COSTMAP_CACHE.get(key)  # a hit refreshes its recency
         if cached is not None:
             return cached
-    result = build_costmap(problem.grid, problem.robot, problem.options)
+    result = build_costmap(problem.grid, problem.robot, problem.options, problem.zones)
     with _COSTMAP_LOCK:
         _COSTMAP_CACHE[key] = result
     return result
@@ -170,12 +177,13 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
         wide[r0:row + margin_cells + 1, c0:col + margin_cells + 1] = False
     wide |= cmap.lethal
     try:
-        return search.route(grid, wide, ends[0], ends[1], key_xy, cost=cmap.cost,
-                            max_expansions=problem.options.max_expansions)
-    except (PointBlocked, NoPath):
-        return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, cost=cmap.cost,
+        return search.route(grid, wide, ends[0], ends[1], key_xy, cost=cmap.step_cost,
                             max_expansions=problem.options.max_expansions,
-                            distance=cmap.distance)
+                            directions=cmap.directions)
+    except (PointBlocked, NoPath):
+        return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, cost=cmap.step_cost,
+                            max_expansions=problem.options.max_expansions,
+                            distance=cmap.distance, directions=cmap.directions)
 
 
 def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
@@ -208,7 +216,7 @@ def _sites(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
         dead_end_reach=max(DEAD_END_REACH_TURNS / robot.kappa_max,
                            DEAD_END_REACH_CELLS * problem.grid.resolution),
     )
-    if sites is None:
+    if sites is None or not zones.sites_follow_route(cmap, problem.grid, found.cells, sites.xy):
         return None
     return search.Route(cells=found.cells, xy=sites.xy, waypoint_index=sites.waypoint_index,
                         length=found.length, expansions=found.expansions)
@@ -338,6 +346,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
 
         return plan_with_footprint(problem, plan, costmap=costmap)
     _check_distinct_ends(problem)
+    zones.check_problem(problem)
     timer = _StageTimer()
     with timer("inflation"):
         cmap = costmap if costmap is not None else inflated_costmap(problem)
@@ -457,6 +466,7 @@ def _finish(problem: Problem, planned: _Planned, timer: _StageTimer) -> Plan:
     with timer("trajectory"):
         smoothed = np.concatenate([lp.fit.path.dense(SMOOTHED_SPACING_CELLS * res)
                                    for lp in planned.legs])
+        warnings.extend(zones.check_plan(problem, trajectory, smoothed))
     grid_path = np.concatenate([lp.found.xy if j == 0 else lp.found.xy[1:]
                                 for j, lp in enumerate(planned.legs)])
     first = planned.legs[0]
@@ -599,7 +609,8 @@ def _plan_leg(problem: Problem, cmap: costmap_stage.Costmap, leg: legs.Leg,
             key_points=tuple(Point(problem.key_points[i].x, problem.key_points[i].y)
                              for i in leg.inner),
             robot=problem.robot,
-            options=dataclasses.replace(problem.options, start_speed=v0, end_speed=v1))
+            options=dataclasses.replace(problem.options, start_speed=v0, end_speed=v1),
+            zones=problem.zones)
         try:
             return _leg_stages(problem, sub, cmap, leg, held, None if undecided else rev,
                                timer, warnings)
@@ -673,7 +684,8 @@ def _time_path(problem: Problem, path: spline.SmoothPath, timer: _StageTimer,
             # to replay (drift warnings), for under 0.03 % of time. Evenly spaced, as many.
             weight = s_dense
         s_nodes = timing_nodes(s_dense, weight, n)
-        nodes = timing.TimingPath.from_curve(path, s_nodes)
+        nodes = zones.cap_timing_path(problem, path,
+                                      timing.TimingPath.from_curve(path, s_nodes))
         start_speed, end_speed = opts.boundary_speeds(robot)
         limits = timing.TimingLimits.from_robot(robot, start_speed=start_speed,
                                                 end_speed=end_speed)

@@ -19,6 +19,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.footprint import Footprint
     from trackplan.planner.maps import OccupancyGrid
     from trackplan.planner.trajectory import Trajectory
+    from trackplan.planner.zones import ZoneSet
 
 
 #: How a leg is driven (docs/api.md, PlanRequest): forward, in reverse, or whichever is faster.
@@ -222,7 +223,8 @@ class PlanOptions:
 
 @dataclass(frozen=True)
 class Problem:
-    """Everything :func:`planner.plan` needs."""
+    """Everything :func:`planner.plan` needs. zones: the map's zone set
+    (planner/zones.py), or None."""
 
     grid: OccupancyGrid
     start: Pose
@@ -230,6 +232,7 @@ class Problem:
     key_points: tuple[Point, ...] = ()
     robot: RobotLimits = field(default_factory=RobotLimits)
     options: PlanOptions = field(default_factory=PlanOptions)
+    zones: ZoneSet | None = None
 
     def __post_init__(self) -> None:
         check_direction("start.departure", self.start.direction)
