@@ -19,6 +19,7 @@ from trackplan.app.plan_store import PlanStore
 from trackplan.app.settings import Settings
 from trackplan.app.state import ServiceState
 from trackplan.app.store import MapStore
+from trackplan.app.tenants import current_tenant
 from trackplan.app.workers import WorkerPool
 from trackplan.planner.errors import echo
 
@@ -45,13 +46,14 @@ def get_pool(state: StateDep) -> WorkerPool:
 
 
 def get_store(state: StateDep) -> MapStore:
-    """The open map store."""
-    return state.require_store()
+    """The open map store, in the scope of the request's tenant (:mod:`.tenants`)."""
+    return state.require_store().scoped(current_tenant())
 
 
 def get_plans(state: StateDep) -> PlanStore:
-    """The open plan store (stored plans, in the map store's file)."""
-    return state.require_plans()
+    """The open plan store (stored plans, in the map store's database), in the scope of the
+    request's tenant."""
+    return state.require_plans().scoped(current_tenant())
 
 
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]

@@ -49,7 +49,13 @@ store-full             507     :class:`StoreFull`: a new map would take the stor
 overloaded             503     :class:`Overloaded`: ``retry_after`` (s), also as Retry-After;
                                the admission limit was reached, or no worker became free
                                within ``TRACKPLAN_QUEUE_TIMEOUT`` (the job never started)
-unavailable            503     :class:`NotReady`: starting or draining; Retry-After
+unavailable            503     :class:`NotReady`: starting or draining, or the database
+                               cannot be reached; Retry-After
+unauthorized           401     :class:`Unauthorized`: API keys are configured and the
+                               request has no ``Authorization: Bearer`` key, or an unknown
+                               one (also ``WWW-Authenticate: Bearer``)
+forbidden              403     :class:`Forbidden`: the key's tenant does not own the map or
+                               plan (another tenant does); ``resource``, ``id``
 internal-error         500     anything else; the detail is generic (nothing leaks)
 =====================  ======  ==============================================================
 
@@ -75,6 +81,8 @@ class it knows, so the most specific row wins and a new subclass inherits its pa
     +-- PayloadTooLarge                     payload-too-large  413
     +-- UnreadableBody                      invalid-request    422
     +-- StoreFull                           store-full         507
+    +-- Unauthorized                        unauthorized       401 + WWW-Authenticate
+    +-- Forbidden                           forbidden          403
     +-- RequestDeadline                     deadline-exceeded  422
     +-- ResourceExhausted                   resource-exhausted 422
     +-- Overloaded                          overloaded         503 + Retry-After
@@ -122,6 +130,8 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "store-full": (507, "Map store full"),
     "overloaded": (503, "Service overloaded"),
     "unavailable": (503, "Service unavailable"),
+    "unauthorized": (401, "Unauthorized"),
+    "forbidden": (403, "Forbidden"),
     "internal-error": (500, "Internal server error"),
 }
 
@@ -203,6 +213,35 @@ class MethodNotAllowed(ServiceError):
 
     def headers(self) -> dict[str, str]:
         return {"Allow": ", ".join(self.allow)}
+
+
+class Unauthorized(ServiceError):
+    """API keys are configured (``TRACKPLAN_API_KEYS_FILE``) and the request carries no valid
+    ``Authorization: Bearer <key>``."""
+
+    slug = "unauthorized"
+
+    def __init__(self, message: str | None = None) -> None:
+        super().__init__(message or "this request needs an API key: send the header "
+                         "Authorization: Bearer <key>")
+
+    def headers(self) -> dict[str, str]:
+        return {"WWW-Authenticate": 'Bearer realm="trackplan"'}
+
+
+class Forbidden(ServiceError):
+    """The map or plan ``id`` exists, but the request's tenant does not own it."""
+
+    slug = "forbidden"
+
+    def __init__(self, resource: str, id: str) -> None:
+        super().__init__(f"{resource}_id: the {resource} {echo(id)} belongs to another "
+                         "tenant; this API key cannot use it")
+        self.resource = resource
+        self.id = id
+
+    def extensions(self) -> dict[str, Any]:
+        return {"field": f"{self.resource}_id", "resource": self.resource, "id": self.id}
 
 
 class PlanNotFound(ServiceError, LookupError):

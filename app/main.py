@@ -66,6 +66,7 @@ from trackplan.app.errors import (
 )
 from trackplan.app.logs import configure_logging
 from trackplan.app.plan_store import PlanStore
+from trackplan.app.service import redact_url
 from trackplan.app.settings import Settings, get_settings
 from trackplan.app.state import ServiceState
 from trackplan.app.store import MapStore
@@ -116,7 +117,16 @@ ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
     ("get", "/readyz"): ("unavailable",),
     ("get", "/metrics"): (),
 }
+# With API keys (TRACKPLAN_API_KEYS_FILE) every /v1 operation may answer 401 unauthorized,
+# and those naming a map or plan (a path id, or a plan's map_id) 403 forbidden.
+for (_method, _path), _slugs in list(ROUTE_PROBLEMS.items()):
+    if _path.startswith("/v1/"):
+        _names_one = "{" in _path or (_method == "post" and _path.startswith("/v1/plans"))
+        ROUTE_PROBLEMS[(_method, _path)] = (*_slugs, "unauthorized",
+                                            *(("forbidden",) if _names_one else ()))
 _STATUS_TEXT = {
+    "401": "No valid API key (see WWW-Authenticate)",
+    "403": "The key's tenant does not own this resource",
     "404": "Not found", "413": "Too large", "415": "A Content-Type the operation does not "
     "take (`about:blank`; the detail names the ones it does)", "422": "Invalid or infeasible",
     "500": "Unexpected server error (generic detail)", "503": "Retry later (see Retry-After)",
@@ -196,15 +206,16 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     state: ServiceState = app.state.service
     s = state.settings
     # Maps are decoded, stored and planned on in the workers: this process reads metadata only.
-    state.store = MapStore(s.db, map_cache=0, costmap_cache=0, max_bytes=s.store_max_bytes)
-    state.plans = PlanStore(s.db)
+    state.store = MapStore(s.db, map_cache=0, costmap_cache=0, max_bytes=s.store_max_bytes,
+                           pool_size=s.db_pool_size)
+    state.plans = PlanStore(s.db, pool_size=s.db_pool_size)
     state.pool = WorkerPool(s, on_event=state.metrics.event)
     state.pool.start()
     pool = state.pool
     state.metrics.jobs_in_flight.set_function(lambda: pool.admitted)
     state.warm_task = asyncio.create_task(_warm(state))
     previous = _chain_sigterm(state)
-    log.info("starting", extra={"db": s.db, "workers": s.workers,
+    log.info("starting", extra={"db": redact_url(s.db), "workers": s.workers,
                                 "admission_limit": s.admission_limit})
     try:
         yield
@@ -520,6 +531,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     _install_handlers(app)
     # Inside RequestContext: JSON of 1 kB or more is gzip-compressed for clients that accept
     # it (a plan of 400 kB leaves as about 100 kB); images and compressed types pass as they are.
+    if settings.api_keys_file:  # inside RequestContext: refusals get a request id and a log line
+        from trackplan.app.tenants import TenantAuth, load_keys
+
+        app.add_middleware(TenantAuth, keys=load_keys(settings.api_keys_file))
     app.add_middleware(GZipMiddleware, minimum_size=GZIP_MINIMUM_SIZE, compresslevel=6)
     app.add_middleware(RequestContext, state=state, fastapi_app=app)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]

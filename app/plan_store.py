@@ -11,9 +11,10 @@ A plan's id (:func:`plan_key`) is the sha256 of
 
 The CLI computes the same id and stores nothing.
 
-Storage: the ``plans`` table of the map store's SQLite file (schema version 2,
-:mod:`trackplan.app.migrations`). Each top-level response field (``trajectory``, ``path``,
-``key_points``, ``report``) is its own zlib-compressed JSON blob, so ``GET`` with
+Storage: the ``plans`` table of the map store's database (SQLite or PostgreSQL, schema
+version 3, :mod:`trackplan.app.migrations`). Each top-level response field
+(``trajectory``, ``path``, ``key_points``, ``report``) is its own zlib-compressed JSON blob,
+so ``GET`` with
 ``?include=`` decompresses only what it returns, and :func:`assemble` joins them into exactly
 the bytes ``POST /v1/plans`` answered. The request is kept as planned (its inline map too:
 ``GET /v1/plans/{plan_id}/request`` gives it back, and posting it again gives the same
@@ -26,12 +27,13 @@ connections with ``synchronous=NORMAL`` (durable across a crash of the process, 
 across a power cut); maps keep ``FULL``. Posting a stored plan's request again replaces its
 response (the latest run's, e.g. its stage times) and keeps its place in the retention order.
 
-Retention: at most ``retention`` plans (``TRACKPLAN_PLAN_RETENTION``); each ``put`` evicts
-the oldest (first stored) past it in the same transaction.
+Retention: at most ``retention`` plans (``TRACKPLAN_PLAN_RETENTION``) per tenant; each
+``put`` evicts the tenant's oldest (first stored) past it in the same transaction.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import logging
@@ -45,8 +47,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from trackplan import __version__
-from trackplan.app.errors import PlanNotFound, StoreFull
+from trackplan.app.errors import Forbidden, PlanNotFound, StoreFull
 from trackplan.app.migrations import migrate
+from trackplan.app.stores.database import SqliteDatabase, is_postgres_url, open_database
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.app.schemas import PlanRequest, PlanResponse
@@ -55,7 +58,6 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 
 log = logging.getLogger("trackplan.plans")
 
-BUSY_TIMEOUT_MS = 30_000
 #: The zone-set hash of a map without zones (every map, until zone sets exist).
 NO_ZONES = "zones:none"
 #: Default of ``TRACKPLAN_PLAN_RETENTION``.
@@ -155,99 +157,96 @@ def _pack(data: bytes) -> bytes:
 
 
 class PlanStore:
-    """Plans in the SQLite file at ``path`` (the map store's file; the schema is upgraded on
-    open). One connection per thread, WAL mode, ``synchronous=NORMAL``."""
+    """Plans in the database ``db`` names (the map store's: an SQLite file or a PostgreSQL
+    URL; the schema is upgraded on open). Writes are not ``durable`` in the sense of
+    :mod:`trackplan.app.stores.database` (SQLite ``synchronous=NORMAL``, PostgreSQL
+    ``synchronous_commit = off``): plans are reproducible from their stored request.
 
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        if str(self.path) != ":memory:":
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._local = threading.local()
-        self._connections: list[sqlite3.Connection] = []
-        self._lock = threading.Lock()
-        migrate(self.connection())
+    Every method acts in one tenant's scope, ``tenant`` (``''`` without API keys);
+    :meth:`scoped` gives the same store in another tenant's. Retention is per tenant.
+    """
+
+    def __init__(self, db: str | Path, *, pool_size: int = 4) -> None:
+        self.db = open_database(db, durable=False, pool_size=pool_size)
+        self.location = self.db.location
+        self.path = Path(db) if self.db.dialect == "sqlite" else None
+        self.tenant = ""
+        migrate(self.db)
+
+    def scoped(self, tenant: str) -> PlanStore:
+        """This store in ``tenant``'s scope (the same connections)."""
+        if tenant == self.tenant:
+            return self
+        other = copy.copy(self)
+        other.tenant = tenant
+        return other
 
     def connection(self) -> sqlite3.Connection:
-        """This thread's connection (opened on first use)."""
-        conn = getattr(self._local, "conn", None)
-        if conn is None:
-            conn = sqlite3.connect(str(self.path), timeout=BUSY_TIMEOUT_MS / 1000,
-                                   isolation_level=None, check_same_thread=False)
-            conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
-            mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-            if str(mode).lower() != "wal" and str(self.path) != ":memory:":
-                raise OSError(f"cannot put the store {self.path} in WAL mode (got {mode!r})")
-            # Plans are reproducible from their stored request: NORMAL is durable enough.
-            conn.execute("PRAGMA synchronous = NORMAL")
-            self._local.conn = conn
-            with self._lock:
-                self._connections.append(conn)
-        return conn
+        """This thread's connection to the SQLite file (TypeError on PostgreSQL)."""
+        if not isinstance(self.db, SqliteDatabase):
+            raise TypeError("a PostgreSQL store has no SQLite connection")
+        return self.db.connection()
 
     def close(self) -> None:
         """Close every connection this store opened (any thread's)."""
-        with self._lock:
-            for conn in self._connections:
-                try:
-                    conn.close()
-                except sqlite3.Error:  # pragma: no cover - best effort
-                    pass
-            self._connections.clear()
-        self._local = threading.local()
+        self.db.close()
 
     # writes
     def put(self, plan_id: str, *, map_id: str, request_json: bytes, parts: dict[str, bytes],
             length: float, duration: float, retention: int = DEFAULT_RETENTION,
             zones_hash: str = NO_ZONES, planner_version: str = __version__) -> None:
         """Store a plan (or replace the response of the one stored under ``plan_id``) and
-        evict the oldest past ``retention``, in one transaction."""
+        evict the tenant's oldest past ``retention``, in one transaction."""
         if retention < 1:
             raise ValueError("retention must be at least 1")
         created = datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
         blobs = [_pack(parts.get(name, b"null")) for name in PARTS]
-        conn = self.connection()
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            conn.execute(
-                "INSERT INTO plans (plan_id, map_id, planner_version, zones_hash, request, "
-                "trajectory, path, key_points, report, length, duration, created_at) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
-                "ON CONFLICT(plan_id) DO UPDATE SET trajectory = excluded.trajectory, "
+        with self.db.write() as tx:
+            tx.execute(
+                "INSERT INTO plans (tenant, plan_id, map_id, planner_version, zones_hash, "
+                "request, trajectory, path, key_points, report, length, duration, created_at) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
+                "ON CONFLICT (tenant, plan_id) DO UPDATE SET trajectory = excluded.trajectory, "
                 "path = excluded.path, key_points = excluded.key_points, "
                 "report = excluded.report, length = excluded.length, "
                 "duration = excluded.duration",
-                (plan_id, map_id, planner_version, zones_hash, _pack(request_json), *blobs,
-                 float(length), float(duration), created))
-            conn.execute(
-                "DELETE FROM plans WHERE seq <= "
-                "(SELECT seq FROM plans ORDER BY seq DESC LIMIT 1 OFFSET ?)", (retention,))
-            conn.execute("COMMIT")
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
+                (self.tenant, plan_id, map_id, planner_version, zones_hash,
+                 _pack(request_json), *blobs, float(length), float(duration), created))
+            tx.execute(
+                "DELETE FROM plans WHERE tenant = ? AND seq <= (SELECT seq FROM plans "
+                "WHERE tenant = ? ORDER BY seq DESC LIMIT 1 OFFSET ?)",
+                (self.tenant, self.tenant, retention))
 
     def delete(self, plan_id: str) -> bool:
-        """Remove a plan; True if it existed."""
-        conn = self.connection()
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            cursor = conn.execute("DELETE FROM plans WHERE plan_id = ?", (plan_id,))
-            conn.execute("COMMIT")
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        return cursor.rowcount > 0
+        """Remove a plan; True if it existed (Forbidden when only another tenant has it)."""
+        with self.db.write() as tx:
+            deleted = tx.execute("DELETE FROM plans WHERE tenant = ? AND plan_id = ?",
+                                 (self.tenant, plan_id)).rowcount > 0
+        if not deleted:
+            self._check_owner(plan_id)
+        return deleted
 
     # reads
+    def _check_owner(self, plan_id: str) -> None:
+        if self.db.read_one("SELECT 1 FROM plans WHERE plan_id = ?", (plan_id,)) is not None:
+            raise Forbidden("plan", plan_id)
+
+    def _missing(self, plan_id: str) -> PlanNotFound:
+        self._check_owner(plan_id)
+        return PlanNotFound(plan_id)
+
+    def _row(self, columns: str, plan_id: str) -> tuple:
+        row = self.db.read_one(f"SELECT {columns} FROM plans WHERE tenant = ? AND plan_id = ?",
+                               (self.tenant, plan_id))
+        if row is None:
+            raise self._missing(plan_id)
+        return row
+
     def response(self, plan_id: str, include: Iterable[str] | None = None) -> bytes:
         """The stored PlanResponse JSON with the fields ``include`` names (None: all); raises
         :class:`~trackplan.app.errors.PlanNotFound`."""
         names = [n for n in PARTS if include is None or n in set(include)]
-        columns = ", ".join(["plan_id", *names])
-        row = self.connection().execute(
-            f"SELECT {columns} FROM plans WHERE plan_id = ?", (plan_id,)).fetchone()
-        if row is None:
-            raise PlanNotFound(plan_id)
+        row = self._row(", ".join(["plan_id", *names]), plan_id)
         parts = {name: zlib.decompress(blob) for name, blob in zip(names, row[1:], strict=True)}
         return assemble(plan_id, parts, names)
 
@@ -257,48 +256,40 @@ class PlanStore:
 
     def request(self, plan_id: str) -> bytes:
         """The request as planned (canonical JSON); raises PlanNotFound."""
-        row = self.connection().execute(
-            "SELECT request FROM plans WHERE plan_id = ?", (plan_id,)).fetchone()
-        if row is None:
-            raise PlanNotFound(plan_id)
-        return zlib.decompress(row[0])
+        return zlib.decompress(self._row("request", plan_id)[0])
 
     def info(self, plan_id: str) -> PlanRecord:
         """The summary of ``plan_id``; raises PlanNotFound."""
-        row = self.connection().execute(
-            f"SELECT {_INFO} FROM plans WHERE plan_id = ?", (plan_id,)).fetchone()
-        if row is None:
-            raise PlanNotFound(plan_id)
-        return _record(row)
+        return _record(self._row(_INFO, plan_id))
 
     def page(self, limit: int, after: tuple[str, str] | None = None
              ) -> tuple[list[PlanRecord], tuple[str, str] | None]:
         """Up to ``limit`` summaries, newest first, after the key ``(created_at, plan_id)``
         of the previous page's last (None: from the newest); and the key to continue from
         (None after the last page). The same paging as the map store's."""
-        conn = self.connection()
         if after is None:
-            rows = conn.execute(
-                f"SELECT {_INFO} FROM plans ORDER BY created_at DESC, plan_id LIMIT ?",
-                (limit + 1,)).fetchall()
+            rows = self.db.read(
+                f"SELECT {_INFO} FROM plans WHERE tenant = ? "
+                "ORDER BY created_at DESC, plan_id LIMIT ?", (self.tenant, limit + 1))
         else:
             created, plan_id = after
-            rows = conn.execute(
-                f"SELECT {_INFO} FROM plans WHERE created_at < ? OR "
-                "(created_at = ? AND plan_id > ?) ORDER BY created_at DESC, plan_id LIMIT ?",
-                (created, created, plan_id, limit + 1)).fetchall()
+            rows = self.db.read(
+                f"SELECT {_INFO} FROM plans WHERE tenant = ? AND (created_at < ? OR "
+                "(created_at = ? AND plan_id > ?)) ORDER BY created_at DESC, plan_id LIMIT ?",
+                (self.tenant, created, created, plan_id, limit + 1))
         records = [_record(r) for r in rows[:limit]]
         last = records[-1] if records and len(rows) > limit else None
         return records, ((last.created_at, last.plan_id) if last else None)
 
     def __len__(self) -> int:
-        return int(self.connection().execute("SELECT COUNT(*) FROM plans").fetchone()[0])
+        row = self.db.read_one("SELECT COUNT(*) FROM plans WHERE tenant = ?", (self.tenant,))
+        return int(row[0]) if row else 0
 
     def __contains__(self, plan_id: object) -> bool:
         if not isinstance(plan_id, str):
             return False
-        return self.connection().execute(
-            "SELECT 1 FROM plans WHERE plan_id = ?", (plan_id,)).fetchone() is not None
+        return self.db.read_one("SELECT 1 FROM plans WHERE tenant = ? AND plan_id = ?",
+                                (self.tenant, plan_id)) is not None
 
 
 # -- the worker's part ------------------------------------------------------------------------
@@ -314,14 +305,20 @@ _PROCESS_STORES: dict[str, PlanStore] = {}
 _PROCESS_LOCK = threading.Lock()
 
 
-def process_store(path: str | Path) -> PlanStore:
-    """This process's PlanStore on ``path`` (one per file, opened on first use)."""
-    key = str(Path(path))
+def process_store(db: str | Path, *, pool_size: int = 4) -> PlanStore:
+    """This process's PlanStore on ``db`` (a file or a PostgreSQL URL; one per database,
+    opened on first use)."""
+    key = str(db) if is_postgres_url(str(db)) else str(Path(db))
     with _PROCESS_LOCK:
         store = _PROCESS_STORES.get(key)
         if store is None:
-            store = _PROCESS_STORES[key] = PlanStore(key)
+            store = _PROCESS_STORES[key] = PlanStore(key, pool_size=pool_size)
         return store
+
+
+def plans_beside(maps: MapStore) -> PlanStore:
+    """The plan store in the database of ``maps``, in the same tenant's scope."""
+    return process_store(maps.location, pool_size=maps.pool_size).scoped(maps.tenant)
 
 
 def store_plan(job: PlanJob, problem: Problem, plan: Plan, maps: MapStore) -> bytes:
@@ -343,7 +340,7 @@ def store_plan(job: PlanJob, problem: Problem, plan: Plan, maps: MapStore) -> by
             log.warning("inline map %s not stored: %s", map_id, exc)
     response = schemas.plan_response(plan, plan_id=plan_id)
     parts = response_parts(response)
-    process_store(maps.path).put(
+    plans_beside(maps).put(
         plan_id, map_id=map_id, request_json=canonical_json(canonical), parts=parts,
         length=float(plan.report.length), duration=float(plan.report.duration),
         retention=job.retention)
@@ -362,12 +359,12 @@ class ExportJob:
     options: dict[str, Any]
 
 
-def run_export(job: ExportJob, path: str | Path) -> tuple[bytes, str]:
-    """The export's bytes and media type, from the plan stored in the file ``path``; raises
-    :class:`~trackplan.app.errors.PlanNotFound`."""
+def run_export(job: ExportJob, maps: MapStore) -> tuple[bytes, str]:
+    """The export's bytes and media type, from the plan stored beside ``maps`` (its database,
+    its tenant); raises :class:`~trackplan.app.errors.PlanNotFound`."""
     from trackplan.app import service
 
-    store = process_store(path)
+    store = plans_beside(maps)
     record = store.info(job.plan_id)
     response = store.response_data(job.plan_id)
     if job.kind == "csv":

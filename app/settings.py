@@ -11,7 +11,12 @@ the variable, the value and what was expected.
 ============================================  =================  ===============================
 variable                                      default            meaning
 ============================================  =================  ===============================
-``TRACKPLAN_DB``                              ``trackplan.db``   SQLite file of the map store
+``TRACKPLAN_DB``                              ``trackplan.db``   the store: an SQLite file, or a
+                                                                 ``postgresql://`` URL
+``TRACKPLAN_DB_POOL_SIZE``                    4                  PostgreSQL connections per
+                                                                 process (service, each worker)
+``TRACKPLAN_API_KEYS_FILE``                   (none)             file of ``<tenant> <key>``
+                                                                 lines: /v1 needs a Bearer key
 ``TRACKPLAN_WORKERS``                         core count         worker processes (>= 1)
 ``TRACKPLAN_QUEUE_LIMIT``                     4 x workers        jobs admitted at once (running
                                                                  + waiting); past it 503
@@ -199,7 +204,7 @@ class _NonBlank(PydanticBaseSettingsSource):
 
 _WHOLE_NUMBER_FIELDS = frozenset({"workers", "queue_limit", "retry_after", "max_body_bytes",
                                   "max_cells", "costmap_cache", "map_cache",
-                                  "store_max_bytes", "plan_retention"})
+                                  "store_max_bytes", "plan_retention", "db_pool_size"})
 _SIZE_FIELDS = frozenset({"worker_memory", "costmap_cache_bytes", "map_cache_bytes"})
 
 
@@ -215,7 +220,15 @@ class Settings(BaseSettings):
         allow_inf_nan=False, extra="forbid",
     )
 
-    db: str = Field("trackplan.db", min_length=1, description="SQLite file of the map store")
+    db: str = Field("trackplan.db", min_length=1,
+                    description="the store: an SQLite file, or a postgresql:// URL")
+    db_pool_size: int = Field(4, ge=1, le=100,
+                              description="PostgreSQL connections per process (the service "
+                                          "process and each worker)")
+    api_keys_file: str | None = Field(
+        None, min_length=1,
+        description="file of API keys, one '<tenant> <key>' a line; when set every /v1 "
+                    "request needs Authorization: Bearer <key> and data is kept per tenant")
     workers: int = Field(default_factory=_default_workers, ge=1, description="worker processes")
     queue_limit: int | None = Field(None, ge=1, description="jobs admitted at once")
     retry_after: int = Field(1, ge=0, description="s, the 503's Retry-After")
@@ -335,7 +348,12 @@ def _message(exc: ValidationError) -> str:
         field = str(err["loc"][0]) if err["loc"] else ""
         name = ENV_PREFIX + field.upper() if field else "the settings"
         reason = str(err.get("msg", "")).removeprefix("Value error, ")
-        lines.append(f"{name} has an invalid value {err.get('input')!r}: {reason}")
+        value = err.get("input")
+        if field == "db" and isinstance(value, str):  # a URL's password never reaches a log
+            from trackplan.app.service import redact_url
+
+            value = redact_url(value)
+        lines.append(f"{name} has an invalid value {value!r}: {reason}")
     return "; ".join(lines)
 
 

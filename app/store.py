@@ -1,4 +1,5 @@
-"""The map store: content-addressed occupancy grids in one SQLite file.
+"""The map store: content-addressed occupancy grids in an SQLite file or a PostgreSQL database
+(``TRACKPLAN_DB``; the two backends of :mod:`trackplan.app.stores`, one schema).
 
 A map's id is :meth:`OccupancyGrid.content_hash` (grid, resolution and origin), so storing the
 same map twice gives the same id and the second ``put`` changes nothing. The arrays are kept
@@ -15,6 +16,16 @@ Durability and sharing:
   each other instead of failing with "database is locked". WAL needs a local file system
   (not NFS).
 - Each thread gets its own connection (sqlite3 connections are not shared across threads).
+- On PostgreSQL every map write commits with ``synchronous_commit = on`` (the WAL flushed
+  before the commit returns), concurrent uploads of the same map insert one row
+  (``ON CONFLICT DO NOTHING`` on the key), the quota check takes an advisory lock, and each
+  process draws its connections from a pool of ``TRACKPLAN_DB_POOL_SIZE``.
+
+Tenants: with API keys (:mod:`trackplan.app.tenants`) each row belongs to a tenant, the key is
+``(tenant, map_id)``, and :meth:`MapStore.scoped` gives a tenant's view: the same map under two
+tenants is two rows with the same id. A map held only by another tenant answers
+:class:`~trackplan.app.errors.Forbidden` instead of not-found. The quota counts every tenant's
+maps (it bounds the database).
 
 Quota: with ``max_bytes`` set, a ``put`` of a NEW map whose blobs would take the stored blobs
 (``occupied`` + ``unknown``, the bulk of the file) past it raises
@@ -36,8 +47,8 @@ its content hash.
 
 from __future__ import annotations
 
+import copy
 import sqlite3
-import threading
 import zlib
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -47,15 +58,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from trackplan.app.caches import LRU
-from trackplan.app.errors import MapNotFound, StoreFull
+from trackplan.app.errors import Forbidden, MapNotFound, StoreFull
 from trackplan.app.migrations import migrate
+from trackplan.app.stores.database import SqliteDatabase, open_database
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.costmap import Costmap
     from trackplan.planner.maps import OccupancyGrid
     from trackplan.planner.problem import PlanOptions, RobotLimits
 
-BUSY_TIMEOUT_MS = 30_000
 _INFO_COLUMNS = (
     "map_id, name, rows, cols, resolution, origin_x, origin_y, origin_yaw, "
     "occupied_cells, unknown_cells, created_at"
@@ -123,29 +134,41 @@ def _record(row: tuple) -> MapRecord:
 
 
 class MapStore:
-    """Maps in the SQLite file at ``path`` (created with its directory if missing).
+    """Maps in the database ``db`` names: an SQLite file (created with its directory if
+    missing) or a ``postgresql://`` URL (:mod:`trackplan.app.stores`).
 
     ``max_bytes`` (None: no quota) bounds the stored map data (see the module docstring).
     ``map_cache`` and ``costmap_cache`` bound the per-process LRUs (entries);
     ``map_cache_bytes`` and ``costmap_cache_bytes`` (None: no byte bound) bound them by the
-    bytes of their arrays as well.
+    bytes of their arrays as well. ``pool_size``: PostgreSQL connections of this process.
+
+    Every method acts in one tenant's scope, ``tenant`` (``''`` without API keys);
+    :meth:`scoped` gives the same store in another tenant's.
     """
 
-    def __init__(self, path: str | Path, *, map_cache: int = 16, costmap_cache: int = 16,
+    def __init__(self, db: str | Path, *, map_cache: int = 16, costmap_cache: int = 16,
                  map_cache_bytes: int | None = None,
                  costmap_cache_bytes: int | None = None,
-                 max_bytes: int | None = None) -> None:
-        self.path = Path(path)
+                 max_bytes: int | None = None, pool_size: int = 4) -> None:
+        self.db = open_database(db, durable=True, pool_size=pool_size)
+        self.location = self.db.location
+        self.path = Path(db) if self.db.dialect == "sqlite" else None
+        self.pool_size = pool_size
         self.max_bytes = max_bytes
-        if str(self.path) != ":memory:":
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._local = threading.local()
-        self._connections: list[sqlite3.Connection] = []
-        self._connections_lock = threading.Lock()
+        self.tenant = ""
         self._grids = LRU(map_cache, max_bytes=map_cache_bytes)
         self._costmaps = LRU(costmap_cache, max_bytes=costmap_cache_bytes)
-        # The file's schema is versioned; an older file is upgraded in place (app/migrations).
-        migrate(self.connection())
+        # The schema is versioned; an older store is upgraded in place (app/migrations).
+        migrate(self.db)
+
+    def scoped(self, tenant: str) -> MapStore:
+        """This store in ``tenant``'s scope (the same connections and caches: a grid's cache
+        key is its content hash, the same under every tenant)."""
+        if tenant == self.tenant:
+            return self
+        other = copy.copy(self)
+        other.tenant = tenant
+        return other
 
     @property
     def grid_cache(self) -> LRU:
@@ -159,36 +182,16 @@ class MapStore:
 
     # -- connections -------------------------------------------------------------------------
     def connection(self) -> sqlite3.Connection:
-        """This thread's connection to the store's file (opened on first use, WAL mode,
-        ``synchronous=FULL``); for reads and maintenance statements such as
-        ``PRAGMA integrity_check``."""
-        conn = getattr(self._local, "conn", None)
-        if conn is None:
-            # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE for writes).
-            conn = sqlite3.connect(
-                str(self.path), timeout=BUSY_TIMEOUT_MS / 1000, isolation_level=None,
-                check_same_thread=False,
-            )
-            conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
-            mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-            if str(mode).lower() != "wal" and str(self.path) != ":memory:":
-                raise OSError(f"cannot put the map store {self.path} in WAL mode (got {mode!r})")
-            conn.execute("PRAGMA synchronous = FULL")
-            self._local.conn = conn
-            with self._connections_lock:
-                self._connections.append(conn)
-        return conn
+        """This thread's connection to the store's SQLite file (WAL mode,
+        ``synchronous=FULL``), for maintenance statements such as ``PRAGMA integrity_check``;
+        a PostgreSQL store has none (TypeError)."""
+        if not isinstance(self.db, SqliteDatabase):
+            raise TypeError("a PostgreSQL store has no SQLite connection")
+        return self.db.connection()
 
     def close(self) -> None:
         """Close every connection this store opened (any thread's)."""
-        with self._connections_lock:
-            for conn in self._connections:
-                try:
-                    conn.close()
-                except sqlite3.Error:  # pragma: no cover - closing is best effort
-                    pass
-            self._connections.clear()
-        self._local = threading.local()
+        self.db.close()
 
     # -- writes ------------------------------------------------------------------------------
     def put(self, grid: OccupancyGrid, name: str | None = None) -> MapRecord:
@@ -201,74 +204,85 @@ class MapStore:
         ox, oy, oyaw = (float(v) for v in grid.origin)
         created = datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
         occupied_blob, unknown_blob = pack_mask(occupied), pack_mask(unknown)
-        conn = self.connection()
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            if self.max_bytes is not None and conn.execute(
-                    "SELECT 1 FROM maps WHERE map_id = ?", (map_id,)).fetchone() is None:
+        with self.db.write(lock=self.max_bytes is not None) as tx:
+            if self.max_bytes is not None and tx.execute(
+                    "SELECT 1 FROM maps WHERE tenant = ? AND map_id = ?",
+                    (self.tenant, map_id)).fetchone() is None:
                 size = len(occupied_blob) + len(unknown_blob)
-                used = self._used_bytes(conn)
+                used = self._used_bytes(tx)
                 if used + size > self.max_bytes:
                     raise StoreFull(self.max_bytes, used, size)
-            conn.execute(
-                "INSERT OR IGNORE INTO maps (map_id, name, rows, cols, resolution, origin_x, "
+            tx.execute(
+                "INSERT INTO maps (tenant, map_id, name, rows, cols, resolution, origin_x, "
                 "origin_y, origin_yaw, occupied, unknown, occupied_cells, unknown_cells, "
-                "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
+                "ON CONFLICT (tenant, map_id) DO NOTHING",
                 (
-                    map_id, name, rows, cols, float(grid.resolution), ox, oy, oyaw,
+                    self.tenant, map_id, name, rows, cols, float(grid.resolution), ox, oy, oyaw,
                     occupied_blob, unknown_blob, int(occupied.sum()),
                     int(unknown.sum()), created,
                 ),
             )
-            row = conn.execute(
-                f"SELECT {_INFO_COLUMNS} FROM maps WHERE map_id = ?", (map_id,)
-            ).fetchone()
-            conn.execute("COMMIT")
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
+            row = tx.execute(
+                f"SELECT {_INFO_COLUMNS} FROM maps WHERE tenant = ? AND map_id = ?",
+                (self.tenant, map_id)).fetchone()
         self._grids.put(map_id, grid)
         return _record(row)
 
     @staticmethod
-    def _used_bytes(conn: sqlite3.Connection) -> int:
-        row = conn.execute(
+    def _used_bytes(tx) -> int:
+        row = tx.execute(
             "SELECT COALESCE(SUM(length(occupied) + length(unknown)), 0) FROM maps").fetchone()
         return int(row[0])
 
     def used_bytes(self) -> int:
-        """Bytes of map data stored (what ``max_bytes`` bounds)."""
-        return self._used_bytes(self.connection())
+        """Bytes of map data stored, every tenant's (what ``max_bytes`` bounds)."""
+        row = self.db.read_one(
+            "SELECT COALESCE(SUM(length(occupied) + length(unknown)), 0) FROM maps")
+        return int(row[0]) if row else 0
 
     def delete(self, map_id: str) -> bool:
-        """Remove a map; True if it existed."""
-        conn = self.connection()
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            cursor = conn.execute("DELETE FROM maps WHERE map_id = ?", (map_id,))
-            conn.execute("COMMIT")
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        self._grids.drop(lambda key: key == map_id)
-        self._costmaps.drop(lambda key: key[0] == map_id)
-        return cursor.rowcount > 0
+        """Remove a map; True if it existed. Raises
+        :class:`~trackplan.app.errors.Forbidden` when only another tenant has it."""
+        with self.db.write() as tx:
+            deleted = tx.execute("DELETE FROM maps WHERE tenant = ? AND map_id = ?",
+                                 (self.tenant, map_id)).rowcount > 0
+        if not deleted:
+            self._check_owner(map_id)
+            return False
+        if not self._held_by_any(map_id):
+            self._grids.drop(lambda key: key == map_id)
+            self._costmaps.drop(lambda key: key[0] == map_id)
+        return True
 
     # -- reads -------------------------------------------------------------------------------
+    def _held_by_any(self, map_id: str) -> bool:
+        return self.db.read_one("SELECT 1 FROM maps WHERE map_id = ?", (map_id,)) is not None
+
+    def _check_owner(self, map_id: str) -> None:
+        """Raise Forbidden when ``map_id`` is stored under another tenant only."""
+        if self._held_by_any(map_id):
+            raise Forbidden("map", map_id)
+
+    def _missing(self, map_id: str) -> MapNotFound:
+        self._check_owner(map_id)
+        return _not_found(map_id)
+
     def info(self, map_id: str) -> MapRecord:
-        """The record of ``map_id``; raises :class:`trackplan.app.errors.MapNotFound`."""
-        row = self.connection().execute(
-            f"SELECT {_INFO_COLUMNS} FROM maps WHERE map_id = ?", (map_id,)
-        ).fetchone()
+        """The record of ``map_id``; raises :class:`trackplan.app.errors.MapNotFound`
+        (:class:`~trackplan.app.errors.Forbidden` when another tenant owns it)."""
+        row = self.db.read_one(
+            f"SELECT {_INFO_COLUMNS} FROM maps WHERE tenant = ? AND map_id = ?",
+            (self.tenant, map_id))
         if row is None:
-            raise _not_found(map_id)
+            raise self._missing(map_id)
         return _record(row)
 
     def list(self) -> list[MapRecord]:
         """Every stored map's record, newest first."""
-        rows = self.connection().execute(
-            f"SELECT {_INFO_COLUMNS} FROM maps ORDER BY created_at DESC, map_id"
-        ).fetchall()
+        rows = self.db.read(
+            f"SELECT {_INFO_COLUMNS} FROM maps WHERE tenant = ? "
+            "ORDER BY created_at DESC, map_id", (self.tenant,))
         return [_record(row) for row in rows]
 
     def page(self, limit: int, after: tuple[str, str] | None = None
@@ -277,15 +291,15 @@ class MapStore:
         (``(created_at, map_id)`` of the last record of the previous page; None: from the
         newest); returns them and the key to continue from, None after the last page."""
         if after is None:
-            rows = self.connection().execute(
-                f"SELECT {_INFO_COLUMNS} FROM maps ORDER BY created_at DESC, map_id LIMIT ?",
-                (limit + 1,)).fetchall()
+            rows = self.db.read(
+                f"SELECT {_INFO_COLUMNS} FROM maps WHERE tenant = ? "
+                "ORDER BY created_at DESC, map_id LIMIT ?", (self.tenant, limit + 1))
         else:
             created, map_id = after
-            rows = self.connection().execute(
-                f"SELECT {_INFO_COLUMNS} FROM maps WHERE created_at < ? OR "
-                "(created_at = ? AND map_id > ?) ORDER BY created_at DESC, map_id LIMIT ?",
-                (created, created, map_id, limit + 1)).fetchall()
+            rows = self.db.read(
+                f"SELECT {_INFO_COLUMNS} FROM maps WHERE tenant = ? AND (created_at < ? OR "
+                "(created_at = ? AND map_id > ?)) ORDER BY created_at DESC, map_id LIMIT ?",
+                (self.tenant, created, created, map_id, limit + 1))
         records = [_record(row) for row in rows[:limit]]
         more = len(rows) > limit
         last = records[-1] if records else None
@@ -294,22 +308,20 @@ class MapStore:
     def __contains__(self, map_id: object) -> bool:
         if not isinstance(map_id, str):
             return False
-        row = self.connection().execute("SELECT 1 FROM maps WHERE map_id = ?", (map_id,)).fetchone()
-        return row is not None
+        return self.db.read_one("SELECT 1 FROM maps WHERE tenant = ? AND map_id = ?",
+                                (self.tenant, map_id)) is not None
 
     def load(self, map_id: str) -> OccupancyGrid:
-        """The grid of ``map_id``; raises :class:`trackplan.app.errors.MapNotFound`."""
+        """The grid of ``map_id``; raises :class:`trackplan.app.errors.MapNotFound`
+        (:class:`~trackplan.app.errors.Forbidden` when another tenant owns it)."""
         if map_id not in self:
-            self._grids.drop(lambda key: key == map_id)
-            raise _not_found(map_id)
+            raise self._missing(map_id)
         cached = self._grids.get(map_id)
         if cached is not None:
             return cached
-        row = self.connection().execute(
+        row = self.db.read_one(
             "SELECT rows, cols, resolution, origin_x, origin_y, origin_yaw, occupied, unknown "
-            "FROM maps WHERE map_id = ?",
-            (map_id,),
-        ).fetchone()
+            "FROM maps WHERE tenant = ? AND map_id = ?", (self.tenant, map_id))
         if row is None:  # deleted between the two statements
             raise _not_found(map_id)
         rows, cols, res, ox, oy, oyaw, occ_blob, unk_blob = row

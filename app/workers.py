@@ -78,6 +78,7 @@ import asyncio
 import collections
 import contextlib
 import ctypes
+import functools
 import json
 import logging
 import multiprocessing
@@ -95,6 +96,7 @@ from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING, Any
 
 from trackplan.app.errors import NotReady, Overloaded, RequestDeadline, ResourceExhausted
+from trackplan.app.tenants import as_tenant, current_tenant
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.app.settings import Settings
@@ -151,6 +153,7 @@ class WorkerOptions:
     service_pid: int
     store_max_bytes: int | None = None
     plan_retention: int = 10_000
+    db_pool_size: int = 4
 
     @classmethod
     def of(cls, s: Settings) -> WorkerOptions:
@@ -158,7 +161,8 @@ class WorkerOptions:
                    costmap_cache=s.costmap_cache, costmap_cache_bytes=s.costmap_cache_limit,
                    max_cells=s.max_cells, warmup=s.warmup, log_level=s.log_level,
                    memory_limit=s.worker_memory_limit, service_pid=os.getpid(),
-                   store_max_bytes=s.store_max_bytes, plan_retention=s.plan_retention)
+                   store_max_bytes=s.store_max_bytes, plan_retention=s.plan_retention,
+                   db_pool_size=s.db_pool_size)
 
 
 # -- the worker side --------------------------------------------------------------------------
@@ -176,7 +180,7 @@ def _init_worker(options: WorkerOptions) -> None:
     _WORKER["store"] = MapStore(
         options.db, map_cache=options.map_cache, costmap_cache=options.costmap_cache,
         map_cache_bytes=options.map_cache_bytes, costmap_cache_bytes=options.costmap_cache_bytes,
-        max_bytes=options.store_max_bytes)
+        max_bytes=options.store_max_bytes, pool_size=options.db_pool_size)
     _WORKER["max_cells"] = options.max_cells
     _WORKER["plan_retention"] = options.plan_retention
     if options.warmup:
@@ -211,8 +215,8 @@ def warm() -> float:
 
 
 def worker_store() -> MapStore:
-    """This worker process's map store."""
-    return _WORKER["store"]
+    """This worker process's map store, in the scope of the job's tenant."""
+    return _WORKER["store"].scoped(current_tenant())
 
 
 def worker_max_cells() -> int:
@@ -277,7 +281,7 @@ def export_job(job: Any) -> JobResult:
     from trackplan.app import plan_store
 
     try:
-        body, media_type = plan_store.run_export(job, worker_store().path)
+        body, media_type = plan_store.run_export(job, worker_store())
         return JobResult(status=200, body=body, headers={"Content-Type": media_type})
     except MemoryError:
         raise
@@ -805,6 +809,9 @@ class WorkerPool:
         """
         s = self.settings
         crashes = 0
+        tenant = current_tenant()
+        if tenant:  # the job runs in the worker in the request's tenant's scope
+            fn = functools.partial(as_tenant, tenant, fn)
         while True:
             try:
                 async with asyncio.timeout(s.queue_timeout):

@@ -54,3 +54,26 @@ def shared_data() -> Path:
 def project_data() -> Path:
     """``tests/data``: the project's own small maps, always present."""
     return PROJECT_DATA
+
+
+@pytest.fixture(scope="session")
+def pg_server():
+    """A real PostgreSQL server for the session (tests/pgserver.py: initdb + pg_ctl, as the
+    ``postgres`` user under root); tests using it skip, saying why, where none can start."""
+    from tests import pgserver
+
+    try:
+        server = pgserver.start()
+    except pgserver.Unavailable as exc:
+        pytest.skip(f"no PostgreSQL server for the tests: {exc}")
+    yield server
+    server.stop()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store_db(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """A fresh, empty store location for each backend: an SQLite file path, or the URL of a
+    new database on the session's PostgreSQL server (the same test runs against both)."""
+    if request.param == "sqlite":
+        return str(tmp_path / "store.db")
+    return request.getfixturevalue("pg_server").database()

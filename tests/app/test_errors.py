@@ -83,6 +83,9 @@ CASES = [
      {"method": "GET", "path": "/v2/x"}),
     (errors.MethodNotAllowed("PUT", "/v1/maps", ["POST", "GET", "HEAD"]), "method-not-allowed",
      405, "GET, HEAD, POST", {"method": "PUT", "allow": ["GET", "HEAD", "POST"]}),
+    (errors.Unauthorized(), "unauthorized", 401, "Authorization: Bearer", {}),
+    (errors.Forbidden("map", "abc123"), "forbidden", 403, "another tenant",
+     {"resource": "map", "id": "abc123", "field": "map_id"}),
 ]
 
 

@@ -81,8 +81,8 @@ def _put(store: PlanStore, n: int, retention: int = 10_000) -> str:
     return plan_id
 
 
-def test_retention_evicts_the_oldest_first(tmp_path: Path) -> None:
-    store = PlanStore(tmp_path / "s.db")
+def test_retention_evicts_the_oldest_first(store_db: str) -> None:
+    store = PlanStore(store_db)
     ids = [_put(store, n, retention=3) for n in range(5)]
     assert len(store) == 3
     for gone in ids[:2]:
@@ -96,8 +96,8 @@ def test_retention_evicts_the_oldest_first(tmp_path: Path) -> None:
     assert ids[2] not in store and ids[3] in store
 
 
-def test_pages_cover_every_plan_once(tmp_path: Path) -> None:
-    store = PlanStore(tmp_path / "s.db")
+def test_pages_cover_every_plan_once(store_db: str) -> None:
+    store = PlanStore(store_db)
     ids = {_put(store, n) for n in range(7)}
     seen, after = [], None
     while True:
@@ -106,6 +106,29 @@ def test_pages_cover_every_plan_once(tmp_path: Path) -> None:
         if after is None:
             break
     assert sorted(seen) == sorted(ids) and len(seen) == 7
+
+
+def test_retention_is_per_tenant_and_plans_are_scoped(store_db: str) -> None:
+    """Each tenant keeps its own ``retention`` newest plans; the same plan_id under two
+    tenants is two plans; another tenant's plan is Forbidden."""
+    from trackplan.app.errors import Forbidden
+
+    store = PlanStore(store_db)
+    a, b = store.scoped("a"), store.scoped("b")
+    ids_a = [_put(a, n, retention=2) for n in range(4)]
+    _put(b, 0, retention=2)
+    assert len(a) == 2 and len(b) == 1 and len(store) == 0
+    assert ids_a[3] in a and ids_a[0] not in a
+    assert b.response(ids_a[0]) == assemble(ids_a[0], {n: b"[0]" for n in plan_store.PARTS})
+    for call in (store.response, store.request, store.info, store.delete):
+        with pytest.raises(Forbidden):
+            call(ids_a[3])
+    assert [r.plan_id for r in b.page(10)[0]] == [ids_a[0]]
+    assert b.delete(ids_a[0]) is True
+    assert b.delete(ids_a[0]) is False  # gone everywhere (a's was evicted): not Forbidden
+    with pytest.raises(PlanNotFound):
+        b.info(ids_a[0])
+    store.close()
 
 
 def test_plans_write_normal_and_maps_full(tmp_path: Path) -> None:
@@ -122,7 +145,7 @@ def test_a_0_1_0_store_file_is_upgraded_in_place(tmp_path: Path) -> None:
         assert conn.execute("SELECT name FROM sqlite_master WHERE name = 'plans'").fetchone() \
             is None
     maps = MapStore(path)
-    assert migrations.version(maps.connection()) == migrations.SCHEMA_VERSION == 2
+    assert migrations.version(maps.connection()) == migrations.SCHEMA_VERSION >= 3
     records = maps.list()
     assert {r.name for r in records} == {"api", None}
     for record in records:  # the 0.1.0 rows decode, and their ids are their content hashes
@@ -132,7 +155,8 @@ def test_a_0_1_0_store_file_is_upgraded_in_place(tmp_path: Path) -> None:
     assert len(plans) == 1
     maps.close()
     plans.close()
-    assert migrations.migrate(sqlite3.connect(path, isolation_level=None)) == (2, 2)
+    version = migrations.SCHEMA_VERSION
+    assert migrations.migrate(sqlite3.connect(path, isolation_level=None)) == (version, version)
 
 
 def test_a_newer_store_file_is_refused(tmp_path: Path) -> None:

@@ -38,7 +38,7 @@ def free_port() -> int:
 class Server:
     """``trackplan serve`` in a subprocess; stderr (the JSON logs) goes to a file."""
 
-    def __init__(self, tmp: Path, db: Path, **env: str) -> None:
+    def __init__(self, tmp: Path, db: Path | str, **env: str) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log = tmp / f"server-{self.port}.log"
@@ -96,7 +96,7 @@ class Server:
 def server(tmp_path: Path):
     started: list[Server] = []
 
-    def make(db: Path | None = None, **env: str) -> Server:
+    def make(db: Path | str | None = None, **env: str) -> Server:
         s = Server(tmp_path, db or tmp_path / "maps.db", **env).start()
         started.append(s)
         return s
@@ -336,8 +336,10 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
-def test_kill_9_of_the_server_loses_no_acknowledged_map(server, tmp_path: Path) -> None:
-    db = tmp_path / "crash.db"
+def test_kill_9_of_the_server_loses_no_acknowledged_map(server, store_db: str) -> None:
+    """On both backends (an SQLite file, a PostgreSQL database): every map the server answered
+    201 for is there after kill -9 of the server and its workers and a restart."""
+    db = store_db
     s = server(db)
     acked: list[tuple[int, str]] = []
     stop = threading.Event()

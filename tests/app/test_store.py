@@ -1,5 +1,7 @@
-"""The SQLite map store: content addressing, round trips, sharing between processes, durability
-across kill -9, and the bounded caches."""
+"""The map store on both backends (``store_db``: an SQLite file, a database on a real
+PostgreSQL server): content addressing, round trips, sharing between processes, durability
+across kill -9, concurrent uploads of one map, atomic deletes, the schema from empty, tenant
+scopes, and the bounded caches."""
 
 from __future__ import annotations
 
@@ -40,8 +42,8 @@ def assert_same_grid(a: OccupancyGrid, b: OccupancyGrid) -> None:
 
 
 @pytest.fixture()
-def store(tmp_path: Path):
-    s = MapStore(tmp_path / "maps.db")
+def store(store_db: str):
+    s = MapStore(store_db, pool_size=8)
     yield s
     s.close()
 
@@ -64,7 +66,7 @@ def test_put_load_round_trip_keeps_every_array_and_number(store: MapStore) -> No
     assert record.occupied_cells == int(grid.occupied.sum())
     assert record.unknown_cells == int(grid.unknown.sum())
     assert record.name == "site-a"
-    fresh = MapStore(store.path)  # no cache: decoded from the blobs
+    fresh = MapStore(store.location)  # no cache: decoded from the blobs
     try:
         loaded = fresh.load(record.map_id)
         assert_same_grid(loaded, grid)
@@ -106,8 +108,8 @@ def test_unknown_ids_raise_map_not_found_naming_the_id(store: MapStore) -> None:
     assert "deadbeef" not in store
 
 
-def test_delete_is_seen_by_another_store_with_a_warm_cache(tmp_path: Path) -> None:
-    a, b = MapStore(tmp_path / "m.db"), MapStore(tmp_path / "m.db")
+def test_delete_is_seen_by_another_store_with_a_warm_cache(store_db: str) -> None:
+    a, b = MapStore(store_db), MapStore(store_db)
     try:
         map_id = a.put(random_grid(4)).map_id
         assert_same_grid(b.load(map_id), random_grid(4))  # b caches the grid now
@@ -119,8 +121,8 @@ def test_delete_is_seen_by_another_store_with_a_warm_cache(tmp_path: Path) -> No
         b.close()
 
 
-def test_maps_survive_reopening(tmp_path: Path) -> None:
-    path = tmp_path / "nested" / "dir" / "m.db"
+def test_maps_survive_reopening(tmp_path: Path, store_db: str) -> None:
+    path = store_db if "://" in store_db else tmp_path / "nested" / "dir" / "m.db"
     s = MapStore(path)
     ids = [s.put(random_grid(seed)).map_id for seed in range(3)]
     s.close()
@@ -133,14 +135,15 @@ def test_maps_survive_reopening(tmp_path: Path) -> None:
         again.close()
 
 
-def test_wal_mode_and_full_synchronous(store: MapStore) -> None:
+def test_wal_mode_and_full_synchronous(tmp_path: Path) -> None:
+    store = MapStore(tmp_path / "m.db")
     conn = store.connection()
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert conn.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
 
 
-def test_grid_cache_is_bounded(tmp_path: Path) -> None:
-    s = MapStore(tmp_path / "m.db", map_cache=2)
+def test_grid_cache_is_bounded(store_db: str) -> None:
+    s = MapStore(store_db, map_cache=2)
     try:
         ids = [s.put(random_grid(seed)).map_id for seed in range(5)]
         for map_id in ids:
@@ -213,10 +216,10 @@ def _ack_grid(seed: int) -> OccupancyGrid:
     return OccupancyGrid(occupied=occupied, resolution=0.05, origin=(0.0, 0.0, 0.0))
 
 
-def test_kill_9_during_writes_loses_nothing_acknowledged(tmp_path: Path) -> None:
-    """Two writer processes share the file; both are killed with SIGKILL mid-loop. Every id a
+def test_kill_9_during_writes_loses_nothing_acknowledged(tmp_path: Path, store_db: str) -> None:
+    """Two writer processes share the store; both are killed with SIGKILL mid-loop. Every id a
     writer printed (after put returned) must load with its exact content."""
-    db = tmp_path / "crash.db"
+    db = store_db
     script = tmp_path / "writer.py"
     script.write_text(WRITER.format(repo=str(REPO)))
     procs = [
@@ -258,6 +261,161 @@ def test_kill_9_during_writes_loses_nothing_acknowledged(tmp_path: Path) -> None
         for seed, map_id in acked:
             grid = store.load(map_id)
             assert_same_grid(grid, _ack_grid(seed))
-        assert store.connection().execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        if store.db.dialect == "sqlite":
+            assert store.connection().execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     finally:
         store.close()
+
+
+def test_concurrent_uploads_of_one_map_give_one_row(store: MapStore) -> None:
+    """Eight threads (each on its own connection) store the same map at the same moment: one
+    id for all, one row, its first name."""
+    grid = random_grid(200, rows=30, cols=30)
+    barrier = threading.Barrier(8)
+    records, errors = [], []
+
+    def upload(i: int) -> None:
+        try:
+            barrier.wait(timeout=30)
+            records.append(store.put(grid, name=f"upload-{i}"))
+        except BaseException as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=upload, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert not errors
+    assert {r.map_id for r in records} == {grid.content_hash()}
+    assert len({(r.name, r.created_at) for r in records}) == 1  # every answer is the one row
+    rows = store.db.read("SELECT name FROM maps WHERE map_id = ?", (grid.content_hash(),))
+    assert len(rows) == 1 and rows[0][0] == records[0].name
+
+
+def test_concurrent_deletes_remove_once(store: MapStore) -> None:
+    """Deleting is one transaction: of eight simultaneous deletes exactly one reports it, and
+    afterwards no part of the map is left."""
+    map_id = store.put(random_grid(201)).map_id
+    barrier = threading.Barrier(8)
+    results: list[bool] = []
+
+    def delete() -> None:
+        barrier.wait(timeout=30)
+        results.append(store.delete(map_id))
+
+    threads = [threading.Thread(target=delete) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert sorted(results) == [False] * 7 + [True]
+    assert store.db.read("SELECT COUNT(*) FROM maps")[0][0] == 0
+    with pytest.raises(MapNotFound):
+        store.load(map_id)
+
+
+def test_a_failed_write_leaves_nothing(store: MapStore) -> None:
+    """A transaction that fails half way is rolled back as a whole."""
+    map_id = store.put(random_grid(202)).map_id
+    with pytest.raises(RuntimeError), store.db.write() as tx:
+        tx.execute("DELETE FROM maps WHERE map_id = ?", (map_id,))
+        raise RuntimeError("between the statements")
+    assert store.info(map_id).map_id == map_id
+
+
+def test_the_schema_from_empty(store_db: str) -> None:
+    """An empty database is at version 0; opening a store creates every table at the current
+    version, once, even when several processes' stores open it at the same moment."""
+    from trackplan.app import migrations
+    from trackplan.app.stores import open_database
+
+    db = open_database(store_db)
+    assert migrations.version(db) == 0
+    barrier = threading.Barrier(4)
+    errors: list[BaseException] = []
+
+    def open_store() -> None:
+        try:
+            barrier.wait(timeout=30)
+            MapStore(store_db).close()
+        except BaseException as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=open_store) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert not errors
+    assert migrations.version(db) == migrations.SCHEMA_VERSION
+    assert migrations.migrate(db) == (migrations.SCHEMA_VERSION, migrations.SCHEMA_VERSION)
+    for table in ("maps", "plans"):
+        assert db.read(f"SELECT COUNT(*) FROM {table}")[0][0] == 0
+    db.close()
+
+
+def test_tenants_are_separate_scopes(store: MapStore) -> None:
+    """The same map under two tenants is two rows with the same id; each lists and deletes its
+    own; another tenant's map is Forbidden, an unknown one MapNotFound."""
+    from trackplan.app.errors import Forbidden
+
+    a, b = store.scoped("site-a"), store.scoped("site-b")
+    grid = random_grid(203)
+    ra = a.put(grid, name="a's")
+    assert [r.map_id for r in a.list()] == [ra.map_id] and b.list() == [] == store.list()
+    for call in (b.info, b.load, b.delete):
+        with pytest.raises(Forbidden):
+            call(ra.map_id)
+    assert ra.map_id not in b
+    rb = b.put(grid, name="b's")
+    assert rb.map_id == ra.map_id and rb.name == "b's"
+    assert store.db.read("SELECT COUNT(*) FROM maps")[0][0] == 2
+    assert a.delete(ra.map_id) is True
+    assert_same_grid(b.load(rb.map_id), grid)  # b's copy is untouched
+    with pytest.raises(MapNotFound):
+        a.info("0" * 64)
+
+
+def test_postgres_map_writes_commit_synchronously(pg_server) -> None:
+    """The test server's default is ``synchronous_commit = off``; the map store's write
+    transactions run with it on (the commit waits for the WAL flush), the plan store's off."""
+    from trackplan.app.plan_store import PlanStore
+
+    url = pg_server.database()
+    maps, plans = MapStore(url), PlanStore(url)
+    try:
+        assert maps.db.read_one("SHOW synchronous_commit")[0] == "off"
+        with maps.db.write() as tx:
+            assert tx.execute("SHOW synchronous_commit").fetchone()[0] == "on"
+        with plans.db.write() as tx:
+            assert tx.execute("SHOW synchronous_commit").fetchone()[0] == "off"
+    finally:
+        maps.close()
+        plans.close()
+
+
+def test_an_unreachable_postgres_is_unavailable_and_the_password_is_not_shown(
+        monkeypatch) -> None:
+    from trackplan.app.errors import NotReady
+    from trackplan.app.stores import database
+
+    monkeypatch.setattr(database, "PG_CONNECT_TIMEOUT", 1.0)
+    with socket_port() as port:
+        with pytest.raises(NotReady) as info:
+            MapStore(f"postgresql://trackplan:hunter2secret@127.0.0.1:{port}/x")
+    assert "hunter2secret" not in str(info.value) and "***" in str(info.value)
+
+
+def socket_port():
+    """A context giving a loopback port nothing listens on."""
+    import contextlib
+    import socket
+
+    @contextlib.contextmanager
+    def port():
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            yield s.getsockname()[1]
+
+    return port()
