@@ -234,14 +234,15 @@ class Forbidden(ServiceError):
 
     slug = "forbidden"
 
-    def __init__(self, resource: str, id: str) -> None:
-        super().__init__(f"{resource}_id: the {resource} {echo(id)} belongs to another "
+    def __init__(self, resource: str, id: str, *, field: str | None = None) -> None:
+        self.field = field or f"{resource}_id"
+        super().__init__(f"{self.field}: the {resource} {echo(id)} belongs to another "
                          "tenant; this API key cannot use it")
         self.resource = resource
         self.id = id
 
     def extensions(self) -> dict[str, Any]:
-        return {"field": f"{self.resource}_id", "resource": self.resource, "id": self.id}
+        return {"field": self.field, "resource": self.resource, "id": self.id}
 
 
 class PlanNotFound(ServiceError, LookupError):

@@ -259,13 +259,13 @@ class MapStore:
     def _held_by_any(self, map_id: str) -> bool:
         return self.db.read_one("SELECT 1 FROM maps WHERE map_id = ?", (map_id,)) is not None
 
-    def _check_owner(self, map_id: str) -> None:
+    def _check_owner(self, map_id: str, field: str = "map_id") -> None:
         """Raise Forbidden when ``map_id`` is stored under another tenant only."""
         if self._held_by_any(map_id):
-            raise Forbidden("map", map_id)
+            raise Forbidden("map", map_id, field=field)
 
-    def _missing(self, map_id: str) -> MapNotFound:
-        self._check_owner(map_id)
+    def _missing(self, map_id: str, field: str = "map_id") -> MapNotFound:
+        self._check_owner(map_id, field)
         return _not_found(map_id)
 
     def info(self, map_id: str) -> MapRecord:
@@ -314,8 +314,8 @@ class MapStore:
     def load(self, map_id: str) -> OccupancyGrid:
         """The grid of ``map_id``; raises :class:`trackplan.app.errors.MapNotFound`
         (:class:`~trackplan.app.errors.Forbidden` when another tenant owns it)."""
-        if map_id not in self:
-            raise self._missing(map_id)
+        if map_id not in self:  # load serves plans: the field is the request's map.map_id
+            raise self._missing(map_id, "map.map_id")
         cached = self._grids.get(map_id)
         if cached is not None:
             return cached
