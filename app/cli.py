@@ -1,10 +1,13 @@
-"""The ``trackplan`` command: ``serve``, ``plan`` and ``simulate``.
+"""The ``trackplan`` command: ``serve``, ``plan``, ``simulate`` and ``store copy``.
 
 ``plan`` and ``simulate`` read a request JSON (a file, or ``-`` for stdin), print the response
 JSON on stdout and exit 0; on failure they print the RFC 9457 problem document on stderr and
 exit 1 (2 for usage errors, as argparse does). ``plan`` answers the ``plan_id`` the service
 would store the plan under (it stores nothing) and can also write the plan as a VDA 5050
-order (``--vda5050``) and its samples as CSV (``--csv``).
+order (``--vda5050``) and its samples as CSV (``--csv``). ``store copy SRC DST`` copies a
+store's maps and plans into another (SQLite files or PostgreSQL URLs, idempotently:
+:mod:`trackplan.app.stores.copy`); it prints one line per table and exits 0, or prints the
+error on stderr and exits 1. A URL's password is never printed.
 """
 
 from __future__ import annotations
@@ -119,6 +122,25 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0 if app.state.service.clean_shutdown is not False else 1
 
 
+def _cmd_store_copy(args: argparse.Namespace) -> int:
+    from trackplan.app.service import redact_url
+    from trackplan.app.stores.copy import copy_store
+
+    src, dst = redact_url(args.src), redact_url(args.dst)
+    try:
+        report = copy_store(args.src, args.dst)
+    except Exception as exc:
+        # The message may hold a URL (psycopg's errors name the host, never the password);
+        # redact the two we were given in any case.
+        text = str(exc).replace(args.src, src).replace(args.dst, dst)
+        print(f"trackplan store copy: {type(exc).__name__}: {text}", file=sys.stderr)
+        return 1
+    print(f"copied {src} -> {dst}")
+    for line in report.lines():
+        print(line)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="trackplan",
@@ -146,6 +168,18 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("request", help="SimulationRequest JSON file, or - for stdin")
     simulate.add_argument("--plot", metavar="FILE.png", help="also draw the run (needs [plot])")
     simulate.set_defaults(func=_cmd_simulate)
+
+    store = sub.add_parser("store", help="maintain a store (TRACKPLAN_DB: file or URL)")
+    store_sub = store.add_subparsers(dest="store_command", metavar="STORE_COMMAND")
+    copy = store_sub.add_parser(
+        "copy", help="copy maps and plans from SRC into DST (idempotent; ids preserved)",
+        description="Copy every map and plan (every tenant's) from the store SRC into DST. "
+                    "Each is an SQLite file or a postgresql:// URL. Rows already in DST are "
+                    "left alone, so running it again changes nothing.")
+    copy.add_argument("src", metavar="SRC", help="the store to read (must exist)")
+    copy.add_argument("dst", metavar="DST", help="the store to write (created if missing)")
+    copy.set_defaults(func=_cmd_store_copy)
+    store.set_defaults(func=lambda _args: (store.print_help(), 2)[1])
     return parser
 
 

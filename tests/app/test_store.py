@@ -419,3 +419,23 @@ def socket_port():
             yield s.getsockname()[1]
 
     return port()
+
+
+def test_costmaps_are_not_stored(store: MapStore) -> None:
+    """Costmaps live in each process's cache only: building one writes nothing, and the
+    database holds the maps and plans tables (and PostgreSQL's schema version) alone."""
+    from trackplan.planner.problem import PlanOptions, RobotLimits
+
+    map_id = store.put(random_grid(6)).map_id
+    before = store.db.read("SELECT tenant, map_id, name, created_at FROM maps")
+    store.costmap(map_id, RobotLimits(radius=0.1), PlanOptions())
+    assert len(store.costmap_cache) == 1
+    assert store.db.read("SELECT tenant, map_id, name, created_at FROM maps") == before
+    if store.db.dialect == "sqlite":
+        tables = {r[0] for r in store.db.read(
+            "SELECT name FROM sqlite_master WHERE type = 'table'")} - {"sqlite_sequence"}
+    else:
+        tables = {r[0] for r in store.db.read(
+            "SELECT tablename FROM pg_tables WHERE schemaname = current_schema()")}
+        tables -= {"trackplan_schema"}
+    assert tables == {"maps", "plans"}
