@@ -1,4 +1,4 @@
-"""``trackplan store copy SRC DST``: copy a store's maps and plans into another store.
+"""``trackplan store copy SRC DST``: copy a store's maps, zone sets and plans into another.
 
 SRC and DST are ``TRACKPLAN_DB`` values: SQLite files or PostgreSQL URLs, in any combination
 (a site's file into PostgreSQL, PostgreSQL back into a file for a backup). Both are upgraded to
@@ -42,6 +42,8 @@ TABLES: tuple[Table, ...] = (
     Table("maps", ("tenant", "map_id", "name", "rows", "cols", "resolution", "origin_x",
                    "origin_y", "origin_yaw", "occupied", "unknown", "occupied_cells",
                    "unknown_cells", "created_at"),
+          key=("tenant", "map_id"), order=("tenant", "map_id")),
+    Table("zone_sets", ("tenant", "map_id", "zones_hash", "data", "updated_at"),
           key=("tenant", "map_id"), order=("tenant", "map_id")),
     Table("plans", ("tenant", "plan_id", "map_id", "planner_version", "zones_hash", "request",
                     "trajectory", "path", "key_points", "report", "length", "duration",

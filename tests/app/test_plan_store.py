@@ -156,7 +156,9 @@ def test_a_0_1_0_store_file_is_upgraded_in_place(tmp_path: Path) -> None:
     maps.close()
     plans.close()
     version = migrations.SCHEMA_VERSION
-    assert migrations.migrate(sqlite3.connect(path, isolation_level=None)) == (version, version)
+    conn = sqlite3.connect(path, isolation_level=None)
+    assert migrations.migrate(conn) == (version, version)
+    assert conn.execute("SELECT name FROM sqlite_master WHERE name = 'zone_sets'").fetchone()
 
 
 def test_a_newer_store_file_is_refused(tmp_path: Path) -> None:

@@ -1,5 +1,6 @@
 """``trackplan store copy SRC DST``: SQLite -> PostgreSQL -> SQLite keeps every row (every
-tenant's maps and plans, ids, names, times, the plans' retention order) byte for byte; a
+tenant's maps, zone sets and plans, ids, names, times, the plans' retention order) byte for
+byte; a
 second run copies nothing and changes nothing; a 0.1.0 file is copied after its upgrade; the
 command prints no password."""
 
@@ -30,12 +31,24 @@ def grid(seed: int) -> OccupancyGrid:
                          unknown=(rng.random((24, 31)) < 0.1) & ~occupied)
 
 
+def zone_set(t: int):
+    from trackplan.planner.zones import parse_zone_set
+
+    half = 0.2 + 0.05 * t
+    return parse_zone_set({"mapId": f"hall-{t}", "zoneSetId": "v1", "zones": [
+        {"zoneId": "spill", "zoneType": "BLOCKED", "vertices": [
+            {"x": 0.6, "y": -0.9}, {"x": 0.6 + half, "y": -0.9}, {"x": 0.6 + half, "y": -0.5},
+            {"x": 0.6, "y": -0.5}]}]})
+
+
 def fill(db: str) -> None:
-    """Maps and plans under three tenants ('' is the store without API keys)."""
+    """Maps, a zone set on one map each, and plans under three tenants ('' is the store
+    without API keys)."""
     maps, plans = MapStore(db), PlanStore(db)
     for t, tenant in enumerate(("", "site-a", "site-b")):
         for seed in range(3):
             maps.scoped(tenant).put(grid(seed + t), name=f"{tenant or 'none'}-{seed}")
+        maps.scoped(tenant).put_zones(grid(t).content_hash(), zone_set(t))
         for n in range(4):
             plans.scoped(tenant).put(
                 f"plan-{n}", map_id=grid(t).content_hash(), request_json=b'{"n": %d}' % n,
@@ -69,16 +82,19 @@ def test_sqlite_to_postgres_to_sqlite_keeps_every_row_and_runs_twice(tmp_path: P
     fill(first)
     original = rows(first)
     assert len(original["maps"]) == 9 and len(original["plans"]) == 12
+    assert len(original["zone_sets"]) == 3
+    everything = {"maps": 9, "zone_sets": 3, "plans": 12}
+    nothing = {"maps": 0, "zone_sets": 0, "plans": 0}
 
     report = copy_store(first, url)
-    assert report.read == report.copied == {"maps": 9, "plans": 12}
+    assert report.read == report.copied == everything
     assert rows(url) == original
     again = copy_store(first, url)
-    assert again.read == {"maps": 9, "plans": 12} and again.copied == {"maps": 0, "plans": 0}
+    assert again.read == everything and again.copied == nothing
     assert rows(url) == original
 
-    assert copy_store(url, last).copied == {"maps": 9, "plans": 12}
-    assert copy_store(url, last).copied == {"maps": 0, "plans": 0}
+    assert copy_store(url, last).copied == everything
+    assert copy_store(url, last).copied == nothing
     assert rows(last) == original
 
     # the copies serve what the original served: grids by id, plans byte for byte, per tenant
@@ -90,6 +106,9 @@ def test_sqlite_to_postgres_to_sqlite_keeps_every_row_and_runs_twice(tmp_path: P
             loaded = a.load(grid(1).content_hash())
             np.testing.assert_array_equal(loaded.occupied, grid(1).occupied)
             np.testing.assert_array_equal(loaded.unknown, grid(1).unknown)
+            copied_zones = a.zones(grid(1).content_hash())
+            assert copied_zones is not None
+            assert copied_zones.content_hash() == zone_set(1).content_hash()
             assert plans.scoped("site-b").response("plan-3") == PlanStore(first).scoped(
                 "site-b").response("plan-3")
             # retention order survives: one more plan evicts the oldest, plan-0
@@ -111,7 +130,7 @@ def test_a_partial_copy_is_completed_and_dst_rows_are_kept(tmp_path: Path) -> No
     kept = maps.scoped("site-a").put(grid(1), name="dst's own name")
     maps.close()
     report = copy_store(src, dst, batch=2)
-    assert report.copied == {"maps": 8, "plans": 12}
+    assert report.copied == {"maps": 8, "zone_sets": 3, "plans": 12}
     after = MapStore(dst)
     assert after.scoped("site-a").info(kept.map_id).name == "dst's own name"
     assert len(after.scoped("site-a").list()) == 3
@@ -121,7 +140,7 @@ def test_a_partial_copy_is_completed_and_dst_rows_are_kept(tmp_path: Path) -> No
 def test_a_0_1_0_file_is_copied_after_its_upgrade(tmp_path: Path) -> None:
     old = store_0_1_0(tmp_path / "old.db")
     dst = str(tmp_path / "new.db")
-    assert copy_store(str(old), dst).copied == {"maps": 2, "plans": 0}
+    assert copy_store(str(old), dst).copied == {"maps": 2, "zone_sets": 0, "plans": 0}
     maps = MapStore(dst)
     for record in maps.list():
         assert maps.load(record.map_id).content_hash() == record.map_id
@@ -141,9 +160,11 @@ def test_the_command_copies_refuses_a_missing_source_and_prints_no_password(
     done = run(str(src), str(dst))
     assert done.returncode == 0, done.stderr
     assert done.stdout.splitlines()[1:] == ["maps: 9 copied, 0 already there",
+                                            "zone_sets: 3 copied, 0 already there",
                                             "plans: 12 copied, 0 already there"]
     assert run(str(src), str(dst)).stdout.splitlines()[1:] == [
-        "maps: 0 copied, 9 already there", "plans: 0 copied, 12 already there"]
+        "maps: 0 copied, 9 already there", "zone_sets: 0 copied, 3 already there",
+        "plans: 0 copied, 12 already there"]
     missing = run(str(tmp_path / "absent.db"), str(dst))
     assert missing.returncode == 1 and "no such store file" in missing.stderr
     assert not (tmp_path / "absent.db").exists()
