@@ -154,12 +154,24 @@ def test_two_tenants_on_a_real_server(tenant_server: Server) -> None:
             assert r.json()["id"] == map_id
         r = b.post("/v1/plans", json=plan_on(map_id))
         assert r.status_code == 403 and r.json()["field"] == "map.map_id", r.text
+        zones = {"mapId": "hall", "zoneSetId": "v1", "zones": [
+            {"zoneId": "z", "zoneType": "BLOCKED",
+             "vertices": [{"x": 1.2, "y": 0.2}, {"x": 1.5, "y": 0.2}, {"x": 1.5, "y": 0.5}]}]}
+        for r in (b.put(f"/v1/maps/{map_id}/zones", json=zones),
+                  b.get(f"/v1/maps/{map_id}/zones"), b.delete(f"/v1/maps/{map_id}/zones")):
+            assert r.status_code == 403 and _type(r) == "forbidden", r.text
+        put = a.put(f"/v1/maps/{map_id}/zones", json=zones)
+        assert put.status_code == 200, put.text
         made_b = b.post("/v1/maps", json=tiny_map("b's"))
         assert made_b.status_code == 201 and made_b.json()["map_id"] == map_id
+        none = b.get(f"/v1/maps/{map_id}/zones")  # b's copy of the map has no zone set
+        assert none.status_code == 404 and _type(none) == "zones-not-found"
+        assert a.get(f"/v1/maps/{map_id}/zones").json()["zoneSetId"] == "v1"
         assert [m["name"] for m in a.get("/v1/maps").json()["maps"]] == ["a's"]
         assert [m["name"] for m in b.get("/v1/maps").json()["maps"]] == ["b's"]
 
         # plans: the same request under each tenant is one plan_id, two stored plans
+        assert a.delete(f"/v1/maps/{map_id}/zones").status_code == 204
         plan_a = a.post("/v1/plans", json=plan_on(map_id))
         assert plan_a.status_code == 200, plan_a.text
         plan_id = plan_a.json()["plan_id"]
