@@ -194,3 +194,17 @@ def test_two_tenants_on_a_real_server(tenant_server: Server) -> None:
         assert missing.status_code == 404 and _type(missing) == "map-not-found"
     log = tenant_server.log.read_text()
     assert KEY_A not in log and KEY_B not in log
+    assert ":secret@" not in log  # the PostgreSQL URL's password (tests/pgserver.py)
+
+
+def test_the_new_settings_are_checked(tmp_path: Path) -> None:
+    from trackplan.app.main import create_app
+    from trackplan.app.settings import Settings
+
+    for bad in ("0", "101", "two"):
+        with pytest.raises(SettingsError, match="TRACKPLAN_DB_POOL_SIZE"):
+            Settings.from_env({"TRACKPLAN_DB_POOL_SIZE": bad})
+    assert Settings.from_env({}).db_pool_size == 4 and Settings.from_env({}).api_keys_file is None
+    broken = write_keys(tmp_path, f"site-a {KEY_A}\nsite-b\n")
+    with pytest.raises(SettingsError, match="line 2"):  # at start, before serving anything
+        create_app(Settings(api_keys_file=str(broken), workers=1))
