@@ -26,7 +26,7 @@ from trackplan.planner.timing.profile import (
     segment_accelerations,
     segment_jerks,
 )
-from trackplan.planner.timing.reach import pair_rows, reachable_profile
+from trackplan.planner.timing.reach import marginal_sets, pair_rows, reachable_profile
 
 METHODS = ("nlp", "closed_form")
 
@@ -129,38 +129,85 @@ def jerk_scaled(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
     return scaled
 
 
-# With alpha_max the NLP is first solved carrying alpha rows only at each segment's two ends
-# and the interior point where alpha is largest at the warm start (nlp.sparse_alpha_rows):
-# IPOPT's time per iteration grows with the rows, and that is 3 of the segment's 8 points.
-# alpha at the points it does not carry may then exceed alpha_max by SPARSE_ALPHA_RTOL (a fifth
-# of the samples' 1e-3, as the samples fall between the points)
-# (relative, the samples' tolerance); a solution that exceeds it more is solved again with
-# every row. Measured on the scenario files: the sparse solve holds on AWS, the depot and
-# nav2_warehouse with alpha_max (at most 4e-4 over, half the CPU time of the full solve); on
-# the synthetic warehouse's alpha variant it is 5e-3 over and the full solve follows. A
-# middle round that adds the broken points did not pay (the slots per segment follow the
-# segment that needs most).
-SPARSE_ALPHA_RTOL = 2e-4
+# With alpha_max the NLP is solved inside a trust box around the warm start: every node's b
+# within TRUST_RADIUS (relative, at least TRUST_RADIUS v_min^2) of the reachability pass's,
+# cut by its interval over the feasible profiles (reach.marginal_sets). The box leaves out
+# most rows (those it implies, nlp.pair_problem: on the scenario files about one in ten
+# segments keeps an alpha row) and IPOPT starts nearer its optimum. The problem is convex,
+# so a solution that touches no trust bound is the optimum of the whole problem; one that
+# does is solved again in a box TRUST_GROWTH times as wide, the last time in the exact
+# intervals alone. Measured on the scenario files: the optimum moves b by at most 0.5 %.
+TRUST_RADIUS = 0.02
+TRUST_GROWTH = 10.0
+TRUST_ROUNDS = 3
+# Rows per segment the trust box aims at (it narrows around segments that keep more).
+TRUST_SLOTS = 2
+TRUST_SHRINK = 0.1
+TRUST_SHRINKS = 4
+# A node within this fraction of its trust box's width from a trust bound touches it.
+TRUST_TOUCH = 1e-4
+
+
+def _trust_box(rows, lo: np.ndarray, hi: np.ndarray, b: np.ndarray,
+               width: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The box b -+ width (N+1,) cut by [lo, hi], narrowed (by TRUST_SHRINK, at most
+    TRUST_SHRINKS times) at the nodes of segments that keep more than TRUST_SLOTS rows in
+    it."""
+    width = width.copy()
+    for _ in range(TRUST_SHRINKS):
+        tlo, thi = np.maximum(lo, b - width), np.minimum(hi, b + width)
+        count = np.count_nonzero(nlp.pair_problem(rows, tlo, thi).used, axis=1)
+        many = count > TRUST_SLOTS
+        if not np.any(many):
+            break
+        width[:-1][many] *= TRUST_SHRINK
+        width[1:][many] *= TRUST_SHRINK
+    return np.maximum(lo, b - width), np.minimum(hi, b + width)
+
+
+def _trust_touched(b: np.ndarray, lo: np.ndarray, hi: np.ndarray, tlo: np.ndarray,
+                   thi: np.ndarray) -> bool:
+    """Whether b (N+1,) sits on a bound of the trust box [tlo, thi] that is not a bound of
+    the exact intervals [lo, hi]."""
+    width = np.maximum(thi - tlo, 1e-300)
+    at_hi = (thi < hi) & (thi - b <= TRUST_TOUCH * width)
+    at_lo = (tlo > lo) & (b - tlo <= TRUST_TOUCH * width)
+    return bool(np.any(at_hi | at_lo))
 
 
 def _solve(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, v_warm: np.ndarray,
            max_wall_time: float) -> nlp.NlpResult:
-    """The NLP's solution; with alpha_max first on the sparse rows, then on every row if the
-    sparse solution breaks alpha_max by more than SPARSE_ALPHA_RTOL."""
+    """The NLP's solution; with alpha_max in trust boxes around the warm start (see
+    TRUST_RADIUS), each round with IPOPT's whole max_wall_time."""
     if limits.alpha_max is None:
         return nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, max_wall_time=max_wall_time)
-    carry = nlp.sparse_alpha_rows(path, limits, v_warm)
-    first = nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, carry=carry,
-                          max_wall_time=max_wall_time)
-    if first.success:
-        alpha = point_angular_accelerations(path, first.v,
-                                            segment_accelerations(path.ds, first.v))
-        if np.max(np.abs(alpha)) <= limits.alpha_max * (1 + SPARSE_ALPHA_RTOL):
-            return first
-    full = nlp.solve_nlp(path, limits, bounds, v_warm=v_warm,
-                         max_wall_time=max(max_wall_time - first.solve_time, 1e-9))
-    return replace(full, solve_time=first.solve_time + full.solve_time,
-                   iterations=first.iterations + full.iterations)
+    if limits.jerk_max is None:
+        active = nlp.solve_active_nlp(path, limits, bounds, v_warm, max_wall_time=max_wall_time)
+        if active is not None:
+            return active
+    lb2, ub2 = nlp.squared_bounds(bounds, limits)
+    lo, hi, fail = marginal_sets(nlp.alpha_rows(path, limits), lb2, ub2)
+    assert fail < 0  # the warm start exists
+    b_warm = np.clip(np.square(v_warm), lo, hi)
+    reach = np.maximum(b_warm, limits.v_min**2)
+    rows = nlp.alpha_rows(path, limits)
+    radius, spent, iterations = TRUST_RADIUS, 0.0, 0
+    for round_ in range(TRUST_ROUNDS):
+        last = round_ == TRUST_ROUNDS - 1
+        if last:
+            tlo, thi = lo, hi
+        else:
+            tlo, thi = _trust_box(rows, lo, hi, b_warm, radius * reach)
+        result = nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, box=(tlo, thi),
+                               max_wall_time=max_wall_time)
+        spent += result.solve_time
+        iterations += result.iterations
+        result = replace(result, solve_time=spent, iterations=iterations)
+        if last or not result.success or not _trust_touched(np.square(result.v), lo, hi,
+                                                            tlo, thi):
+            return result
+        radius *= TRUST_GROWTH
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _nlp_speeds(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,

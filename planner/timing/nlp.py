@@ -21,11 +21,12 @@ import cachetools
 import casadi as ca
 import numpy as np
 
+from trackplan.planner.timing.active import build_packed, solve_active
 from trackplan.planner.timing.constraints import SpeedBounds
 from trackplan.planner.timing.limits import TimingLimits
 from trackplan.planner.timing.path import TimingPath
 from trackplan.planner.timing.profile import forward_backward, node_segment_times
-from trackplan.planner.timing.reach import pair_rows
+from trackplan.planner.timing.reach import PairRows, marginal_sets, needed_rows, pair_rows
 
 # IPOPT settings. tol 1e-10 puts the interior solution within ~1e-9 relative of active bounds,
 # well inside the 1e-6 segment-time agreement with the closed form. bound_relax_factor 0: by
@@ -86,12 +87,6 @@ def ipopt_options(alpha: bool, jerk: bool) -> dict[str, object]:
     return {**IPOPT_OPTIONS, **MODE_OPTIONS[mode]}
 
 
-# Alpha rows per segment a solver carries: the fewest of these that hold every row some
-# profile in the node box could break (see alpha_row_scores); the others hold anyway, so the
-# NLP stays exact at every constraint point. IPOPT's cost per iteration grows with the rows,
-# and on straight runs and gentle curves most constraint points cannot bind.
-ALPHA_SLOT_COUNTS = (1, 2, 4, 8, 16)
-
 # The jerk rows keep the model's jerk (the change of the constant segment accelerations over
 # the time between the segments' midpoints) under this fraction of jerk_max: the same
 # accelerations seen through 0.1 s windows, as the samples are checked, read up to about 10 %
@@ -127,15 +122,15 @@ def clear_solver_cache() -> None:
 
 def _build_solver(n: int, q: int, accel: bool, alpha: bool, jerk: bool, start_fixed: bool,
                   end_fixed: bool, max_wall_time: float) -> ca.Function:
-    """The NLP over N = n segments with q alpha rows each, as a CasADi nlpsol,
-    parametric in the path.
+    """The NLP over N = n segments as a CasADi nlpsol, parametric in the path.
 
     Scaled so IPOPT's tolerances are relative: x = b / b_ref (b_ref = v_max^2, x in [0, 1]),
     the objective is the total time over t_ref (the warm start's duration), every row is a
-    limit's fraction in [-1, 1]. p = [ds (N), b_ends (2), b_ref, t_ref] plus, with alpha,
-    [p0 (N q), p1 (N q)] (alpha = p0 b_i + p1 b_{i+1} at each point, already over alpha_max),
-    plus 1 / a_max with accel and 1 / jerk_max with jerk.
-    g rows: [a_i / a_max (N) if accel] + [alpha / alpha_max (N q) if alpha] +
+    limit's fraction. p = [ds (N), b_ends (2), b_ref, t_ref] plus, with accel, 1 / a_max;
+    with alpha, the pair rows [w0 (N q), w1 (N q)] (each row w0 x_i + w1 x_{i+1}, its bounds
+    in lbg / ubg: q slots per segment, see :func:`pair_slots`; they carry a_max too); plus
+    1 / jerk_max with jerk.
+    g rows: [a_i / a_max (N) if accel and not alpha] + [pair rows (N q) if alpha] +
     [(a_{i+1} - a_i) / (jerk_max (dt_i + dt_{i+1}) / 2) (N - 1) if jerk].
     A fixed end speed enters the objective (and the segment times of the jerk rows) as the
     parameter b_start (b_end), not as the (fixed) variable: at rest, b = 0, d sqrt(b) / db is
@@ -155,15 +150,15 @@ def _build_solver(n: int, q: int, accel: bool, alpha: bool, jerk: bool, start_fi
     f = ca.sum1(dt) / t_ref
     a = (b[1:] - b[:-1]) / (2.0 * ds)
     rows = []
-    if accel:
+    if accel and not alpha:
         inv_a = ca.SX.sym("inv_a")
         params.append(inv_a)
         rows.append(a * inv_a)
     if alpha:
-        p0 = ca.SX.sym("p0", n, q)
-        p1 = ca.SX.sym("p1", n, q)
-        params += [ca.vec(p0), ca.vec(p1)]
-        rows.append(ca.vec(p0 * ca.repmat(b[:-1], 1, q) + p1 * ca.repmat(b[1:], 1, q)))
+        w0 = ca.SX.sym("w0", n, q)
+        w1 = ca.SX.sym("w1", n, q)
+        params += [ca.vec(w0), ca.vec(w1)]
+        rows.append(ca.vec(w0 * ca.repmat(x[:-1], 1, q) + w1 * ca.repmat(x[1:], 1, q)))
     if jerk:
         inv_j = ca.SX.sym("inv_j")
         params.append(inv_j)
@@ -214,48 +209,54 @@ def squared_bounds(bounds: SpeedBounds, limits: TimingLimits) -> tuple[np.ndarra
     return lb2, ub2
 
 
-def alpha_row_scores(p0: np.ndarray, p1: np.ndarray, lb2: np.ndarray,
-                     ub2: np.ndarray) -> np.ndarray:
-    """(N, Q): the largest |p0 b_i + p1 b_{i+1}| (|alpha| / alpha_max) of each alpha row over
-    the node box [lb2, ub2] (N+1,) (a linear function's largest |value| on a box is at a
-    corner). Rows at most 1 hold for every feasible profile: dropping them keeps the NLP
-    exact."""
-    corners = [p0 * x[:-1, None] + p1 * y[1:, None] for x in (lb2, ub2) for y in (lb2, ub2)]
-    return np.max(np.abs(corners), axis=0)
+# Pair-row slots per segment an alpha solver carries: the fewest of these that hold the rows
+# of the segment that needs most (see pair_problem); IPOPT's cost per iteration grows with
+# the rows, and after the elimination of implied rows most segments need one or none.
+PAIR_SLOT_COUNTS = (1, 2, 3, 4, 6, 9, 12, 17)
 
 
-def sparse_alpha_rows(path: TimingPath, limits: TimingLimits, v: np.ndarray) -> np.ndarray:
-    """(N, Q) bool: the alpha rows a first solve carries, the segment's two ends and the
-    interior point where |alpha| is largest at node speeds v (N+1,) m/s (the warm start).
-    alpha(lam) is smooth inside a segment, so near the warm start its largest value stays
-    near that point, and the solution breaks the other points by far less than the samples'
-    tolerance; a solution that does not is solved again with every row."""
-    assert limits.alpha_max is not None
-    rows = pair_rows(path.ds, None, 1.0, path.lam, path.kappa_pts, path.dkappa_pts)
-    b = np.square(v)
-    value = np.abs(rows.c0[:, 0::2] * b[:-1, None] + rows.c1[:, 0::2] * b[1:, None])
-    value[:, [0, -1]] = -np.inf
-    out = np.zeros(value.shape, dtype=bool)
-    out[:, [0, -1]] = True
-    out[np.arange(value.shape[0]), np.argmax(value, axis=1)] = True
-    return out
+@dataclass(frozen=True)
+class PairProblem:
+    """The alpha NLP's rows, q slots per segment: lo <= w0 b_i + w1 b_{i+1} <= hi, each
+    np.ndarray (N, q) (b in m^2/s^2; unused slots, used False, are zero rows)."""
+
+    q: int
+    used: np.ndarray
+    w0: np.ndarray
+    w1: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
 
 
-def alpha_slots(score: np.ndarray) -> tuple[int, np.ndarray]:
-    """(R, order): rows per segment (the fewest of ALPHA_SLOT_COUNTS that hold every row
-    some profile in the box can break) and order (N, R) the points to carry, by decreasing
-    score (N, Q), the largest |alpha| / alpha_max over the box (:func:`alpha_row_scores`)."""
-    needed = score > 1.0
-    most = int(np.max(np.count_nonzero(needed, axis=1))) if needed.size else 0
-    r = next((c for c in ALPHA_SLOT_COUNTS if c >= most), score.shape[1])
-    r = min(r, score.shape[1])
-    order = np.argsort(-score, axis=1, kind="stable")[:, :r]
-    return r, order
+def pair_problem(rows: PairRows, box_lo: np.ndarray, box_hi: np.ndarray) -> PairProblem:
+    """The rows of ``rows`` (as :func:`.reach.pair_rows` gives them: +row, -row per point,
+    bound d > 0) that the node box [box_lo, box_hi] (N+1,) m^2/s^2 and the segment's other
+    rows do not imply (:func:`.reach.needed_rows`), one slot per point with either side
+    needed: with that box, the same feasible set as every row."""
+    keep = needed_rows(rows, box_lo, box_hi)
+    up, down = keep[:, 0::2], keep[:, 1::2]
+    point = up | down
+    count = int(np.max(np.count_nonzero(point, axis=1))) if point.size else 0
+    q = next((c for c in PAIR_SLOT_COUNTS if c >= max(count, 1)), point.shape[1])
+    order = np.argsort(~point, axis=1, kind="stable")[:, :q]
+    n = point.shape[0]
+    take = np.take_along_axis
+    used = take(point, order, axis=1)
+    d = take(rows.d[:, 0::2], order, axis=1)
+    w0 = np.where(used, take(rows.c0[:, 0::2], order, axis=1) / d, 0.0)
+    w1 = np.where(used, take(rows.c1[:, 0::2], order, axis=1) / d, 0.0)
+    # an unused slot is the zero row with bounds [-1, 1]: a row without bounds makes the
+    # KKT matrix singular, and IPOPT then regularises it in every iteration
+    lo = np.where(used & ~take(down, order, axis=1), -np.inf, -1.0)
+    hi = np.where(used & ~take(up, order, axis=1), np.inf, 1.0)
+    if q > point.shape[1]:  # pragma: no cover - PAIR_SLOT_COUNTS covers every point count
+        raise AssertionError(f"{n} segments need {q} slots")
+    return PairProblem(q=q, used=used, w0=w0, w1=w1, lo=lo, hi=hi)
 
 
 def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
                       ub2: np.ndarray, b_warm: np.ndarray,
-                      carry: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                      pairs: PairProblem | None = None) -> dict[str, np.ndarray]:
     """The numbers of one call of the solver built by :func:`_build_solver`."""
     n = path.n
     b_ref = limits.v_max**2
@@ -264,28 +265,14 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
         x0[:-1] + x0[1:] > 0) else float(np.sum(path.ds)) / limits.v_max
     params: list = [path.ds, [lb2[0], lb2[-1]], [b_ref], [max(t_ref, 1e-9)]]
     lbg, ubg = [], []
-    if limits.a_max is not None:
+    if pairs is not None:
+        params += [(pairs.w0 * b_ref).ravel(order="F"), (pairs.w1 * b_ref).ravel(order="F")]
+        lbg.append(pairs.lo.ravel(order="F"))
+        ubg.append(pairs.hi.ravel(order="F"))
+    elif limits.a_max is not None:
         params.append([1.0 / limits.a_max])
         lbg.append(np.full(n, -1.0))
         ubg.append(np.full(n, 1.0))
-    if limits.alpha_max is not None:
-        rows = pair_rows(path.ds, None, 1.0, path.lam, path.kappa_pts, path.dkappa_pts)
-        # pair_rows gives +row, -row per point; the NLP takes each point once, over alpha_max,
-        # and only the rows some feasible profile could break (unused slots are zero rows)
-        p0 = rows.c0[:, 0::2] / limits.alpha_max
-        p1 = rows.c1[:, 0::2] / limits.alpha_max
-        score = alpha_row_scores(p0, p1, lb2, ub2)
-        if carry is not None:
-            # only the rows asked for: the caller checks the others on the solution
-            score = np.where(carry, score, np.minimum(score, 1.0))
-        _, order = alpha_slots(score)
-        keep = np.take_along_axis(score, order, axis=1) > 1.0
-        p0 = np.where(keep, np.take_along_axis(p0, order, axis=1), 0.0)
-        p1 = np.where(keep, np.take_along_axis(p1, order, axis=1), 0.0)
-        params += [p0.ravel(order="F"), p1.ravel(order="F")]
-        alpha_slot_count = p0.shape[1]
-        lbg.append(np.full(p0.size, -1.0))
-        ubg.append(np.full(p0.size, 1.0))
     if limits.jerk_max is not None:
         params.append([1.0 / (JERK_MODEL_FACTOR * limits.jerk_max)])
         lbg.append(np.full(n - 1, -1.0))
@@ -295,29 +282,50 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
     if lbg:
         args["lbg"] = np.concatenate(lbg)
         args["ubg"] = np.concatenate(ubg)
-    if limits.alpha_max is not None:
-        args["alpha_slots"] = alpha_slot_count
     return args
+
+
+def alpha_rows(path: TimingPath, limits: TimingLimits) -> PairRows:
+    """The path's pair rows under limits' a_max and alpha_max (:func:`.reach.pair_rows`)."""
+    return pair_rows(path.ds, limits.a_max, limits.alpha_max, path.lam, path.kappa_pts,
+                     path.dkappa_pts)
 
 
 def solve_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, *,
               v_warm: np.ndarray | None = None, max_wall_time: float = 5.0,
-              carry: np.ndarray | None = None) -> NlpResult:
+              box: tuple[np.ndarray, np.ndarray] | None = None) -> NlpResult:
     """Minimise the travel time over the path's nodes with IPOPT (the solver is cached, see
     the module doc) under ``limits`` and the node ``bounds``.
 
     v_warm: warm start (N+1,) m/s (default: the forward-backward profile). max_wall_time: s,
-    IPOPT's limit. carry: (N, Q) bool, the constraint points whose alpha rows to carry
-    (default: every row some profile in the node box can break, exact at every point; with
-    fewer the caller checks the others, see :func:`sparse_alpha_rows`). Does not raise on
-    solver failure: check ``success``.
+    IPOPT's limit. box: with alpha_max, (lo, hi) (N+1,) m^2/s^2 bounds on b inside the
+    node bounds (default: every node's interval over the feasible profiles,
+    :func:`.reach.marginal_sets`, which changes nothing); the rows it implies are left out
+    (:func:`pair_problem`). Does not raise on solver failure: check ``success``.
     """
     lb2, ub2 = squared_bounds(bounds, limits)
     if v_warm is None:
         v_warm = forward_backward(path.s, bounds.upper, a_max=limits.a_max,
                                   v_start=limits.start_speed, v_end=limits.end_speed)
-    args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm), carry)
-    q = args.pop("alpha_slots", 0)
+    pairs = None
+    if limits.alpha_max is not None:
+        rows = alpha_rows(path, limits)
+        if box is None:
+            lo, hi, _ = marginal_sets(rows, lb2, ub2)
+        else:
+            lo, hi = box
+        lb2, ub2 = np.maximum(lb2, lo), np.minimum(ub2, hi)
+        ub2 = np.maximum(lb2, ub2)
+        pairs = pair_problem(rows, lb2, ub2)
+        # A node whose segments keep no row meets only its box, and the time decreases in
+        # every b: its optimum is the box's upper bound (IPOPT drops fixed variables).
+        free = np.zeros(path.n + 1, dtype=bool)
+        busy = np.any(pairs.used, axis=1)
+        free[:-1] |= busy
+        free[1:] |= busy
+        lb2 = np.where(free, lb2, ub2)
+    args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm), pairs)
+    q = pairs.q if pairs is not None else 0
     key = (path.n, int(q), limits.a_max is not None, limits.alpha_max is not None,
            limits.jerk_max is not None and path.n > 1, limits.start_speed is not None,
            limits.end_speed is not None, float(max_wall_time))
@@ -335,3 +343,62 @@ def solve_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, *,
         iterations=int(stats.get("iter_count", 0)),
         solve_time=solve_time,
     )
+
+
+# IPOPT's options for the packed NLP of :mod:`.active` (see solve_active_nlp), measured
+# with python -m bench plan: a start pushed into the interior (its box is the warm start's
+# trust box, so the push stays near it) converges in 15-25 iterations where one kept on the
+# bounds crawls (100 and more); the monotone mu strategy takes half the CPU time of the
+# adaptive one for about as many iterations. Bounds relaxed by 1e-9 (relative) and fixed
+# variables (the packing's placeholders) as relaxed bounds: held exactly, the degenerate
+# rows at fixed nodes leave IPOPT's slacks too small to step. 1e-8 (scaled: relative to the
+# packed segments' time) is well inside the 1e-6 constraint check.
+PACKED_OPTIONS: dict[str, object] = {
+    **IPOPT_OPTIONS,
+    "tol": 1e-8,
+    "acceptable_tol": 1e-7,
+    "acceptable_iter": 5,
+    "mu_strategy": "monotone",
+    "mu_init": 1e-1,
+    "warm_start_init_point": "no",
+    "bound_relax_factor": 1e-9,
+    "fixed_variable_treatment": "relax_bounds",
+    "jac_d_constant": "yes",
+}
+
+
+def _packed_solver(m: int, q: int, max_wall_time: float) -> ca.Function:
+    """The cached packed solver (the caller holds _SOLVER_LOCK)."""
+    global _BUILDS
+    key = ("packed", m, q, float(max_wall_time))
+    try:
+        return _SOLVERS[key]
+    except KeyError:
+        pass
+    solver = build_packed(m, q, {**PACKED_OPTIONS, "max_wall_time": max_wall_time})
+    _BUILDS += 1
+    _SOLVERS[key] = solver
+    return solver
+
+
+def solve_active_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
+                     v_warm: np.ndarray, *, max_wall_time: float = 5.0) -> NlpResult | None:
+    """With alpha_max (and no jerk_max): the NLP over the nodes the warm start v_warm (N+1,)
+    m/s may have placed wrong, certified by the KKT conditions at the others (see
+    :mod:`.active`); None when the rounds certify no optimum (solve the whole NLP then)."""
+    assert limits.alpha_max is not None and limits.jerk_max is None
+    lb2, ub2 = squared_bounds(bounds, limits)
+    rows = alpha_rows(path, limits)
+    lo, hi, fail = marginal_sets(rows, lb2, ub2)
+    if fail >= 0:
+        return None
+    b_warm = np.clip(np.square(v_warm), lo, hi)
+    b_ref = limits.v_max**2
+    with _SOLVER_LOCK:
+        out = solve_active(path.ds, rows, lo, hi, b_warm, b_ref,
+                           lambda m, q: _packed_solver(m, q, max_wall_time))
+    if out is None:
+        return None
+    b, status, success, iterations, solve_time = out
+    return NlpResult(v=np.sqrt(b), status=status, success=success and bool(
+        np.all(np.isfinite(b))), iterations=iterations, solve_time=solve_time)

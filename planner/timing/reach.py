@@ -94,22 +94,112 @@ def _step(c0, c1, d, x, lo_next, hi_next):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def _controllable(c0, c1, d, lb2, ub2, klo, khi):  # pragma: no cover - compiled
+    """Fill klo, khi (N+1,) with the backward controllable sets; the failing node or -1."""
+    n = c0.shape[0]
+    klo[n], khi[n] = lb2[n], ub2[n]
+    for i in range(n - 1, -1, -1):
+        lo, hi = _project(c0[i], c1[i], d[i], klo[i + 1], khi[i + 1], lb2[i], ub2[i])
+        if lo > hi * (1.0 + 1e-9) + 1e-12:
+            return i
+        klo[i], khi[i] = lo, max(lo, hi)
+    return -1
+
+
+@numba.njit(cache=True)
 def _reach(c0, c1, d, lb2, ub2):  # pragma: no cover - compiled
     """(b (N+1,), failing node or -1): backward controllable sets, forward greedy pass."""
     n = c0.shape[0]
     klo = np.empty(n + 1)
     khi = np.empty(n + 1)
-    klo[n], khi[n] = lb2[n], ub2[n]
-    for i in range(n - 1, -1, -1):
-        lo, hi = _project(c0[i], c1[i], d[i], klo[i + 1], khi[i + 1], lb2[i], ub2[i])
-        if lo > hi * (1.0 + 1e-9) + 1e-12:
-            return np.zeros(n + 1), i
-        klo[i], khi[i] = lo, max(lo, hi)
+    fail = _controllable(c0, c1, d, lb2, ub2, klo, khi)
+    if fail >= 0:
+        return np.zeros(n + 1), fail
     b = np.empty(n + 1)
     b[0] = khi[0]
     for i in range(n):
         b[i + 1] = _step(c0[i], c1[i], d[i], b[i], klo[i + 1], khi[i + 1])
     return b, -1
+
+
+@numba.njit(cache=True)
+def _marginals(c0, c1, d, lb2, ub2):  # pragma: no cover - compiled
+    """(lo, hi (N+1,), failing node or -1): the controllable sets cut by the forward
+    reachable sets, i.e. every node's interval of b over all feasible profiles."""
+    n = c0.shape[0]
+    lo = np.empty(n + 1)
+    hi = np.empty(n + 1)
+    fail = _controllable(c0, c1, d, lb2, ub2, lo, hi)
+    if fail >= 0:
+        return lo, hi, fail
+    for i in range(n):
+        # the same elimination with the roles swapped: b_i in its interval, b_{i+1} kept
+        a, b = _project(c1[i], c0[i], d[i], lo[i], hi[i], lo[i + 1], hi[i + 1])
+        lo[i + 1], hi[i + 1] = min(a, hi[i + 1]), max(min(a, hi[i + 1]), b)
+    return lo, hi, -1
+
+
+@numba.njit(cache=True)
+def _clip(px, py, m, w0, w1, qx, qy):  # pragma: no cover - compiled
+    """The convex polygon px, py (m vertices, in order) cut by w0 x + w1 y <= 1, into qx, qy;
+    its vertex count."""
+    out = 0
+    for k in range(m):
+        x0, y0 = px[k], py[k]
+        x1, y1 = px[(k + 1) % m], py[(k + 1) % m]
+        f0 = w0 * x0 + w1 * y0 - 1.0
+        f1 = w0 * x1 + w1 * y1 - 1.0
+        if f0 <= 0.0:
+            qx[out], qy[out] = x0, y0
+            out += 1
+        if (f0 <= 0.0) != (f1 <= 0.0):
+            t = f0 / (f0 - f1)
+            qx[out], qy[out] = x0 + t * (x1 - x0), y0 + t * (y1 - y0)
+            out += 1
+    return out
+
+
+@numba.njit(cache=True)
+def _needed(c0, c1, d, lo0, hi0, lo1, hi1, tol):  # pragma: no cover - compiled
+    """(N, R) bool: the rows of each segment i that its box [lo0_i, hi0_i] x [lo1_i, hi1_i]
+    and the segment's other kept rows do not imply (within tol of the row's bound), by
+    greedy elimination."""
+    n, r = c0.shape
+    keep = np.zeros((n, r), dtype=np.bool_)
+    cap = 2 * r + 8
+    px = np.empty(cap)
+    py = np.empty(cap)
+    qx = np.empty(cap)
+    qy = np.empty(cap)
+    w0 = np.empty(r)
+    w1 = np.empty(r)
+    for i in range(n):
+        bx = (lo0[i], hi0[i], hi0[i], lo0[i])
+        by = (lo1[i], lo1[i], hi1[i], hi1[i])
+        for j in range(r):
+            w0[j], w1[j] = c0[i, j] / d[i, j], c1[i, j] / d[i, j]
+            for k in range(4):
+                if w0[j] * bx[k] + w1[j] * by[k] > 1.0 + tol:
+                    keep[i, j] = True
+                    break
+        for j in range(r):
+            if not keep[i, j]:
+                continue
+            # the box cut by every other kept row: does it keep row j?
+            for k in range(4):
+                px[k], py[k] = bx[k], by[k]
+            m = 4
+            for k in range(r):
+                if k != j and keep[i, k] and m > 0:
+                    m = _clip(px, py, m, w0[k], w1[k], qx, qy)
+                    px[:m] = qx[:m]
+                    py[:m] = qy[:m]
+            worst = -np.inf
+            for k in range(m):
+                worst = max(worst, w0[j] * px[k] + w1[j] * py[k])
+            if worst <= 1.0 + tol:
+                keep[i, j] = False
+    return keep
 
 
 @dataclass(frozen=True)
@@ -156,3 +246,41 @@ def reachable_profile(rows: PairRows, lb2: np.ndarray, ub2: np.ndarray) -> tuple
                      np.ascontiguousarray(rows.d), np.asarray(lb2, dtype=float),
                      np.asarray(ub2, dtype=float))
     return np.clip(b, lb2, ub2), int(fail)
+
+
+def marginal_sets(rows: PairRows, lb2: np.ndarray, ub2: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, int]:
+    """(lo, hi (N+1,) m^2/s^2, -1): every node's interval of b over the feasible profiles
+    (the backward controllable sets cut by the forward reachable ones; exact on a chain of
+    pair rows), or (lo, hi, i) when no profile exists from node i on."""
+    lo, hi, fail = _marginals(np.ascontiguousarray(rows.c0), np.ascontiguousarray(rows.c1),
+                              np.ascontiguousarray(rows.d), np.asarray(lb2, dtype=float),
+                              np.asarray(ub2, dtype=float))
+    return lo, hi, int(fail)
+
+
+def needed_rows(rows: PairRows, lo: np.ndarray, hi: np.ndarray, tol: float = 1e-10
+                ) -> np.ndarray:
+    """(N, R) bool: the rows (bound d > 0) not implied by the node box [lo, hi] (N+1,) and
+    the segment's other kept rows, to tol relative to the row's bound. The rows left out hold
+    at every b in the box that meets the kept ones, so a problem carrying only the kept rows
+    (and the box) has the same feasible set."""
+    if rows.c0.shape[1] == 0:
+        return np.zeros(rows.c0.shape, dtype=bool)
+    if np.any(rows.d <= 0):
+        raise ValueError("needed_rows takes rows with a positive bound d")
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    return segment_needed_rows(rows, lo[:-1], hi[:-1], lo[1:], hi[1:], tol)
+
+
+def segment_needed_rows(rows: PairRows, lo0: np.ndarray, hi0: np.ndarray, lo1: np.ndarray,
+                        hi1: np.ndarray, tol: float = 1e-10) -> np.ndarray:
+    """:func:`needed_rows` with each segment's own box [lo0, hi0] x [lo1, hi1] (N,) each."""
+    if rows.c0.shape[1] == 0:
+        return np.zeros(rows.c0.shape, dtype=bool)
+    if np.any(rows.d <= 0):
+        raise ValueError("needed_rows takes rows with a positive bound d")
+    box = [np.ascontiguousarray(a, dtype=float) for a in (lo0, hi0, lo1, hi1)]
+    return _needed(np.ascontiguousarray(rows.c0), np.ascontiguousarray(rows.c1),
+                   np.ascontiguousarray(rows.d), box[0], box[1], box[2], box[3], float(tol))
