@@ -8,6 +8,10 @@ plan then refers to it by ``map_id`` (robot radius 0.2 m, v in [0.1, 1.0] m/s, o
 fixed fractions of the map's extent, so the requests are deterministic and need no hand-picked
 coordinates; the clients cycle through the pairs.
 
+``--scenario NAME`` instead posts the plan request ``../shared/data/scenarios/NAME.json`` as a
+client sends it (its map inline), with ``--alpha-max`` replacing its robot's alpha_max (e.g.
+``--scenario synthetic_warehouse --alpha-max 1.0``, target at 8 clients >= 10 plans/s).
+
 For 1, 4 and 8 concurrent clients (threads, one keep-alive connection each) a bounded number
 of requests is sent after a warm-up. Reported per level: requests, 200s, 503s (admission
 control, expected past the queue limit), other statuses (must be 0), p50 and p95 latency of
@@ -37,6 +41,7 @@ from trackplan.planner.maps import OccupancyGrid
 
 REPO = Path(__file__).resolve().parents[1]
 DEPOT = REPO.parent / "shared" / "data" / "rosmaps" / "nav2_depot"
+SCENARIOS = REPO.parent / "shared" / "data" / "scenarios"
 ROBOT = {"radius": 0.2, "v_min": 0.1, "v_max": 1.0, "omega_max": 1.0}
 # (start, goal) as fractions of the map's (width, height)
 PAIRS = (((0.07, 0.15), (0.85, 0.75)), ((0.15, 0.85), (0.9, 0.2)), ((0.2, 0.5), (0.7, 0.3)),
@@ -146,7 +151,13 @@ def main(argv: list[str]) -> int:
                         help="requests per client level, at least 10 per client (default 40)")
     parser.add_argument("--workers", type=int, default=None,
                         help="TRACKPLAN_WORKERS for the server (default: its own default)")
+    parser.add_argument("--scenario", default=None,
+                        help="post this scenario file's request instead of the depot plans")
+    parser.add_argument("--alpha-max", type=float, default=None,
+                        help="with --scenario: the robot's alpha_max (rad/s^2)")
     args = parser.parse_args(argv)
+    if args.scenario is not None:
+        return scenario_main(args)
     if not (DEPOT / "depot.yaml").is_file():
         print(f"bench service: the depot map is missing ({DEPOT})", file=sys.stderr)
         return 2
@@ -180,6 +191,44 @@ def main(argv: list[str]) -> int:
     print(f"POST /v1/plans on the nav2 depot by map_id ({grid.shape[1]} x {grid.shape[0]} "
           f"cells), {os.cpu_count()} cores, server workers = "
           f"{args.workers or 'default (core count)'}\n")
+    return print_rows(rows)
+
+
+def scenario_main(args: argparse.Namespace) -> int:
+    """The levels with one scenario file's request (its map inline), alpha_max replaced."""
+    import json
+
+    path = SCENARIOS / f"{args.scenario}.json"
+    if not path.is_file():
+        print(f"bench service: no scenario file {path}", file=sys.stderr)
+        return 2
+    body = json.loads(path.read_text())
+    if args.alpha_max is not None:
+        body["robot"]["alpha_max"] = args.alpha_max
+    env = {} if args.workers is None else {"TRACKPLAN_WORKERS": str(args.workers)}
+    with tempfile.TemporaryDirectory(prefix="trackplan-bench-") as tmp:
+        proc, url = start_server(Path(tmp), env)
+        try:
+            warm = run_level(url, [body], 2, 8)
+            if warm["other"]:
+                print(f"bench service: warm-up failed with {warm['other']}", file=sys.stderr)
+                return 1
+            rows = [run_level(url, [body], n, max(args.requests, 10 * n)) for n in LEVELS]
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    print(f"POST /v1/plans with {path.name} as a client sends it (map inline), robot.alpha_max "
+          f"= {body['robot'].get('alpha_max')}, {os.cpu_count()} cores, server workers = "
+          f"{args.workers or 'default (core count)'}\n")
+    return print_rows(rows)
+
+
+def print_rows(rows: list[dict]) -> int:
+    """Print the levels' table; 1 if any status other than 200 / 503 (or a 503 without
+    Retry-After) came back."""
     print("| clients | requests | 200 | 503 | other | p50 (ms) | p95 (ms) | plans/s |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     bad = 0

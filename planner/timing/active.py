@@ -1,22 +1,26 @@
 """The timing NLP with alpha_max on the nodes the reachability pass may have placed wrong.
 
-The reachability pass (:mod:`.reach`) drives almost every node at the largest b any feasible
-profile allows there (its interval's upper end, :func:`.reach.marginal_sets`; 96 % of the
-nodes on the synthetic warehouse's alpha variant). The time decreases in every b, so those
-nodes are usually where the optimum has them too; the NLP is solved over the others only,
-each between its interval's ends, with the nodes at their upper ends fixed. The problem is
-convex, so the solution is the optimum of the whole problem when the KKT conditions hold at
-the fixed nodes too: at each, the Lagrangian's gradient must push b up against its upper
-bound (its multiplier >= 0, the rows' multipliers taken from the solve). Fixed nodes where it
-does not are freed and the NLP is solved again (ACTIVE_ROUNDS at most; then the caller solves
-the whole problem).
+The reachability pass (:mod:`.reach`) drives most nodes at the largest b any feasible profile
+allows there (its interval's upper end, :func:`.reach.marginal_sets`; 96 % of the nodes on
+the synthetic warehouse's alpha variant, all of them on the AWS plan). The time decreases in
+every b, so those nodes are usually where the optimum has them too: they are fixed, and IPOPT
+solves the others ("free": those below their upper end, FREE_MARGIN neighbours on either side,
+and the runs of nodes tied to them by rows active at the warm start), each within a trust box
+around the warm start. The problem is convex, so the solution is the optimum of the whole
+problem when it touches no trust bound and the KKT conditions hold at the fixed nodes too: at
+each, the Lagrangian's gradient must push b up against its upper bound (its multiplier >= 0,
+the rows' multipliers taken from the solve, to KKT_RTOL). Otherwise the touched boxes grow and
+the fixed nodes that break KKT are freed, and the round is solved again (ACTIVE_ROUNDS at
+most; then the caller solves the whole problem). With every node at its upper end the warm
+start is the optimum (the pointwise largest feasible profile) and nothing is solved.
 
 The reduced NLP packs the free nodes' runs into one chain of M nodes (M from PACKED_SIZES, so
 the cached solvers are few): each run with its fixed neighbour at either end, the runs joined
 by segments of zero length, the chain padded with fixed nodes. A fixed node is a variable held
 at 1 whose b and sqrt(b) come from parameters, so nothing evaluates sqrt(b) at rest. Only the
 rows of the packed segments that their node boxes do not imply are carried
-(:func:`.reach.needed_rows`): at a fixed node the box is a point, which leaves few.
+(:func:`.reach.needed_rows`, exact): at a fixed node the box is a point, and in a trust box
+most rows cannot bind.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ from trackplan.planner.timing.reach import PairRows, segment_needed_rows
 PACKED_SIZES = (32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 2048, 3072, 4096)
 # Rows per packed segment the solvers carry (the fewest that hold the segment needing most).
 PACKED_SLOTS = (1, 2, 3, 4, 6, 9, 12, 17)
-# Rounds of freeing the fixed nodes whose KKT multiplier is negative.
+# Rounds of growing trust boxes and freeing fixed nodes before giving up.
 ACTIVE_ROUNDS = 4
 # A fixed node whose Lagrangian gradient pushes b down by more than KKT_RTOL of the
 # objective's own push up is freed (IPOPT's multipliers are accurate to its tolerance).
@@ -45,10 +49,9 @@ KKT_RTOL = 1e-2
 # FREE_GROWTH neighbours on either side.
 FREE_MARGIN = 4
 FREE_GROWTH = 8
-# Rows carried: within this fraction of their bound at the warm start (and rows the
-# solution breaks by more than ROW_RTOL, in the next round).
-CARRY_MARGIN = 0.1
-ROW_RTOL = 1e-9
+# A solution that breaks a row by more than this (relative; IPOPT relaxes the bounds by 1e-9)
+# is not taken.
+ROW_RTOL = 1e-7
 # A row this close (relative) to its bound at the warm start ties its segment's two nodes.
 ACTIVE_RTOL = 1e-6
 # The free nodes move within TRUST_RADIUS (relative) of the warm start; a solution on a
@@ -89,7 +92,7 @@ class Packed:
     """One packed problem: node (M,) the path node of each chain node (-1: padding), free
     (M,) bool, seg (M-1,) the path segment of each chain segment (-1: a joint), the rows
     (row (M-1, q) the path row of each slot, -1 unused), t_ref s (the packed segments'
-    time at the warm start, the objective's unit) and the solver's arguments."""
+    mean time at the warm start, the objective's unit) and the solver's arguments."""
 
     node: np.ndarray
     free: np.ndarray
@@ -113,10 +116,10 @@ def row_values(rows: PairRows, b: np.ndarray) -> np.ndarray:
 
 
 def pack(ds: np.ndarray, rows: PairRows, lo: np.ndarray, hi: np.ndarray, b_warm: np.ndarray,
-         free: np.ndarray, carry: np.ndarray, b_ref: float) -> Packed | None:
+         free: np.ndarray, b_ref: float) -> Packed | None:
     """The packed problem of the free nodes (free (N+1,) bool) between lo and hi, the other
-    nodes at b_warm, carrying the points in carry (N, P) bool that the boxes do not imply;
-    None if the chain is longer than PACKED_SIZES allows."""
+    nodes at b_warm, carrying the rows the boxes do not imply; None if the chain is longer
+    than PACKED_SIZES allows."""
     n = ds.size
     node_list: list[int] = []
     seg_list: list[int] = []
@@ -150,7 +153,6 @@ def pack(ds: np.ndarray, rows: PairRows, lo: np.ndarray, hi: np.ndarray, b_warm:
     left = np.flatnonzero(used)
     keep = segment_needed_rows(sub, box_lo[left], box_hi[left], box_lo[left + 1],
                                box_hi[left + 1])
-    keep &= np.repeat(carry[seg[used]], 2, axis=1)
     point = keep[:, 0::2] | keep[:, 1::2]
     count = int(np.max(np.count_nonzero(point, axis=1))) if point.size else 0
     q = next(c for c in PACKED_SLOTS if c >= max(count, 1))
@@ -170,10 +172,12 @@ def pack(ds: np.ndarray, rows: PairRows, lo: np.ndarray, hi: np.ndarray, b_warm:
     glo[used] = np.where(slot_used & ~take(keep[:, 1::2], order, axis=1), -np.inf, -1.0)
     ghi[used] = np.where(slot_used & ~take(keep[:, 0::2], order, axis=1), np.inf, 1.0)
     row[used] = np.where(slot_used, order, -1)
-    # the objective is the packed segments' time over theirs at the warm start (about 1)
+    # the objective is the packed segments' time over their mean time at the warm start, so
+    # each node's gradient is of order 1 and IPOPT's absolute tolerances are relative to it
     b_chain = np.where(real, b_warm[np.maximum(node, 0)], 1.0)
     pair = np.sqrt(b_chain[:-1]) + np.sqrt(b_chain[1:])
-    t_ref = max(float(np.sum(2.0 * seg_ds[pair > 0] / pair[pair > 0])), 1e-12)
+    t_ref = max(float(np.sum(2.0 * seg_ds[pair > 0] / pair[pair > 0])), 1e-12) / max(
+        int(np.count_nonzero(used)), 1)
     x0 = np.ones(size)
     x0[is_free] = np.clip(b_warm[node[is_free]], box_lo[is_free], box_hi[is_free]) / b_ref
     lbx = np.where(is_free, box_lo / b_ref, 1.0)
@@ -228,21 +232,19 @@ def kkt_breaks(packed: Packed, ds: np.ndarray, rows: PairRows, b: np.ndarray,
 def solve_active(ds: np.ndarray, rows: PairRows, lo: np.ndarray, hi: np.ndarray,
                  b_warm: np.ndarray, b_ref: float, solver_for,
                  ) -> tuple[np.ndarray, str, bool, int, float] | None:
-    """(b (N+1,), status, success, iterations, solve time s) of the active-set rounds, or
-    None when they do not certify an optimum (the chain grew too long, or ACTIVE_ROUNDS
-    ran out). solver_for(m, q) gives the cached packed solver; it is called under the
-    caller's lock.
+    """(b (N+1,), status, success, iterations, solve time s) of the rounds, or None when they
+    do not certify an optimum (the chain grew too long, a row broke, or ACTIVE_ROUNDS ran
+    out). solver_for(m, q) gives the cached packed solver; it is called under the caller's
+    lock.
 
-    Each round solves the packed NLP over the free nodes carrying the rows near active at
-    the warm start (within CARRY_MARGIN of their bound); a solution that breaks a row it
-    did not carry (by ROW_RTOL) is solved again with it, one where a fixed node breaks KKT
-    with that node and its neighbours freed. The answer is the optimum of a relaxation
-    (fewer rows) that meets every row, with KKT holding at every fixed node."""
+    Each round solves the packed NLP over the free nodes, each within its trust box (the
+    warm start -+ TRUST_RADIUS, cut by its interval). The answer is a solution that touches
+    no trust bound (so it is optimal among the free nodes: the problem is convex) with KKT
+    holding at every fixed node; otherwise the touched boxes grow, the fixed nodes that
+    break KKT are freed with their neighbours, and the round is solved again."""
     movable = hi > lo * (1 + AT_UPPER_RTOL) + 1e-300
-    values = row_values(rows, b_warm)
-    carry = values >= 1.0 - CARRY_MARGIN
     # nodes tied by rows active at the warm start move together
-    tied = np.any(values >= 1.0 - ACTIVE_RTOL, axis=1)
+    tied = np.any(row_values(rows, b_warm) >= 1.0 - ACTIVE_RTOL, axis=1)
     free = _spread(_dilate(movable & (b_warm < hi * (1 - AT_UPPER_RTOL)), FREE_MARGIN),
                    tied) & movable
     reach = np.maximum(b_warm, np.min(hi[hi > 0]) if np.any(hi > 0) else 1.0)
@@ -254,7 +256,7 @@ def solve_active(ds: np.ndarray, rows: PairRows, lo: np.ndarray, hi: np.ndarray,
             return b_warm.copy(), "reachability_optimal", True, iterations, spent
         tlo = np.maximum(lo, b_warm - radius * reach)
         thi = np.minimum(hi, b_warm + radius * reach)
-        packed = pack(ds, rows, tlo, thi, b_warm, free, carry, b_ref)
+        packed = pack(ds, rows, tlo, thi, b_warm, free, b_ref)
         if packed is None:
             return None
         solver = solver_for(packed.node.size, packed.q)
@@ -267,23 +269,18 @@ def solve_active(ds: np.ndarray, rows: PairRows, lo: np.ndarray, hi: np.ndarray,
         b = np.clip(unpack(packed, np.asarray(out["x"]).ravel(), b_warm, b_ref), lo, hi)
         if not bool(stats.get("success", False)):
             return b, status, False, iterations, spent
-        broken = row_values(rows, b) > 1.0 + ROW_RTOL
+        if np.any(row_values(rows, b) > 1.0 + ROW_RTOL):
+            return None
+        width = thi - tlo
+        touched = free & (((thi < hi) & (thi - b <= TRUST_TOUCH * width))
+                          | ((tlo > lo) & (b - tlo <= TRUST_TOUCH * width)))
         breaks = kkt_breaks(packed, ds, rows, b, np.asarray(out["lam_g"]).ravel(),
                             movable & ~free)
-        touched = free & (((thi < hi) & (thi - b <= TRUST_TOUCH * (thi - tlo)))
-                          | ((tlo > lo) & (b - tlo <= TRUST_TOUCH * (thi - tlo))))
-        if not np.any(broken) and not np.any(breaks) and not np.any(touched):
+        if not np.any(breaks) and not np.any(touched):
             return b, status, True, iterations, spent
-        carry |= broken
         radius[_dilate(touched, FREE_GROWTH)] *= TRUST_GROWTH
         free = free | (_spread(_dilate(breaks, FREE_GROWTH), tied) & movable)
     return None
-
-
-def _spread(mask: np.ndarray, tied: np.ndarray) -> np.ndarray:
-    """mask (N+1,) bool spread over the runs of nodes joined by tied (N,) segments."""
-    comp = np.concatenate([[0], np.cumsum(~tied)])
-    return np.isin(comp, comp[mask])
 
 
 def _dilate(mask: np.ndarray, k: int) -> np.ndarray:
@@ -293,3 +290,9 @@ def _dilate(mask: np.ndarray, k: int) -> np.ndarray:
         out[:-j] |= mask[j:]
         out[j:] |= mask[:-j]
     return out
+
+
+def _spread(mask: np.ndarray, tied: np.ndarray) -> np.ndarray:
+    """mask (N+1,) bool spread over the runs of nodes joined by tied (N,) segments."""
+    comp = np.concatenate([[0], np.cumsum(~tied)])
+    return np.isin(comp, comp[mask])

@@ -36,9 +36,9 @@ from trackplan.planner.velocity import speed_limits
 
 # Relative tolerance of the constraint check on an NLP or fallback solution.
 CONSTRAINT_RTOL = 1e-6
-# Relative tolerance of alpha_max at the constraint points: the NLP may carry rows at only
-# some of them (the others then hold to this, the samples' tolerance; see assign.py).
-ALPHA_RTOL = 1e-3
+# Relative tolerance of alpha_max at the constraint points: the NLP carries every row its
+# node box and its other rows do not imply, so alpha_max holds there as the other limits do.
+ALPHA_RTOL = CONSTRAINT_RTOL
 # Factor on the estimated sag (see sag_corrected): the second divided difference can
 # under-read f'' where it changes fast (near a sharp peak of |kappa|).
 SAG_SAFETY = 4.0
