@@ -94,6 +94,9 @@ ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
         "goal-blocked", "key-point-blocked", "point-blocked", "goal-unreachable",
         "path-collision", "curvature-infeasible", "solver-failed", "deadline-exceeded",
         "resource-exhausted", "overloaded", "unavailable"),
+    # the batch's own problems (its envelope); each plan's problem is inside the 200 answer
+    ("post", "/v1/plans/batch"): (*_BODY, "deadline-exceeded", "resource-exhausted",
+                                  "overloaded", "unavailable"),
     ("post", "/v1/simulations"): (*_BODY, "deadline-exceeded", "resource-exhausted",
                                   "overloaded", "unavailable"),
     # uploads are decoded and stored by the workers, under admission, deadline and budget
@@ -446,6 +449,29 @@ def _problem_responses(method: str, path: str, operation: dict) -> dict[str, dic
     return out
 
 
+def _examples_as_written(doc: dict, routes: list) -> None:
+    """Put each route's request and response examples back as written: FastAPI writes the
+    document with ``exclude_none``, which drops an example's explicit nulls (``"a_max": null``
+    is the unbounded model, leaving it out means the default), so "Try it out" would send
+    another request than the example shows."""
+    for route in routes:
+        for method in getattr(route, "methods", None) or ():
+            operation = doc.get("paths", {}).get(route.path, {}).get(method.lower())
+            if operation is None:
+                continue
+            field = getattr(route, "body_field", None)
+            examples = getattr(getattr(field, "field_info", None), "openapi_examples", None)
+            for content in operation.get("requestBody", {}).get("content", {}).values():
+                if examples and "examples" in content:
+                    content["examples"] = json.loads(json.dumps(examples))
+            for code, response in (getattr(route, "responses", None) or {}).items():
+                for media, given in (response.get("content") or {}).items():
+                    shown = operation.get("responses", {}).get(str(code), {}).get(
+                        "content", {}).get(media)
+                    if shown is not None and "examples" in given:
+                        shown["examples"] = json.loads(json.dumps(given["examples"]))
+
+
 def _openapi(app: FastAPI) -> dict:
     """FastAPI's document with each operation's problem responses (:data:`ROUTE_PROBLEMS`,
     replacing FastAPI's default application/json 422) and the real plan example."""
@@ -456,6 +482,7 @@ def _openapi(app: FastAPI) -> dict:
     # The served job routes read their bodies as bytes; their typed twins document them.
     doc = get_openapi(title=app.title, version=app.version, description=app.description,
                       routes=[*app.routes, *app.state.schema_routes])
+    _examples_as_written(doc, [*app.routes, *app.state.schema_routes])
     components = doc.setdefault("components", {}).setdefault("schemas", {})
     problem_schema = ProblemDocument.model_json_schema(ref_template="#/components/schemas/{model}")
     for name, sub in problem_schema.pop("$defs", {}).items():
@@ -484,7 +511,7 @@ def _openapi(app: FastAPI) -> dict:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The trackplan service with ``settings`` (default:
     :func:`trackplan.app.settings.get_settings`)."""
-    from trackplan.app.routes import health, maps, plans, simulations, stored_plans, viewer
+    from trackplan.app.routes import batch, health, maps, plans, simulations, stored_plans, viewer
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)
@@ -514,9 +541,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = state
     # Trailing-slash redirects come from _slash_redirect (a relative Location) instead.
     app.router.redirect_slashes = False
-    for module in (plans, stored_plans, simulations, maps, health, viewer):
+    for module in (plans, batch, stored_plans, simulations, maps, health, viewer):
         app.include_router(module.router)
-    app.state.schema_routes = [*plans.schema_router.routes, *simulations.schema_router.routes]
+    app.state.schema_routes = [*plans.schema_router.routes, *batch.schema_router.routes,
+                               *simulations.schema_router.routes]
     _install_handlers(app)
     # Inside RequestContext: JSON of 1 kB or more is gzip-compressed for clients that accept
     # it (a plan of 400 kB leaves as about 100 kB); images and compressed types pass as they are.

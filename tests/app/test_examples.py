@@ -56,14 +56,6 @@ def test_the_example_is_trimmed_real_and_valid() -> None:
     assert any(s.v > 0 for s in samples) and any(s.x != samples[0].x for s in samples)
 
 
-def without_nulls(value):
-    if isinstance(value, dict):
-        return {k: without_nulls(v) for k, v in value.items() if v is not None}
-    if isinstance(value, list):
-        return [without_nulls(v) for v in value]
-    return value
-
-
 def test_openapi_shows_the_committed_example_and_plans_nothing(monkeypatch) -> None:
     from trackplan import planner
 
@@ -73,8 +65,12 @@ def test_openapi_shows_the_committed_example_and_plans_nothing(monkeypatch) -> N
     monkeypatch.setattr(planner, "plan", refuse)
     doc = create_app().openapi()
     ok = doc["paths"]["/v1/plans"]["post"]["responses"]["200"]["content"]["application/json"]
-    # FastAPI writes the document with exclude_none: the example's nulls are left out there
-    assert ok["examples"]["wall"]["value"] == without_nulls(committed())
+    # As written, nulls included (FastAPI's exclude_none would drop them): the request example
+    # is what "Try it out" sends, and its explicit nulls are the unbounded model.
+    assert ok["examples"]["wall"]["value"] == committed()
+    body = doc["paths"]["/v1/plans"]["post"]["requestBody"]["content"]["application/json"]
+    assert body["examples"]["wall"]["value"] == schemas.PLAN_REQUEST_EXAMPLE
+    assert body["examples"]["wall"]["value"]["robot"]["a_max"] is None
 
 
 def test_map_id_examples_are_real_ids() -> None:

@@ -377,3 +377,148 @@ def test_kill_9_of_the_server_loses_no_acknowledged_map(server, tmp_path: Path) 
             assert map_id in stored, f"acknowledged map {i} ({map_id}) was lost"
         i, map_id = acked[-1]
         assert c.get(f"/v1/maps/{map_id}").json()["cols"] == 16
+
+
+# -- POST /v1/plans/batch ---------------------------------------------------------------------
+def _goal_request(map_spec: dict, goal: tuple[float, float], **extra) -> dict:
+    return {**plan_request(map_spec), "goal": {"x": goal[0], "y": goal[1]}, **extra}
+
+
+def test_a_batch_keeps_its_order_mixes_good_and_bad_plans_and_stores_the_good(
+        shared: Server) -> None:
+    s = shared
+    with httpx.Client(base_url=s.url, timeout=120) as c:
+        map_id = c.post("/v1/maps", json=tiny_map()).json()["map_id"]
+        plans = [
+            _goal_request(tiny_map(), (1.85, 1.05)),
+            {k: v for k, v in plan_request(tiny_map()).items() if k != "robot"},  # invalid
+            _goal_request({"map_id": "f" * 64}, (1.85, 1.05)),  # no such map
+            {**plan_request({"map_id": map_id}), "start": {"x": 0.55, "y": 0.45}},  # in the wall
+            _goal_request({"map_id": map_id}, (0.25, 1.05), options={"include": ["report"]}),
+            _goal_request({"map_id": map_id}, (1.95, 0.15)),
+        ]
+        r = c.post("/v1/plans/batch", json={"plans": plans})
+        assert r.status_code == 200, r.text
+        assert r.headers["content-encoding"] == "gzip"  # httpx accepts gzip
+        results = r.json()["results"]
+        assert [x["status"] for x in results] == [200, 422, 404, 422, 200, 200]
+        assert set(results[1]) == {"status", "problem"}
+        assert results[1]["problem"]["field"] == "robot"
+        assert results[2]["problem"]["type"].endswith("/map-not-found")
+        assert results[3]["problem"]["type"].endswith("/start-blocked")
+        # In order: each plan ends at its own request's goal (rest to rest by default).
+        for i in (0, 5):
+            last = results[i]["plan"]["trajectory"]["samples"][-1]
+            goal = plans[i]["goal"]
+            assert (last["x"], last["y"]) == pytest.approx((goal["x"], goal["y"]), abs=1e-6)
+            assert last["v"] == pytest.approx(0.0, abs=1e-9)
+        # options.include of the item applies.
+        assert set(results[4]["plan"]) == {"plan_id", "report"}
+        # Each problem is the one POST /v1/plans answers for that plan alone.
+        for i in (1, 2, 3):
+            single = c.post("/v1/plans", json=plans[i])
+            assert single.status_code == results[i]["status"]
+            assert single.json() == results[i]["problem"]
+        # The planned items are stored: fetchable by plan_id, with their request.
+        for i in (0, 4, 5):
+            plan_id = results[i]["plan"]["plan_id"]
+            stored = c.get(f"/v1/plans/{plan_id}")
+            assert stored.status_code == 200
+            assert stored.json()["report"] == results[i]["plan"]["report"]
+            asked = c.get(f"/v1/plans/{plan_id}/request").json()
+            assert asked["goal"]["x"] == plans[i]["goal"]["x"]
+            assert asked["goal"]["y"] == plans[i]["goal"]["y"]
+        assert c.get(f"/v1/plans/{results[0]['plan']['plan_id']}").json() == results[0]["plan"]
+
+
+def test_a_batch_takes_1_to_64_plans_and_names_what_is_wrong(shared: Server) -> None:
+    s = shared
+    missing = _goal_request({"map_id": "e" * 64}, (1.85, 1.05))
+    with httpx.Client(base_url=s.url, timeout=120) as c:
+        r = c.post("/v1/plans/batch", json={"plans": [missing] * 64})
+        assert r.status_code == 200, r.text
+        results = r.json()["results"]
+        assert len(results) == 64
+        assert {x["status"] for x in results} == {404}
+        for body, field in (({"plans": [missing] * 65}, "plans"), ({"plans": []}, "plans"),
+                            ({}, "plans"), ({"plans": missing}, "plans"),
+                            ({"plans": [missing], "plan": 1}, "plan")):
+            r = c.post("/v1/plans/batch", json=body)
+            assert r.status_code == 422, (body, r.text)
+            assert r.headers["content-type"].startswith("application/problem+json")
+            assert r.json()["type"].endswith("/invalid-request")
+            assert r.json()["field"] == field, r.json()
+        r = c.post("/v1/plans/batch", content=b'{"plans": [',
+                   headers={"content-type": "application/json"})
+        assert r.status_code == 422 and r.json()["field"] == "body"
+        r = c.post("/v1/plans/batch", content=b"plans", headers={"content-type": "text/plain"})
+        assert r.status_code == 415
+
+
+def test_a_batch_under_a_busy_pool_still_answers_and_lets_other_requests_through(
+        server) -> None:
+    # One worker, two admissions: a slow plan holds the worker, then a batch and a second
+    # single plan arrive. The batch counts once; its plans take turns with the other plan.
+    s = server(TRACKPLAN_QUEUE_LIMIT="3")
+    rows = ["." * 300] * 300
+    slow = {"map": {"resolution": 0.05, "rows": rows}, "start": {"x": 0.5, "y": 0.5},
+            "goal": {"x": 14.5, "y": 14.5}, "key_points": [{"x": 1.0, "y": 14.0}],
+            "robot": {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}}
+    with httpx.Client(base_url=s.url, timeout=120) as c:
+        map_id = c.post("/v1/maps", json=tiny_map()).json()["map_id"]
+    goals = [(1.85, 1.05), (1.95, 0.15), (0.25, 1.05), (1.5, 0.25), (1.05, 1.05), (0.15, 0.95)]
+    batch = {"plans": [_goal_request({"map_id": map_id}, g) for g in goals] * 2}
+    done: dict[str, tuple[float, httpx.Response]] = {}
+
+    def post(name: str, path: str, body: dict) -> None:
+        r = httpx.post(f"{s.url}{path}", json=body, timeout=120)
+        done[name] = (time.monotonic(), r)
+
+    def in_flight(n: int) -> bool:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            if f"trackplan_jobs_in_flight {n}.0" in httpx.get(f"{s.url}/metrics").text:
+                return True
+            time.sleep(0.005)
+        return False
+
+    threads = [threading.Thread(target=post, args=("slow", "/v1/plans", slow))]
+    threads[0].start()
+    assert in_flight(1)
+    threads.append(threading.Thread(target=post, args=("batch", "/v1/plans/batch", batch)))
+    threads[1].start()
+    assert in_flight(2)
+    threads.append(threading.Thread(target=post, args=(
+        "single", "/v1/plans", _goal_request({"map_id": map_id}, (1.85, 1.05)))))
+    threads[2].start()
+    for t in threads:
+        t.join(timeout=120)
+    assert set(done) == {"slow", "batch", "single"}
+    assert done["slow"][1].status_code == 200, done["slow"][1].text
+    assert done["single"][1].status_code == 200, done["single"][1].text
+    r = done["batch"][1]
+    assert r.status_code == 200, r.text
+    results = r.json()["results"]
+    assert len(results) == len(batch["plans"])
+    for result, goal in zip(results, goals * 2, strict=True):
+        assert result["status"] == 200, result
+        last = result["plan"]["trajectory"]["samples"][-1]
+        assert (last["x"], last["y"]) == pytest.approx(goal, abs=1e-6)
+    # The single plan that came after the batch did not wait for all of its twelve plans.
+    assert done["single"][0] < done["batch"][0]
+
+
+def test_the_batch_examples_of_the_openapi_document_are_what_the_server_answers(
+        shared: Server) -> None:
+    with httpx.Client(base_url=shared.url, timeout=120) as c:
+        op = c.get("/openapi.json").json()["paths"]["/v1/plans/batch"]["post"]
+        (request,) = op["requestBody"]["content"]["application/json"]["examples"].values()
+        (answer,) = op["responses"]["200"]["content"]["application/json"]["examples"].values()
+        r = c.post("/v1/plans/batch", json=request["value"])
+    assert r.status_code == 200, r.text
+    got, shown = r.json()["results"], answer["value"]["results"]
+    assert [x["status"] for x in got] == [x["status"] for x in shown] == [200, 404]
+    assert got[1]["problem"] == shown[1]["problem"]
+    assert got[0]["plan"]["plan_id"] == shown[0]["plan"]["plan_id"]
+    assert got[0]["plan"]["report"]["length"] == pytest.approx(
+        shown[0]["plan"]["report"]["length"], rel=1e-6)
