@@ -13,6 +13,11 @@ of requests is sent after a warm-up. Reported per level: requests, 200s, 503s (a
 control, expected past the queue limit), other statuses (must be 0), p50 and p95 latency of
 the 200s and plans/s (200s over the level's wall time). Target on the 2-core machine: at 4
 clients >= 10 plans/s with p95 <= 1 s.
+
+Batches: the same 32 requests (the pairs cycled) as one ``POST /v1/plans/batch`` against 32
+single ``POST /v1/plans`` calls, from one client and from 4, on the same server in the same run;
+rounds alternate between the three forms and the table gives each form's median wall time and
+plans/s (every answer and every batch result must be 200).
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ ROBOT = {"radius": 0.2, "v_min": 0.1, "v_max": 1.0, "omega_max": 1.0}
 PAIRS = (((0.07, 0.15), (0.85, 0.75)), ((0.15, 0.85), (0.9, 0.2)), ((0.2, 0.5), (0.7, 0.3)),
          ((0.5, 0.15), (0.3, 0.8)), ((0.9, 0.5), (0.1, 0.4)), ((0.6, 0.8), (0.4, 0.2)))
 LEVELS = (1, 4, 8)
+BATCH_SIZE = 32
 START_TIMEOUT = 180.0
 
 
@@ -139,6 +145,30 @@ def run_level(url: str, requests: list[dict], clients: int, total: int) -> dict:
     }
 
 
+def batch_rounds(url: str, requests: list[dict], rounds: int) -> dict[str, list[float]]:
+    """Wall times (s) of BATCH_SIZE plans as one batch, as single calls from one client and
+    from 4 clients, alternating, ``rounds`` times each; raises on any status but 200."""
+    plans = [requests[i % len(requests)] for i in range(BATCH_SIZE)]
+    walls: dict[str, list[float]] = {"batch": [], "single, 1 client": [],
+                                     "single, 4 clients": []}
+    with httpx.Client(base_url=url, timeout=600) as c:
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            r = c.post("/v1/plans/batch", json={"plans": plans})
+            wall = time.perf_counter() - t0
+            statuses = {x["status"] for x in r.json()["results"]} if r.status_code == 200 else {}
+            if r.status_code != 200 or statuses != {200}:
+                raise RuntimeError(f"batch answered {r.status_code} {statuses}: {r.text[:300]}")
+            walls["batch"].append(wall)
+            for clients in (1, 4):
+                row = run_level(url, plans, clients, BATCH_SIZE)
+                if row["ok"] != BATCH_SIZE:
+                    raise RuntimeError(f"single calls: {row['ok']} of {BATCH_SIZE} were 200")
+                walls[f"single, {clients} client{'s' if clients > 1 else ''}"].append(
+                    row["wall"])
+    return walls
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench service", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -146,6 +176,8 @@ def main(argv: list[str]) -> int:
                         help="requests per client level, at least 10 per client (default 40)")
     parser.add_argument("--workers", type=int, default=None,
                         help="TRACKPLAN_WORKERS for the server (default: its own default)")
+    parser.add_argument("--batch-rounds", type=int, default=5,
+                        help="rounds of the batch measurement (default 5; 0 skips it)")
     args = parser.parse_args(argv)
     if not (DEPOT / "depot.yaml").is_file():
         print(f"bench service: the depot map is missing ({DEPOT})", file=sys.stderr)
@@ -171,6 +203,7 @@ def main(argv: list[str]) -> int:
                     print(f"bench service: warm-up failed with {warm['other']}", file=sys.stderr)
                     return 1
             rows = [run_level(url, requests, n, max(args.requests, 10 * n)) for n in LEVELS]
+            walls = batch_rounds(url, requests, args.batch_rounds) if args.batch_rounds else {}
         finally:
             proc.terminate()
             try:
@@ -189,6 +222,17 @@ def main(argv: list[str]) -> int:
         print(f"| {row['clients']} | {row['requests']} | {row['ok']} | {row['rejected']} | "
               f"{other} | {row['p50'] * 1000:.0f} | {row['p95'] * 1000:.0f} | "
               f"{row['rate']:.1f} |")
+    if walls:
+        print(f"\n{BATCH_SIZE} plans (the same requests), median of {args.batch_rounds} "
+              "rounds; the last column: against 32 single calls from one client\n")
+        print("| form | median wall (s) | plans/s | vs single, 1 client |")
+        print("|---|---:|---:|---:|")
+        base = statistics.median(walls["single, 1 client"])
+        for form, times in walls.items():
+            wall = statistics.median(times)
+            label = ("one POST /v1/plans/batch" if form == "batch"
+                     else f"{BATCH_SIZE} POST /v1/plans, {form[8:]}")
+            print(f"| {label} | {wall:.2f} | {BATCH_SIZE / wall:.1f} | {base / wall:.2f}x |")
     if bad:
         print(f"\nunexpected statuses: {[r['other'] for r in rows]}", file=sys.stderr)
     return 1 if bad else 0

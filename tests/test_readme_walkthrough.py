@@ -95,3 +95,47 @@ def test_the_walkthrough_runs_against_a_live_server(tmp_path: Path) -> None:
     (shown,) = walkthrough_outputs(text)
     diffs = close(json.loads(shown), problem)
     assert not diffs, diffs
+
+
+FLEET_MARK = re.compile(r"<!-- fleet walkthrough -->\n```sh\n(.*?)```", flags=re.S)
+FLEET_OUTPUT = re.compile(r"<!-- fleet walkthrough output -->\n```text\n(.*?)```", flags=re.S)
+
+
+def test_the_fleet_walkthrough_runs_against_a_live_server(tmp_path: Path) -> None:
+    """The fleet section: a ROS map, a batch of three plans (one bad), the first plan's VDA
+    5050 order; it prints what the README shows, and the order is valid by the official
+    schema where ../shared/data has it."""
+    if shutil.which("curl") is None or shutil.which("python3") is None:
+        pytest.skip("the walkthrough needs curl and python3 on PATH")
+    text = README.read_text(encoding="utf-8")
+    blocks = FLEET_MARK.findall(text)
+    assert len(blocks) >= 3
+    joined = "\n".join(blocks)
+    for needle in ("-F yaml=@tests/data/rosmaps/", "/v1/plans/batch", "/vda5050?version="):
+        assert needle in joined, needle
+    (shown,) = FLEET_OUTPUT.findall(text)
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "tests").symlink_to(REPO / "tests", target_is_directory=True)
+    server = Server(tmp_path, tmp_path / "maps.db").start()
+    try:
+        script = "set -euo pipefail\n" + "\n".join(
+            block.replace("127.0.0.1:8000", f"127.0.0.1:{server.port}") for block in blocks)
+        done = subprocess.run(["bash", "-c", script], cwd=work, capture_output=True, text=True,
+                              timeout=180)
+    finally:
+        assert server.stop(), server.log.read_text()
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.splitlines() == shown.splitlines(), done.stdout
+
+    results = json.loads((work / "batch.json").read_text())["results"]
+    order = json.loads((work / "order.json").read_text())
+    assert order["orderId"] == results[0]["plan"]["plan_id"]
+    samples = results[0]["plan"]["trajectory"]["samples"]
+    goal = order["nodes"][-1]["nodePosition"]
+    assert (goal["x"], goal["y"]) == pytest.approx((samples[-1]["x"], samples[-1]["y"]),
+                                                   abs=1e-6)
+    schema_file = REPO.parent / "shared" / "data" / "vda5050" / "order.schema.v2.1.0.json"
+    if schema_file.is_file():
+        jsonschema = pytest.importorskip("jsonschema")
+        jsonschema.validate(order, json.loads(schema_file.read_text()))
