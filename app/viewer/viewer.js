@@ -45,7 +45,21 @@
     speedRange: [0, 1],
     t: 0, playing: false, lastNow: 0,
     places: [], flagged: { start: false, goal: false, keys: new Set() },
+    zoneSet: null, // the map's VDA 5050 zone set (GET /v1/maps/{id}/zones), or null
+    zonePaths: [], // [{zone, path: Path2D in image coordinates, style, centre: world [x, y]}]
     drawQueued: false,
+  };
+
+  /** How each VDA 5050 zone type is drawn (fill, outline, dashed for the ones that change
+   * nothing in a plan). */
+  const ZONE_STYLES = {
+    BLOCKED: { fill: 'rgba(110,0,0,.38)', stroke: '#7a0000' },
+    SPEED_LIMIT: { fill: 'rgba(255,196,0,.28)', stroke: '#a87f00' },
+    PENALTY: { fill: 'rgba(214,90,0,.22)', stroke: '#b34700' },
+    PRIORITY: { fill: 'rgba(0,150,80,.22)', stroke: '#00703a' },
+    DIRECTED: { fill: 'rgba(0,110,220,.18)', stroke: '#0058b0' },
+    BIDIRECTED: { fill: 'rgba(0,110,220,.12)', stroke: '#0058b0' },
+    OTHER: { fill: 'rgba(110,110,110,.16)', stroke: '#555', dash: true },
   };
 
   // ------------------------------------------------------------------ small helpers
@@ -193,6 +207,8 @@
     ctx.imageSmoothingEnabled = false;
     const showInfl = $('show-inflation').checked && S.inflCanvas;
     ctx.drawImage(showInfl ? S.inflCanvas : S.mapCanvas, 0, 0);
+    const showZones = $('show-zones').checked;
+    if (showZones) drawZones(px);
     ctx.lineWidth = px;
     ctx.strokeStyle = 'rgba(0,0,0,.5)';
     ctx.strokeRect(0, 0, S.map.cols, S.map.rows);
@@ -233,6 +249,7 @@
 
     // Markers at a constant screen size.
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    if (showZones) drawZoneLabels();
     drawPoints();
     drawPlaces();
     const ms = performance.now() - t0;
@@ -407,6 +424,108 @@
     }
   }
 
+  // ------------------------------------------------------------------ zones
+  function drawZones(px) {
+    for (const z of S.zonePaths) {
+      ctx.fillStyle = z.style.fill;
+      ctx.fill(z.path);
+      ctx.strokeStyle = z.style.stroke;
+      ctx.lineWidth = 1.5 * px;
+      ctx.setLineDash(z.style.dash ? [5 * px, 4 * px] : []);
+      ctx.stroke(z.path);
+      ctx.setLineDash([]);
+    }
+  }
+
+  function zoneLabel(zone) {
+    const type = String(zone.zoneType || '?');
+    if (type === 'SPEED_LIMIT' && isNum(zone.maximumSpeed)) return `${zone.zoneId} ≤ ${zone.maximumSpeed} m/s`;
+    if (type === 'PENALTY' && isNum(zone.penaltyFactor)) return `${zone.zoneId} penalty ${zone.penaltyFactor}`;
+    if (type === 'PRIORITY' && isNum(zone.priorityFactor)) return `${zone.zoneId} priority ${zone.priorityFactor}`;
+    return `${zone.zoneId} ${type}`;
+  }
+
+  function drawZoneLabels() {
+    for (const z of S.zonePaths) {
+      const [sx, sy] = i2s(...w2i(...z.centre));
+      const type = z.zone.zoneType;
+      if ((type === 'DIRECTED' || type === 'BIDIRECTED') && isNum(z.zone.direction)) {
+        ctx.save();
+        ctx.translate(sx, sy);
+        ctx.rotate(headingI(z.zone.direction));
+        ctx.beginPath();
+        ctx.moveTo(type === 'BIDIRECTED' ? -18 : -14, 0);
+        ctx.lineTo(18, 0);
+        ctx.moveTo(18, 0); ctx.lineTo(11, -5); ctx.moveTo(18, 0); ctx.lineTo(11, 5);
+        if (type === 'BIDIRECTED') { ctx.moveTo(-18, 0); ctx.lineTo(-11, -5); ctx.moveTo(-18, 0); ctx.lineTo(-11, 5); }
+        ctx.strokeStyle = z.style.stroke;
+        ctx.lineWidth = 2;
+        ctx.stroke();
+        ctx.restore();
+      }
+      textLabel(zoneLabel(z.zone), sx + 6, sy + 16, z.style.stroke);
+    }
+  }
+
+  /** Show a VDA 5050 zone set ({mapId, zoneSetId, zones: [{zoneId, zoneType, vertices}]}) on
+   * the map, or none (null); returns how many zones are drawn (public: tests call it). */
+  function showZones(zoneSet) {
+    S.zoneSet = zoneSet && Array.isArray(zoneSet.zones) ? zoneSet : null;
+    S.zonePaths = [];
+    const list = $('zone-list');
+    list.replaceChildren();
+    for (const zone of S.zoneSet ? S.zoneSet.zones : []) {
+      const vertices = (Array.isArray(zone.vertices) ? zone.vertices : [])
+        .filter((p) => p && isNum(p.x) && isNum(p.y));
+      if (vertices.length < 3 || !S.map) continue;
+      const path = new Path2D();
+      vertices.forEach((p, i) => {
+        const [u, v] = w2i(p.x, p.y);
+        if (i === 0) path.moveTo(u, v); else path.lineTo(u, v);
+      });
+      path.closePath();
+      const cx = vertices.reduce((a, p) => a + p.x, 0) / vertices.length;
+      const cy = vertices.reduce((a, p) => a + p.y, 0) / vertices.length;
+      const style = ZONE_STYLES[zone.zoneType] || ZONE_STYLES.OTHER;
+      S.zonePaths.push({ zone, path, style, centre: [cx, cy] });
+      const li = document.createElement('li');
+      li.dataset.zoneId = String(zone.zoneId);
+      li.dataset.zoneType = String(zone.zoneType);
+      li.dataset.vertices = String(vertices.length);
+      const swatch = document.createElement('i');
+      swatch.className = 'sw';
+      swatch.style.background = style.fill;
+      swatch.style.outline = `1px solid ${style.stroke}`;
+      li.append(swatch, ` ${zoneLabel(zone)}`);
+      list.append(li);
+    }
+    const set = S.zoneSet;
+    $('zone-info').textContent = set
+      ? `zone set ${set.zoneSetId || '–'} (site map ${set.mapId || '–'}): ${S.zonePaths.length} zones`
+      : 'no zones on this map';
+    canvas.dataset.zones = String(S.zonePaths.length);
+    canvas.dataset.zoneTypes = S.zonePaths.map((z) => z.zone.zoneType).join(',');
+    canvas.dataset.zoneSet = set ? String(set.zoneSetId || '') : '';
+    scheduleDraw();
+    return S.zonePaths.length;
+  }
+
+  /** The stored map's zone set; a 404 means the map has none. */
+  async function loadZones(mapId, token) {
+    canvas.dataset.zonesLoaded = 'false';
+    let zoneSet = null;
+    try {
+      zoneSet = await (await api('GET', `v1/maps/${encodeURIComponent(mapId)}/zones`)).json();
+    } catch (err) {
+      if (!(err instanceof ProblemError && err.status === 404)) {
+        if (token === S.mapToken) reportError(err, 'loading the zones');
+      }
+    }
+    if (token !== S.mapToken) return;
+    showZones(zoneSet);
+    canvas.dataset.zonesLoaded = 'true';
+  }
+
   // ------------------------------------------------------------------ map loading
   function canvasOf(width, height) {
     const c = document.createElement('canvas');
@@ -448,6 +567,7 @@
     S.map = null;
     S.mapCanvas = null;
     canvas.dataset.mapLoaded = 'false';
+    showZones(null);
     scheduleDraw();
     if (!mapId) return;
     setStatus('loading the map…', 'busy');
@@ -459,6 +579,7 @@
       setStatus(`map ${info.name || info.map_id} loaded: click the start, key points and goal`);
       setTool('start');
       refreshInflation();
+      await loadZones(mapId, token);
     } catch (err) {
       if (token !== S.mapToken) return;
       reportError(err, 'loading the map');
@@ -832,6 +953,7 @@
     S.flagged = { start: false, goal: false, keys: new Set() };
     updateRouteInfo();
 
+    canvas.dataset.planId = typeof plan.plan_id === 'string' ? plan.plan_id : '';
     canvas.dataset.pathPoints = String(d.n);
     canvas.dataset.smoothedPoints = String(smoothed.length);
     canvas.dataset.gridPoints = String(grid.length);
@@ -1421,9 +1543,11 @@
         const info = await (await api('GET', `v1/maps/${encodeURIComponent(mapId)}`)).json();
         const img = await imageCanvas(`v1/maps/${encodeURIComponent(mapId)}/image`);
         setMap(info, img);
+        await loadZones(mapId, S.mapToken);
       } else {
         const [info, img] = await inlineMap(spec);
         setMap(info, img);
+        showZones(request.zones || null);
       }
       applyRequestToPage(request);
       showPlan(plan, request);
@@ -1472,6 +1596,7 @@
   });
   $('robot-radius').addEventListener('input', () => { if (!S.plan || S.stale) refreshInflation(400); });
   $('show-inflation').addEventListener('change', () => { refreshInflation(); scheduleDraw(); });
+  $('show-zones').addEventListener('change', scheduleDraw);
   $('start-theta').addEventListener('change', () => { if (S.start) { S.start.theta = numberOf('start-theta'); routeChanged(); } });
   $('goal-theta').addEventListener('change', () => { if (S.goal) { S.goal.theta = numberOf('goal-theta'); routeChanged(); } });
   $('zoom-in').addEventListener('click', () => { const r = canvas.getBoundingClientRect(); zoomAbout(r.width / 2, r.height / 2, 1.5); });
@@ -1482,7 +1607,7 @@
 
   /** For tests and the console: the page's state and a few entry points. */
   window.trackplanViewer = {
-    state: S, showPlan, showProblem, loadMap, setTime, play, pause, fit,
+    state: S, showPlan, showProblem, showZones, loadMap, setTime, play, pause, fit,
     /** viewport (client) coordinates of a world point on the map canvas */
     worldToClient(x, y) {
       const rect = canvas.getBoundingClientRect();

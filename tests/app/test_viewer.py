@@ -5,7 +5,8 @@ The browser is Debian's ``chromium`` with its ``chromium-driver`` (``.ci/run`` i
 driven by selenium from the dev extra with that driver: nothing is downloaded. Without them
 the browser tests skip, saying why. Assertions read the page's DOM and data attributes (the
 viewer mirrors what it drew there), not pixels. Every console error and every failed or 4xx/5xx
-request fails the test, except the ones a step expects (a deliberately blocked goal).
+request fails the test, except the ones a step expects (a deliberately blocked goal) and the
+404 of a map's zone set when the map has none.
 
 The screenshot goes to the test's tmp_path; with ``TRACKPLAN_UPDATE_SCREENSHOT=1`` it is also
 copied to docs/img/viewer.png (the README's picture).
@@ -102,6 +103,9 @@ class Page:
                 if not params.get("canceled"):
                     url = urls.get(params.get("requestId"), "?")
                     found.append(f"failed request: {params.get('errorText')} {url}")
+        # A map without a zone set answers GET /v1/maps/{id}/zones with 404: the page reads
+        # that as "no zones" (docs/api.md, Viewer), so those two lines are not failures.
+        found = [f for f in found if not ("/zones" in f and "404" in f)]
         return [f for f in found if not any(e in f for e in expected)]
 
     def wait(self, script: str, what: str, timeout: float = WAIT):
@@ -374,66 +378,155 @@ def test_a_stored_plan_link_says_clearly_when_the_plan_is_not_there(live) -> Non
     assert page.problems(expected=("/v1/plans/no-such-plan", "404")) == []
 
 
-def _corridor_plan(server: Server) -> tuple[dict, dict]:
-    """A real plan on the corridor map (stored through the API) and its request."""
+def _stored_plan(server: Server, form: str) -> tuple[dict, dict]:
+    """A real plan stored on the live server (POST /v1/plans) and its request: on the
+    corridor ROS map by map_id, or on an inline rows map."""
     with httpx.Client(base_url=server.url, timeout=WAIT) as c:
-        r = c.post("/v1/maps", files={
-            "yaml": ("corridor.yaml", (ROSMAP / "corridor.yaml").read_bytes()),
-            "image": ("corridor.pgm", (ROSMAP / "corridor.pgm").read_bytes())})
-        assert r.status_code == 201, r.text
-        request = {"map": {"map_id": r.json()["map_id"]},
-                   "start": {"x": -0.5, "y": -0.2, "theta": 0.0},
-                   "goal": {"x": 2.5, "y": -0.2, "theta": None},
-                   "key_points": [{"x": 1.0, "y": 1.2}],
-                   "robot": {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}}
+        if form == "map_id":
+            r = c.post("/v1/maps", files={
+                "yaml": ("corridor.yaml", (ROSMAP / "corridor.yaml").read_bytes()),
+                "image": ("corridor.pgm", (ROSMAP / "corridor.pgm").read_bytes())})
+            assert r.status_code == 201, r.text
+            request = {"map": {"map_id": r.json()["map_id"]},
+                       "start": {"x": -0.5, "y": -0.2, "theta": 0.0},
+                       "goal": {"x": 2.5, "y": -0.2, "theta": None},
+                       "key_points": [{"x": 1.0, "y": 1.2}]}
+        else:
+            request = {"map": {"resolution": 0.1, "origin": {"x": -1.0, "y": -0.5},
+                               "rows": ["." * 24] * 4 + ["........####............"] * 4
+                               + ["." * 24] * 4},
+                       "start": {"x": -0.85, "y": -0.35, "theta": None},
+                       "goal": {"x": 1.25, "y": -0.35, "theta": None},
+                       "key_points": [{"x": 0.0, "y": 0.55}]}
+        request["robot"] = {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}
         plan = c.post("/v1/plans", json=request)
         assert plan.status_code == 200, plan.text
+        plan_id = plan.json()["plan_id"]
+        assert c.get(f"/v1/plans/{plan_id}").status_code == 200  # stored on the server
     return plan.json(), request
 
 
 @pytest.mark.parametrize("form", ["map_id", "inline rows"])
-def test_a_stored_plan_is_shown_from_its_documented_reads(live, form: str) -> None:
-    """``/viewer?plan=<id>`` reads ``GET /v1/plans/{id}`` and ``/v1/plans/{id}/request``
-    (docs/api.md, reserved names). This server does not serve them yet, so the page's fetch
-    answers those two URLs from a stub installed before the page's own script runs; the rest
-    (map, image, inflation) is the live server's."""
+def test_a_stored_plan_opens_by_its_plan_id_plays_and_a_click_plans_again(
+        live, form: str, tmp_path: Path) -> None:
+    """``/viewer?plan=<id>`` with the id of a plan the live server stored: the page reads
+    ``GET /v1/plans/{id}`` and ``/request`` and draws the path, key points and charts; Play
+    moves the robot; on a stored map, a new goal clicked on the map plans again."""
     server, page = live
     d = page.driver
-    plan, request = _corridor_plan(server)
-    if form == "inline rows":  # a stored request may carry its map inline
-        request = {**request, "map": {"resolution": 0.5, "origin": {"x": -1.0, "y": -0.5},
-                                      "rows": ["........", "..@@....", "........", "...?...."]}}
-    request["robot"] = {**request["robot"],  # a footprint polygon wins over the radius
-                        "footprint": [[0.15, 0.0], [-0.1, 0.1], [-0.1, -0.1]]}
-    answers = json.dumps({"/v1/plans/stored-1": plan, "/v1/plans/stored-1/request": request})
-    stub = "const answers = " + answers + ";" + """
-      const real = window.fetch.bind(window);
-      window.fetch = (url, options) => {
-        const path = new URL(String(url), window.location.href).pathname;
-        if (path in answers) {
-          return Promise.resolve(new Response(JSON.stringify(answers[path]),
-            {status: 200, headers: {'Content-Type': 'application/json'}}));
-        }
-        return real(url, options);
-      };
-    """
-    added = d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": stub})
-    try:
-        d.get(server.url + "/viewer?plan=stored-1")
-        page.wait("document.getElementById('map-canvas').dataset.planShown === 'true'",
-                  "the stored plan")
-    finally:
-        d.execute_cdp_cmd("Page.removeScriptToEvaluateOnNewDocument",
-                          {"identifier": added["identifier"]})
+    plan, request = _stored_plan(server, form)
+    plan_id = plan["plan_id"]
+    d.get(f"{server.url}/viewer?plan={plan_id}")
+    page.wait("document.getElementById('map-canvas').dataset.planShown === 'true'",
+              "the stored plan")
+    page.wait("document.getElementById('map-canvas').dataset.zonesLoaded === 'true'"
+              if form == "map_id" else "true", "the zones (none)")
     assert page.attr("#plan-message", "data-state") == "ok"
+    assert page.attr("#map-canvas", "data-plan-id") == plan_id
     n = len(plan["trajectory"]["samples"])
-    assert page.attr("#map-canvas", "data-path-points") == str(n)
-    assert page.attr("#map-canvas", "data-grid-points") == str(len(plan["path"]["grid"]))
-    assert page.attr("#map-canvas", "data-key-status") == "passed"
-    assert int(page.attr("#map-canvas", "data-footprints")) >= 4
-    assert page.attr("#map-canvas", "data-map-size") == ("80x40" if form == "map_id" else "8x4")
+    canvas = {k: page.attr("#map-canvas", f"data-{k}") for k in (
+        "path-points", "grid-points", "smoothed-points", "key-points", "key-status",
+        "footprints", "map-size", "duration", "zones")}
+    assert canvas["path-points"] == str(n), canvas
+    assert canvas["grid-points"] == str(len(plan["path"]["grid"])), canvas
+    assert canvas["smoothed-points"] == str(len(plan["path"]["smoothed"])), canvas
+    assert canvas["key-points"] == "1" and canvas["key-status"] == "passed", canvas
+    assert int(canvas["footprints"]) >= 4, canvas
+    assert canvas["map-size"] == ("80x40" if form == "map_id" else "24x12"), canvas
+    assert canvas["zones"] == "0", canvas  # the map has no zone set (its GET is a 404)
+    samples = plan["trajectory"]["samples"]
+    assert float(canvas["duration"]) == pytest.approx(samples[-1]["t"] - samples[0]["t"])
+    rows = d.find_elements("css selector", "#key-table tbody tr")
+    assert [r.get_attribute("data-status") for r in rows] == ["passed"]
+    assert float(rows[0].get_attribute("data-deviation")) == pytest.approx(
+        plan["key_points"][0]["deviation"])
+    charts = {c.get_attribute("data-series"): c for c in d.find_elements("css selector", ".chart")}
+    for name, points in (("v", n), ("omega", n), ("kappa", n), ("a", n - 1), ("alpha", n - 1)):
+        assert charts[name].get_attribute("data-drawn") == "true", name
+        assert int(charts[name].get_attribute("data-points")) == points, name
+    limits = [float(v) for v in charts["v"].get_attribute("data-limits").split(",")]
+    assert limits == [request["robot"]["v_min"], request["robot"]["v_max"]]
     assert d.find_element("id", "robot-radius").get_attribute("value") == "0.1"
-    assert d.find_element("id", "start-theta").get_attribute("value") == "0"
+    theta = request["start"]["theta"]
+    assert d.find_element("id", "start-theta").get_attribute("value") == (
+        "" if theta is None else "0")
+
+    # Play: the robot moves along the trajectory in time; pause holds it.
+    page.click("play-btn")
+    page.wait("parseFloat(document.getElementById('time').dataset.t) > 0.3", "the animation")
+    page.click("play-btn")
+    assert page.attr("#play-btn", "data-playing") == "false"
+    assert page.problems() == []
+    if form != "map_id":
+        return  # Plan sends {"map_id"}: an inline map is shown, not planned on again
+
+    # A new goal by a click on the map, Plan: a new plan, stored under a new plan_id.
+    page.click("tool-goal")
+    page.click_world(2.5, 0.0)
+    page.click("plan-btn")
+    page.wait(f"document.getElementById('map-canvas').dataset.planId !== '{plan_id}' && "
+              "document.getElementById('map-canvas').dataset.planShown === 'true'",
+              "the plan made by clicking")
+    again = page.attr("#map-canvas", "data-plan-id")
+    assert again and again != plan_id
+    assert d.current_url.endswith(f"/viewer?plan={again}")
+    with httpx.Client(base_url=server.url, timeout=WAIT) as c:
+        asked = c.get(f"/v1/plans/{again}/request")
+    assert asked.status_code == 200, asked.text
+    goal = asked.json()["goal"]
+    assert (goal["x"], goal["y"]) == pytest.approx((2.5, 0.0), abs=0.02)  # a click's precision
+    assert int(page.attr("#map-canvas", "data-path-points")) > 20
+    shot = tmp_path / "stored-plan.png"
+    assert d.save_screenshot(str(shot)) and shot.stat().st_size > 10_000
+    assert page.problems() == []
+
+
+def test_zones_are_drawn_by_type_and_a_map_without_zones_has_none(live) -> None:
+    """A stored map without a zone set: GET /v1/maps/{id}/zones answers 404 and nothing is
+    drawn. A VDA 5050 zone set given to the page's showZones is drawn one polygon per zone
+    with its type and listed; a zone with fewer than 3 vertices is not drawn."""
+    server, page = live
+    d = page.driver
+    plan, request = _stored_plan(server, "map_id")
+    map_id = request["map"]["map_id"]
+    d.get(f"{server.url}/viewer?map={map_id}")
+    page.wait("document.getElementById('map-canvas').dataset.zonesLoaded === 'true'",
+              "the zones of the map")
+    assert page.attr("#map-canvas", "data-zones") == "0"
+    assert "no zones" in d.find_element("id", "zone-info").text
+    square = [{"x": 2.0, "y": -0.4}, {"x": 2.9, "y": -0.4}, {"x": 2.9, "y": 0.6},
+              {"x": 2.0, "y": 0.6}]
+    zone_set = {"mapId": "corridor-1", "zoneSetId": "corridor-zones-1", "zones": [
+        {"zoneId": "dock", "zoneType": "SPEED_LIMIT", "maximumSpeed": 0.2, "vertices": square},
+        {"zoneId": "pillar", "zoneType": "BLOCKED",
+         "vertices": [{"x": 2.6, "y": 1.1}, {"x": 2.9, "y": 1.1}, {"x": 2.75, "y": 1.4}]},
+        {"zoneId": "lane", "zoneType": "DIRECTED", "direction": 0.0,
+         "directedLimitation": "SOFT", "vertices": [
+             {"x": -0.9, "y": -0.45}, {"x": 0.9, "y": -0.45}, {"x": 0.9, "y": -0.05},
+             {"x": -0.9, "y": -0.05}]},
+        {"zoneId": "gate", "zoneType": "RELEASE", "releaseLossBehavior": "STOP",
+         "vertices": [{"x": 0.0, "y": 1.0}, {"x": 0.4, "y": 1.0}, {"x": 0.2, "y": 1.3}]},
+        {"zoneId": "sliver", "zoneType": "PENALTY", "penaltyFactor": 0.5,
+         "vertices": [{"x": 0.0, "y": 0.0}, {"x": 1.0, "y": 0.0}]},
+    ]}
+    drawn = d.execute_script("return window.trackplanViewer.showZones(arguments[0]);", zone_set)
+    assert drawn == 4
+    page.wait("parseFloat(document.getElementById('map-canvas').dataset.renderMs) >= 0",
+              "a frame")
+    assert page.attr("#map-canvas", "data-zones") == "4"
+    assert page.attr("#map-canvas", "data-zone-types") == "SPEED_LIMIT,BLOCKED,DIRECTED,RELEASE"
+    assert page.attr("#map-canvas", "data-zone-set") == "corridor-zones-1"
+    items = d.find_elements("css selector", "#zone-list li")
+    assert [(i.get_attribute("data-zone-id"), i.get_attribute("data-zone-type"),
+             i.get_attribute("data-vertices")) for i in items] == [
+        ("dock", "SPEED_LIMIT", "4"), ("pillar", "BLOCKED", "3"), ("lane", "DIRECTED", "4"),
+        ("gate", "RELEASE", "3")]
+    assert "0.2 m/s" in items[0].text
+    assert "corridor-zones-1" in d.find_element("id", "zone-info").text
+    # Unticking the box hides them from the drawing (the list stays).
+    d.find_element("id", "show-zones").click()
+    assert d.execute_script("return document.getElementById('show-zones').checked") is False
+    d.find_element("id", "show-zones").click()
     assert page.problems() == []
 
 
