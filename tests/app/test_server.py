@@ -522,3 +522,41 @@ def test_the_batch_examples_of_the_openapi_document_are_what_the_server_answers(
     assert got[0]["plan"]["plan_id"] == shown[0]["plan"]["plan_id"]
     assert got[0]["plan"]["report"]["length"] == pytest.approx(
         shown[0]["plan"]["report"]["length"], rel=1e-6)
+
+
+def test_a_batch_answer_past_its_size_limit_names_the_stored_plan(tmp_path: Path,
+                                                                   monkeypatch) -> None:
+    """The service process holds at most ANSWER_LIMIT bytes of plans for one batch answer; a
+    plan past it is a 422 resource-exhausted that names its plan_id, and that plan is stored
+    (real workers; the limit lowered to about one and a half plans)."""
+    from trackplan.app import batch
+    from trackplan.app.plan_store import PlanStore
+
+    db = tmp_path / "batch.db"
+    items = [json.dumps(_goal_request(tiny_map(), g)).encode()
+             for g in ((1.85, 1.05), (1.95, 0.15), (0.25, 1.05))]
+
+    async def scenario() -> bytes:
+        pool = _pool(db=str(db))
+        pool.start()
+        try:
+            await pool.warm()
+            first = await pool.execute(batch.workers.plan_job, items[0], raw=True)
+            monkeypatch.setattr(batch, "ANSWER_LIMIT", int(len(first.body) * 1.5))
+            return await batch.run_items(pool, items)
+        finally:
+            pool.shutdown()
+
+    results = json.loads(asyncio.run(scenario()))["results"]
+    assert [r["status"] for r in results] == [200, 422, 422]  # one worker: in order
+    store = PlanStore(db)
+    try:
+        for r, goal_x in zip(results[1:], (1.95, 0.25), strict=True):
+            problem = r["problem"]
+            assert problem["type"].endswith("/resource-exhausted")
+            assert problem["plan_id"] in problem["detail"]
+            stored = json.loads(store.response(problem["plan_id"]))
+            assert stored["plan_id"] == problem["plan_id"]
+            assert stored["trajectory"]["samples"][-1]["x"] == pytest.approx(goal_x, abs=1e-6)
+    finally:
+        store.close()
