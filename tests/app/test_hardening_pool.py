@@ -280,9 +280,10 @@ def test_a_job_past_the_memory_budget_is_422_and_only_its_worker_is_replaced(ser
     # No worker ever held much more than its budget (sampled every 0.1 s).
     assert poll.worker_peak < budget * 1.15, poll.worker_peak
     assert poll.failures == 0 and poll.worst < 1.0, poll.worst
-    # One worker replaced, the other untouched; the replacement serves.
+    # One worker replaced, the other untouched; the replacement serves. The replaced one may
+    # still be tearing down its gigabytes when its successor starts: wait for both.
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and len(worker_pids(s)) < 2:
+    while time.monotonic() < deadline and len(worker_pids(s)) != 2:
         time.sleep(0.2)
     after = worker_pids(s)
     assert len(after) == 2 and len(before & after) == 1, (before, after)
