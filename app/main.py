@@ -97,6 +97,9 @@ ROUTE_PROBLEMS: dict[tuple[str, str], tuple[str, ...]] = {
         "direction-conflict", "solver-failed", "deadline-exceeded",
         "resource-exhausted", "overloaded", "unavailable", "zone-invalid",
         "point-in-blocked-zone", "zone-violated"),
+    # the batch's own problems (its envelope); each plan's problem is inside the 200 answer
+    ("post", "/v1/plans/batch"): (*_BODY, "deadline-exceeded", "resource-exhausted",
+                                  "overloaded", "unavailable"),
     ("post", "/v1/simulations"): (*_BODY, "deadline-exceeded", "resource-exhausted",
                                   "overloaded", "unavailable"),
     # uploads are decoded and stored by the workers, under admission, deadline and budget
@@ -465,6 +468,29 @@ def _problem_responses(method: str, path: str, operation: dict) -> dict[str, dic
     return out
 
 
+def _examples_as_written(doc: dict, routes: list) -> None:
+    """Put each route's request and response examples back as written: FastAPI writes the
+    document with ``exclude_none``, which drops an example's explicit nulls (``"a_max": null``
+    is the unbounded model, leaving it out means the default), so "Try it out" would send
+    another request than the example shows."""
+    for route in routes:
+        for method in getattr(route, "methods", None) or ():
+            operation = doc.get("paths", {}).get(route.path, {}).get(method.lower())
+            if operation is None:
+                continue
+            field = getattr(route, "body_field", None)
+            examples = getattr(getattr(field, "field_info", None), "openapi_examples", None)
+            for content in operation.get("requestBody", {}).get("content", {}).values():
+                if examples and "examples" in content:
+                    content["examples"] = json.loads(json.dumps(examples))
+            for code, response in (getattr(route, "responses", None) or {}).items():
+                for media, given in (response.get("content") or {}).items():
+                    shown = operation.get("responses", {}).get(str(code), {}).get(
+                        "content", {}).get(media)
+                    if shown is not None and "examples" in given:
+                        shown["examples"] = json.loads(json.dumps(given["examples"]))
+
+
 def _openapi(app: FastAPI) -> dict:
     """FastAPI's document with each operation's problem responses (:data:`ROUTE_PROBLEMS`,
     replacing FastAPI's default application/json 422) and the real plan example."""
@@ -475,6 +501,7 @@ def _openapi(app: FastAPI) -> dict:
     # The served job routes read their bodies as bytes; their typed twins document them.
     doc = get_openapi(title=app.title, version=app.version, description=app.description,
                       routes=[*app.routes, *app.state.schema_routes])
+    _examples_as_written(doc, [*app.routes, *app.state.schema_routes])
     components = doc.setdefault("components", {}).setdefault("schemas", {})
     problem_schema = ProblemDocument.model_json_schema(ref_template="#/components/schemas/{model}")
     for name, sub in problem_schema.pop("$defs", {}).items():
@@ -504,6 +531,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """The trackplan service with ``settings`` (default:
     :func:`trackplan.app.settings.get_settings`)."""
     from trackplan.app.routes import (
+        batch,
         health,
         maps,
         plans,
@@ -541,9 +569,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = state
     # Trailing-slash redirects come from _slash_redirect (a relative Location) instead.
     app.router.redirect_slashes = False
-    for module in (plans, stored_plans, simulations, maps, zones, health, viewer):
+    for module in (plans, batch, stored_plans, simulations, maps, zones, health, viewer):
         app.include_router(module.router)
-    app.state.schema_routes = [*plans.schema_router.routes, *simulations.schema_router.routes]
+    app.state.schema_routes = [*plans.schema_router.routes, *batch.schema_router.routes,
+                               *simulations.schema_router.routes]
     _install_handlers(app)
     # Inside RequestContext: JSON of 1 kB or more is gzip-compressed for clients that accept
     # it (a plan of 400 kB leaves as about 100 kB); images and compressed types pass as they are.
