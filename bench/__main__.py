@@ -7,7 +7,7 @@ import importlib
 import importlib.util
 import sys
 
-ALL = ("astar", "plan", "quality", "scale", "footprint", "simulate", "service")
+ALL = ("astar", "plan", "quality", "scale", "footprint", "simulate", "service", "replicas")
 
 
 def _run(name: str, argv: list[str]) -> int:
