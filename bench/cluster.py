@@ -1,13 +1,8 @@
-"""Real processes on loopback for the multi-replica test and bench: a PostgreSQL server,
-``trackplan serve`` replicas and an nginx in front of them, each started and stopped with
-bounded waits. Nothing here is a stand-in: the same binaries a deployment runs.
+"""Real processes on loopback for the multi-replica test and bench: ``trackplan serve``
+replicas and an nginx in front of them, each started and stopped with bounded waits. Nothing
+here is a stand-in: the same binaries a deployment runs. (The PostgreSQL server they share is
+tests/pgserver.py's, the one the store tests use.)
 
-- :class:`Postgres`: Debian's PostgreSQL (``/usr/lib/postgresql/<version>/bin``), a fresh
-  cluster in a temporary folder (``initdb``, trust authentication on 127.0.0.1 only), one
-  database. ``initdb`` refuses to run as root, so as root the server runs as the ``postgres``
-  user the Debian package creates (the child process switches to it before it starts the
-  program, so the process we signal is the server itself). :func:`postgres_unavailable` says
-  why none can start here (callers skip with that reason).
 - :class:`Replica`: ``trackplan serve`` on a free port with the given ``TRACKPLAN_*``
   environment; ``kill()`` is ``kill -9`` of the server process (its workers follow it, see
   app/workers.py).
@@ -20,17 +15,14 @@ bounded waits. Nothing here is a stand-in: the same binaries a deployment runs.
 
 from __future__ import annotations
 
-import glob
 import json
 import os
-import pwd
 import re
 import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -39,7 +31,6 @@ import httpx
 REPO = Path(__file__).resolve().parents[1]
 NGINX_CONF = REPO / "deploy" / "nginx.conf"
 START_TIMEOUT = 180.0  # s, bounded wait for a replica's /readyz (cold caches on a busy machine)
-PG_START_TIMEOUT = 60.0
 
 
 def free_port() -> int:
@@ -54,107 +45,6 @@ def _wait(proc: subprocess.Popen, timeout: float) -> None:
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait(timeout=10)
-
-
-# -- PostgreSQL -------------------------------------------------------------------------------
-def postgres_bin() -> Path | None:
-    """The newest installed PostgreSQL's bin folder (Debian layout), or None."""
-    found = sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"),
-                   key=lambda p: int(re.search(r"/(\d+)/bin", p).group(1)))  # type: ignore[union-attr]
-    return Path(found[-1]).parent if found else None
-
-
-def postgres_unavailable() -> str | None:
-    """Why no PostgreSQL server can be started here, or None when one can."""
-    if postgres_bin() is None:
-        return "PostgreSQL is not installed (Debian package postgresql: /usr/lib/postgresql/*/bin)"
-    if os.geteuid() == 0:
-        try:
-            pwd.getpwnam("postgres")
-        except KeyError:
-            return "running as root and there is no postgres user to run the server as"
-    return None
-
-
-class Postgres:
-    """A throw-away PostgreSQL cluster on 127.0.0.1:<free port> with database ``db``."""
-
-    def __init__(self, db: str = "trackplan") -> None:
-        reason = postgres_unavailable()
-        if reason:
-            raise RuntimeError(reason)
-        self.bin = postgres_bin()
-        self.db = db
-        self.port = free_port()
-        self.user = "postgres" if os.geteuid() == 0 else pwd.getpwuid(os.geteuid()).pw_name
-        # Not under the caller's temporary folder: that may be closed to other users.
-        self.folder = Path(tempfile.mkdtemp(prefix="trackplan-pg-"))
-        self.data = self.folder / "data"
-        self.log = self.folder / "postgres.log"
-        self.proc: subprocess.Popen | None = None
-        if os.geteuid() == 0:
-            entry = pwd.getpwnam("postgres")
-            os.chown(self.folder, entry.pw_uid, entry.pw_gid)
-        os.chmod(self.folder, 0o700)
-
-    @property
-    def url(self) -> str:
-        return f"postgresql://{self.user}@127.0.0.1:{self.port}/{self.db}"
-
-    def _owner(self) -> dict:
-        """Popen arguments that run a program as the postgres user when we are root."""
-        if os.geteuid() != 0:
-            return {}
-        entry = pwd.getpwnam("postgres")
-        env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(self.folder),
-               "LANG": "C.UTF-8"}
-        return {"user": entry.pw_uid, "group": entry.pw_gid, "extra_groups": [], "env": env}
-
-    def _run(self, argv: list[str], timeout: float = 120.0) -> None:
-        result = subprocess.run(argv, capture_output=True, text=True, timeout=timeout,
-                                cwd=self.folder, **self._owner())
-        if result.returncode != 0:
-            raise RuntimeError(f"{argv[0]} failed: {result.stdout}{result.stderr}")
-
-    def start(self) -> Postgres:
-        assert self.bin is not None
-        self._run([str(self.bin / "initdb"), "-D", str(self.data), "-U", self.user,
-                   "-A", "trust", "-E", "UTF8", "--no-instructions"])
-        log = open(self.log, "wb")  # noqa: SIM115 - the server writes to it until stop()
-        # Loopback only; the socket in our own folder (not /var/run/postgresql).
-        self.proc = subprocess.Popen(
-            [str(self.bin / "postgres"), "-D", str(self.data),
-             "-c", "listen_addresses=127.0.0.1", "-p", str(self.port),
-             "-c", f"unix_socket_directories={self.folder}", "-c", "max_connections=200"],
-            stdout=log, stderr=subprocess.STDOUT, cwd=self.folder, **self._owner())
-        log.close()
-        deadline = time.monotonic() + PG_START_TIMEOUT
-        while True:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"postgres exited: {self.log.read_text()}")
-            ready = subprocess.run([str(self.bin / "pg_isready"), "-q", "-h", "127.0.0.1",
-                                    "-p", str(self.port)], timeout=10)
-            if ready.returncode == 0:
-                break
-            if time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError(f"postgres not ready in {PG_START_TIMEOUT} s")
-            time.sleep(0.2)
-        self._run([str(self.bin / "createdb"), "-h", "127.0.0.1", "-p", str(self.port),
-                   "-U", self.user, self.db])
-        return self
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)  # "fast" shutdown
-            _wait(self.proc, 30)
-        shutil.rmtree(self.folder, ignore_errors=True)
-
-    def __enter__(self) -> Postgres:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
 
 # -- trackplan replicas -----------------------------------------------------------------------

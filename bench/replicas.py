@@ -8,9 +8,9 @@ measured in alternating rounds of the same run:
 - replicas: two ``trackplan serve`` with ``TRACKPLAN_WORKERS=1`` each, behind an nginx running
   deploy/nginx.conf's settings (bench/cluster.py renders it for loopback).
 
-All three servers share one store: a PostgreSQL server started for the run (as deploy/k8s and
-``docker compose --profile postgres`` run it), or with ``--sqlite`` (or where PostgreSQL cannot
-start here) one SQLite file. The load is the depot scenario
+All three servers share one store: a PostgreSQL server started for the run (tests/pgserver.py,
+the tests' own; as deploy/k8s and ``docker compose --profile postgres`` run it), or with
+``--sqlite`` (or where PostgreSQL cannot start here) one SQLite file. The load is the depot scenario
 (``../shared/data/scenarios/nav2_depot.json``: its map uploaded once, then its plan request by
 ``map_id``) from 8 clients (threads, one keep-alive connection each, as ``bench service``).
 Every server's queue limit is 16, so no layout sheds load (a 503 is counted and reported).
@@ -32,8 +32,9 @@ from pathlib import Path
 
 import httpx
 
-from bench.cluster import Nginx, Postgres, nginx_bin, postgres_unavailable, start_replicas
+from bench.cluster import Nginx, nginx_bin, start_replicas
 from bench.service import run_level
+from tests import pgserver
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO.parent / "shared" / "data" / "scenarios" / "nav2_depot.json"
@@ -69,12 +70,15 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="trackplan-bench-replicas-") as tmp, \
             contextlib.ExitStack() as stack:
         folder = Path(tmp)
-        reason = "--sqlite" if args.sqlite else postgres_unavailable()
-        if reason is None:
-            pg = stack.enter_context(Postgres())
-            db, store = pg.url, f"PostgreSQL ({pg.bin.parent.name if pg.bin else '?'})"
-        else:
-            db, store = str(folder / "bench.db"), f"one SQLite file ({reason})"
+        db, store = str(folder / "bench.db"), "one SQLite file (--sqlite)"
+        if not args.sqlite:
+            try:
+                pg = pgserver.start()
+            except pgserver.Unavailable as exc:
+                store = f"one SQLite file (no PostgreSQL: {exc})"
+            else:
+                stack.callback(pg.stop)
+                db, store = pg.database(), f"PostgreSQL {pg.bindir.parent.name}"
         base = {"TRACKPLAN_DB": db, "TRACKPLAN_QUEUE_LIMIT": "16",
                 "TRACKPLAN_LOG_LEVEL": "WARNING"}
         servers = start_replicas(folder, [{**base, "TRACKPLAN_WORKERS": "2"},

@@ -1,7 +1,8 @@
 """Two replicas on one PostgreSQL store behind nginx, as ``docker compose --profile postgres``
-and deploy/k8s run them, proven on loopback with the real processes (bench/cluster.py): a
-PostgreSQL server started for the test, two ``trackplan serve`` and an nginx running
-deploy/nginx.conf's upstream and retry settings.
+and deploy/k8s run them, proven on loopback with the real processes: the tests' PostgreSQL
+server (tests/pgserver.py), two ``trackplan serve`` and an nginx running deploy/nginx.conf's
+upstream and retry settings (bench/cluster.py). The same test runs on one shared SQLite file
+(``docker compose --profile scale``, one host).
 
 A map uploaded through one replica is planned on through the other; during a burst of uploads
 through nginx one replica is killed with ``kill -9``; every upload that was acknowledged (201)
@@ -23,14 +24,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bench.cluster import (
-    Nginx,
-    Postgres,
-    Replica,
-    nginx_bin,
-    postgres_unavailable,
-    start_replicas,
-)
+from bench.cluster import Nginx, Replica, nginx_bin, start_replicas
 
 pytestmark = pytest.mark.slow  # real PostgreSQL, nginx and two servers; `make test` runs it
 
@@ -40,19 +34,14 @@ BURST = 40  # uploads in the burst
 KILL_AFTER = 10  # acknowledged burst uploads before the kill -9
 
 
-@pytest.fixture(params=["sqlite"])
-def store_url(request, tmp_path: Path):
-    """The replicas' shared store: one SQLite file (the compose scale profile, one host)."""
+@pytest.fixture()
+def replica_db(store_db: str) -> str:
+    """The replicas' shared store (tests/conftest.py's ``store_db``): a new PostgreSQL database
+    on the session's server (as deploy/k8s and ``docker compose --profile postgres`` run
+    them), or one SQLite file on one host (``docker compose --profile scale``)."""
     if nginx_bin() is None:
         pytest.skip("nginx is not installed")
-    if request.param == "sqlite":
-        yield str(tmp_path / "shared.db")
-        return
-    reason = postgres_unavailable()
-    if reason:
-        pytest.skip(reason)
-    with Postgres() as pg:
-        yield pg.url
+    return store_db
 
 
 def grid_rows(i: int) -> list[str]:
@@ -92,8 +81,8 @@ def _plan_checks(body: dict, rows: list[str], start: tuple, goal: tuple) -> None
         assert not occupied[int(y / 0.1), int(x / 0.1)], (x, y)
 
 
-def test_two_replicas_behind_nginx_survive_kill_9(store_url: str, tmp_path: Path) -> None:
-    a, b = start_replicas(tmp_path, [_env(store_url), _env(store_url)])
+def test_two_replicas_behind_nginx_survive_kill_9(replica_db: str, tmp_path: Path) -> None:
+    a, b = start_replicas(tmp_path, [_env(replica_db), _env(replica_db)])
     nginx: Nginx | None = None
     try:
         nginx = Nginx(tmp_path, [a.address, b.address]).start()
