@@ -3,6 +3,12 @@
 # Settings class). TRACKPLAN_DB is not here: it holds the database password, so it comes from
 # the Secret (deployment.yaml).
 #
+# TRACKPLAN_DB_POOL_SIZE bounds each pool of PostgreSQL connections. Every process of a pod
+# (the service and each worker) has two, one for maps and one for plans, so a pod opens at most
+#   2 x TRACKPLAN_DB_POOL_SIZE x (1 + TRACKPLAN_WORKERS) = 2 x 2 x 3 = 12 connections,
+# and hpa.yaml's maxReplicas (6) plus a rolling update's surge pod (1) at most 7 x 12 = 84:
+# under PostgreSQL's default max_connections (100, 3 of them kept for superusers).
+#
 # TRACKPLAN_WORKERS must be set: its default is the core count the process may run on, which
 # in a pod is the node's, not the CPU the pod is given. deployment.yaml derives the pod's CPU
 # and memory from TRACKPLAN_WORKERS and TRACKPLAN_WORKER_MEMORY; change them together.
@@ -14,6 +20,7 @@ metadata:
     app.kubernetes.io/name: trackplan
 data:
   TRACKPLAN_WORKERS: "2"
+  TRACKPLAN_DB_POOL_SIZE: "2"
   TRACKPLAN_WORKER_MEMORY: "900MiB"
   TRACKPLAN_QUEUE_LIMIT: "8"
   TRACKPLAN_REQUEST_TIMEOUT: "30"

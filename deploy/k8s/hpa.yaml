@@ -2,8 +2,8 @@
 # the request (deployment.yaml: one core per worker) is the load. 70 % leaves room for a burst
 # while a new pod warms up (its /readyz turns 200 once its workers are warmed).
 #
-# Database connections grow with the replicas: keep maxReplicas x the connections one replica
-# opens below the server's max_connections (PostgreSQL's default is 100).
+# Database connections grow with the replicas: (maxReplicas + 1 surge pod) x the connections one
+# pod may open (configmap.yaml: 12) stays below the server's max_connections (default 100).
 apiVersion: autoscaling/v2
 kind: HorizontalPodAutoscaler
 metadata:

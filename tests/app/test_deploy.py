@@ -352,6 +352,18 @@ def test_k8s_settings_probes_resources_and_grace_match_the_app() -> None:
     request, cpu_limit = (_quantity(resources[k]["cpu"]) for k in ("requests", "limits"))
     assert settings.workers < request <= cpu_limit <= settings.workers + 1
 
+    # PostgreSQL connections: each process of a pod (the service, each worker) holds two pools
+    # (maps, plans) of at most TRACKPLAN_DB_POOL_SIZE; every pod the HPA may run, plus the
+    # rolling update's surge, fits PostgreSQL's default max_connections less its 3 reserved.
+    per_pod = 2 * settings.db_pool_size * (1 + settings.workers)
+    deployment = objects["Deployment", "trackplan"]["spec"]
+    pods = (objects["HorizontalPodAutoscaler", "trackplan"]["spec"]["maxReplicas"]
+            + deployment["strategy"]["rollingUpdate"]["maxSurge"])
+    pg_args = objects["StatefulSet", "trackplan-postgres"]["spec"]["template"]["spec"][
+        "containers"][0].get("args", [])
+    assert not any("max_connections" in a for a in pg_args)  # the default, 100
+    assert pods * per_pod <= 100 - 3
+
     # Shutdown: preStop, then SIGTERM's drain (longer than a solve), all within the grace.
     pre_stop = container["lifecycle"]["preStop"]["exec"]["command"]
     assert pre_stop[0] == "sleep"
