@@ -52,6 +52,7 @@ spec:
         runAsNonRoot: true
         runAsUser: 10001
         runAsGroup: 10001
+        fsGroup: 10001  # mounted Secrets (api-keys/) readable by the service's group
         seccompProfile:
           type: RuntimeDefault
       # Replicas on different nodes where there are several.

@@ -370,3 +370,45 @@ def test_k8s_settings_probes_resources_and_grace_match_the_app() -> None:
     grace = pod["terminationGracePeriodSeconds"]
     assert grace > float(pre_stop[1]) + settings.graceful_shutdown_timeout
     assert settings.graceful_shutdown_timeout > settings.request_timeout
+
+
+def _merge_by_name(base: object, patch: object) -> object:
+    """A strategic merge as kustomize applies deployment-api-keys.yaml: mappings merge key by
+    key, lists of named items merge by name (containers, env, volumes, volumeMounts)."""
+    if isinstance(base, dict) and isinstance(patch, dict):
+        return {**base, **{k: _merge_by_name(base.get(k), v) for k, v in patch.items()}}
+    if isinstance(base, list) and isinstance(patch, list) and all(
+            isinstance(i, dict) and "name" in i for i in base + patch):
+        merged = {i["name"]: i for i in base}
+        for item in patch:
+            merged[item["name"]] = _merge_by_name(merged.get(item["name"], {}), item)
+        return list(merged.values())
+    return patch
+
+
+def test_k8s_api_keys_overlay_mounts_the_keys_file() -> None:
+    overlay = K8S / "api-keys"
+    kustomization = yaml.safe_load((overlay / "kustomization.yaml").read_text())
+    assert kustomization["resources"] == ["../"]
+    patches = [p["path"] for p in kustomization["patches"]]
+    assert sorted(patches) == sorted(p.name for p in overlay.glob("*.yaml")
+                                     if p.name != "kustomization.yaml")
+    (patch,) = (yaml.safe_load((overlay / p).read_text()) for p in patches)
+    base = _objects()["Deployment", "trackplan"]
+    assert (patch["kind"], patch["metadata"]["name"]) == ("Deployment", "trackplan")
+    deployment = _merge_by_name(base, patch)
+    kubernetes_validate = pytest.importorskip(
+        "kubernetes_validate", reason="kubernetes-validate is not installed (dev extra)")
+    kubernetes_validate.validate(deployment, K8S_VERSION, strict=True)
+    pod = deployment["spec"]["template"]["spec"]
+    (container,) = pod["containers"]  # merged into the one container, not a second one
+    env = {e["name"]: e for e in container["env"]}
+    assert set(env) == {"TRACKPLAN_DB", "TRACKPLAN_API_KEYS_FILE"}
+    assert "api_keys_file" in Settings.model_fields
+    keys_file = Path(env["TRACKPLAN_API_KEYS_FILE"]["value"])
+    (mount,) = (m for m in container["volumeMounts"] if m["name"] == "api-keys")
+    assert keys_file.parent == Path(mount["mountPath"]) and mount["readOnly"] is True
+    (volume,) = (v for v in pod["volumes"] if v["name"] == mount["name"])
+    # The Secret's files are root's, readable by the pod's fsGroup: the service's own group.
+    assert volume["secret"]["defaultMode"] & 0o040
+    assert pod["securityContext"]["fsGroup"] == pod["securityContext"]["runAsGroup"]
