@@ -224,7 +224,10 @@ def main(argv: list[str]) -> int:
     print(f"POST /v1/plans on the nav2 depot by map_id ({grid.shape[1]} x {grid.shape[0]} "
           f"cells), {os.cpu_count()} cores, server workers = "
           f"{args.workers or 'default (core count)'}\n")
-    return print_rows(rows)
+    status = print_rows(rows)
+    if walls:
+        print_batch(walls, args.batch_rounds)
+    return status
 
 
 def scenario_main(args: argparse.Namespace) -> int:
@@ -271,20 +274,23 @@ def print_rows(rows: list[dict]) -> int:
         print(f"| {row['clients']} | {row['requests']} | {row['ok']} | {row['rejected']} | "
               f"{other} | {row['p50'] * 1000:.0f} | {row['p95'] * 1000:.0f} | "
               f"{row['rate']:.1f} |")
-    if walls:
-        print(f"\n{BATCH_SIZE} plans (the same requests), median of {args.batch_rounds} "
-              "rounds; the last column: against 32 single calls from one client\n")
-        print("| form | median wall (s) | plans/s | vs single, 1 client |")
-        print("|---|---:|---:|---:|")
-        base = statistics.median(walls["single, 1 client"])
-        for form, times in walls.items():
-            wall = statistics.median(times)
-            label = ("one POST /v1/plans/batch" if form == "batch"
-                     else f"{BATCH_SIZE} POST /v1/plans, {form[8:]}")
-            print(f"| {label} | {wall:.2f} | {BATCH_SIZE / wall:.1f} | {base / wall:.2f}x |")
     if bad:
         print(f"\nunexpected statuses: {[r['other'] for r in rows]}", file=sys.stderr)
     return 1 if bad else 0
+
+
+def print_batch(walls: dict[str, list[float]], rounds: int) -> None:
+    """Print the batch table: wall times (s) per form against 32 single calls, 1 client."""
+    print(f"\n{BATCH_SIZE} plans (the same requests), median of {rounds} "
+          "rounds; the last column: against 32 single calls from one client\n")
+    print("| form | median wall (s) | plans/s | vs single, 1 client |")
+    print("|---|---:|---:|---:|")
+    base = statistics.median(walls["single, 1 client"])
+    for form, times in walls.items():
+        wall = statistics.median(times)
+        label = ("one POST /v1/plans/batch" if form == "batch"
+                 else f"{BATCH_SIZE} POST /v1/plans, {form[8:]}")
+        print(f"| {label} | {wall:.2f} | {BATCH_SIZE / wall:.1f} | {base / wall:.2f}x |")
 
 
 if __name__ == "__main__":  # pragma: no cover
