@@ -66,9 +66,11 @@ DIRECTED_LIMITATIONS = ("SOFT", "RESTRICTED", "STRICT")
 BIDIRECTED_LIMITATIONS = ("SOFT", "RESTRICTED")
 _ACTION_LISTS = ("entryActions", "duringActions", "exitActions")
 
-#: Most zones per set and vertices per zone (the raster and the checks are linear in them).
+#: Most zones per set, vertices per zone and vertices per set (the raster and the checks are
+#: linear in them, the polygon's self-intersection test quadratic in a zone's vertices).
 MAX_ZONES = 1000
 MAX_VERTICES = 1000
+MAX_SET_VERTICES = 20_000
 
 #: A PENALTY zone of factor p adds PENALTY_BASE ** p - 1 to the step-cost multiplier of its
 #: cells (p = 0: nothing; p = 0.5: a step costs about 32 times its length; p = 1: 1000 times,
@@ -128,15 +130,44 @@ class Zone:
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """(n,) bool: the points (n, 2) m lie inside the polygon or on its boundary."""
+        return self.near(xy, 0.0)
+
+    def near(self, xy: np.ndarray, dist: float) -> np.ndarray:
+        """(n,) bool: the points (n, 2) m lie inside the polygon or within ``dist`` m of it
+        (1e-12 m counts as on it). Only the points in the polygon's bounding box widened by
+        ``dist`` are tested, in chunks of bounded memory."""
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return points_in_polygon(pts, self.vertices) | (
-            polygon_distance(pts, self.vertices) <= 1e-12)
+        tol = dist + 1e-12
+        lo, hi = self.vertices.min(axis=0) - tol, self.vertices.max(axis=0) + tol
+        out = np.zeros(len(pts), dtype=bool)
+        idx = np.flatnonzero(np.all((pts >= lo) & (pts <= hi), axis=1))
+        for chunk in _chunks(idx, len(self.vertices)):
+            sub = pts[chunk]
+            out[chunk] = points_in_polygon(sub, self.vertices) | (
+                polygon_distance(sub, self.vertices) <= tol)
+        return out
 
     def distance(self, xy: np.ndarray) -> np.ndarray:
-        """(n,) m: from each point (n, 2) to the polygon (0 inside)."""
+        """(n,) m: from each point (n, 2) to the polygon (0 inside), in chunks of bounded
+        memory."""
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return np.where(points_in_polygon(pts, self.vertices), 0.0,
-                        polygon_distance(pts, self.vertices))
+        out = np.empty(len(pts))
+        for chunk in _chunks(np.arange(len(pts)), len(self.vertices)):
+            sub = pts[chunk]
+            out[chunk] = np.where(points_in_polygon(sub, self.vertices), 0.0,
+                                  polygon_distance(sub, self.vertices))
+        return out
+
+
+#: Points x polygon edges per chunk of the vectorised polygon tests (about 100 MB of
+#: temporaries at most).
+_CHUNK_ELEMENTS = 1_000_000
+
+
+def _chunks(idx: np.ndarray, edges: int) -> list[np.ndarray]:
+    """``idx`` cut into pieces of at most _CHUNK_ELEMENTS / edges points."""
+    step = max(1, _CHUNK_ELEMENTS // max(edges, 1))
+    return [idx[i:i + step] for i in range(0, len(idx), step)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -344,6 +375,11 @@ def parse_zone_set(data: Any, *, prefix: str = "") -> ZoneSet:
         raise _fail(f"zones must be an array, got {echo(zones, 60)}", f"{prefix}zones")
     if len(zones) > MAX_ZONES:
         raise _fail(f"at most {MAX_ZONES} zones per set, got {len(zones)}", f"{prefix}zones")
+    total = sum(len(z["vertices"]) for z in zones
+                if isinstance(z, dict) and isinstance(z.get("vertices"), list))
+    if total > MAX_SET_VERTICES:
+        raise _fail(f"at most {MAX_SET_VERTICES} vertices per zone set, got {total}",
+                    f"{prefix}zones")
     seen: dict[str, int] = {}
     parsed = tuple(_zone(z, i, prefix, seen) for i, z in enumerate(zones))
     assert map_id is not None and set_id is not None
@@ -722,7 +758,7 @@ def node_speed_caps(zone_set: ZoneSet | None, xy: np.ndarray, s_xy: np.ndarray,
     seg = np.clip(np.searchsorted(s_nodes, s_xy, side="right") - 1, 0, s_nodes.size - 2)
     for zone in zones:
         assert zone.maximum_speed is not None
-        near = zone.distance(xy) <= 0.5 * h + 1e-12
+        near = zone.near(xy, 0.5 * h)
         if not np.any(near):
             continue
         if zone.maximum_speed < robot_v_min:

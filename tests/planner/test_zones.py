@@ -362,3 +362,20 @@ def test_a_footprint_against_the_body_blocked_cells_stays_out_of_blocked_zones()
             assert hit, (x, y, th)
             overlapping += 1
     assert overlapping >= 10 and not hits.all()
+
+
+def test_size_limits():
+    ring = [{"x": math.cos(a), "y": math.sin(a)}
+            for a in np.linspace(0, 2 * math.pi, zones.MAX_VERTICES, endpoint=False)]
+    many = {"mapId": "m", "zoneSetId": "s",
+            "zones": [{"zoneId": f"z{i}", "zoneType": "LINE_GUIDED", "vertices": ring}
+                      for i in range(zones.MAX_SET_VERTICES // zones.MAX_VERTICES + 1)]}
+    with pytest.raises(ZoneInvalid) as err:
+        zones.parse_zone_set(many)
+    assert err.value.field == "zones"
+    big = {"mapId": "m", "zoneSetId": "s", "zones": [
+        {"zoneId": "z", "zoneType": "LINE_GUIDED", "vertices": [*ring, ring[0]]}]}
+    with pytest.raises(ZoneInvalid) as err:
+        zones.parse_zone_set(big)
+    assert err.value.field == "zones[0].vertices" and err.value.zone_id == "z"
+    zones.parse_zone_set({"mapId": "m", "zoneSetId": "s", "zones": many["zones"][:1]})
