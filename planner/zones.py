@@ -431,13 +431,22 @@ def _check_simple(v: np.ndarray, field: str, zone_id: str, index: int) -> None:
     i, j = np.asarray(pairs[0]), np.asarray(pairs[1])
     p, r, q, s = v[i], d[i], v[j], d[j]
     qp = q - p
-    rxs = _cross(r[:, 0], r[:, 1], s[:, 0], s[:, 1])
-    o1 = _cross(r[:, 0], r[:, 1], qp[:, 0], qp[:, 1])  # q against edge i
-    o2 = _cross(r[:, 0], r[:, 1], qp[:, 0] + s[:, 0], qp[:, 1] + s[:, 1])  # q + s against i
-    o3 = _cross(s[:, 0], s[:, 1], -qp[:, 0], -qp[:, 1])  # p against edge j
-    o4 = _cross(s[:, 0], s[:, 1], -qp[:, 0] + r[:, 0], -qp[:, 1] + r[:, 1])  # p + r against j
-    crossing = (o1 * o2 <= eps) & (o3 * o4 <= eps)
-    collinear = (np.abs(rxs) <= eps) & (np.abs(o1) <= eps)
+    rn = np.hypot(r[:, 0], r[:, 1])
+    sn = np.hypot(s[:, 0], s[:, 1])
+    tiny = 1e-12 * scale
+
+    def side(o: np.ndarray, norm: np.ndarray) -> np.ndarray:
+        """The sign of a point's side of an edge, 0 within ``tiny`` m of its line."""
+        dist = o / norm
+        return np.where(np.abs(dist) <= tiny, 0.0, np.sign(dist))
+
+    # signed distances of each edge's ends to the other's line
+    o1 = side(_cross(r[:, 0], r[:, 1], qp[:, 0], qp[:, 1]), rn)  # q against edge i
+    o2 = side(_cross(r[:, 0], r[:, 1], qp[:, 0] + s[:, 0], qp[:, 1] + s[:, 1]), rn)
+    o3 = side(_cross(s[:, 0], s[:, 1], -qp[:, 0], -qp[:, 1]), sn)  # p against edge j
+    o4 = side(_cross(s[:, 0], s[:, 1], -qp[:, 0] + r[:, 0], -qp[:, 1] + r[:, 1]), sn)
+    crossing = (o1 * o2 <= 0) & (o3 * o4 <= 0)
+    collinear = (o1 == 0) & (o2 == 0)
     # collinear edges meet only if their projections overlap
     rr = np.maximum(np.sum(r * r, axis=1), eps)
     t0 = np.sum(qp * r, axis=1) / rr

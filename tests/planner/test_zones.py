@@ -379,3 +379,67 @@ def test_size_limits():
         zones.parse_zone_set(big)
     assert err.value.field == "zones[0].vertices" and err.value.zone_id == "z"
     zones.parse_zone_set({"mapId": "m", "zoneSetId": "s", "zones": many["zones"][:1]})
+
+
+def _exact_simple(pts: list[tuple[int, int]]) -> bool:
+    """Brute force in exact integer arithmetic: no two non-adjacent edges share a point,
+    adjacent ones only their vertex, and no zero-length edge."""
+    k = len(pts)
+
+    def orient(a, b, c):
+        v = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+        return (v > 0) - (v < 0)
+
+    def on(a, b, c):  # c on segment ab, given collinear
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and \
+            min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    def meet(a, b, c, d):
+        o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+        if o1 != o2 and o3 != o4 and 0 not in (o1, o2, o3, o4):
+            return True
+        return ((o1 == 0 and on(a, b, c)) or (o2 == 0 and on(a, b, d))
+                or (o3 == 0 and on(c, d, a)) or (o4 == 0 and on(c, d, b)))
+
+    edges = [(pts[i], pts[(i + 1) % k]) for i in range(k)]
+    if any(a == b for a, b in edges):
+        return False
+    for i in range(k):
+        for j in range(i + 1, k):
+            (a, b), (c, d) = edges[i], edges[j]
+            if j == i + 1 or (i == 0 and j == k - 1):
+                shared = b if j == i + 1 else a
+                other_i = a if j == i + 1 else b
+                other_j = d if j == i + 1 else c
+                # adjacent: only a fold back (collinear, pointing into each other) meets
+                if orient(other_i, shared, other_j) == 0 and (
+                        on(other_i, shared, other_j) or on(shared, other_j, other_i)):
+                    return False
+                continue
+            if meet(a, b, c, d):
+                return False
+    return True
+
+
+def test_simple_polygon_check_against_exact_brute_force():
+    rng = np.random.default_rng(17)
+    agree = {True: 0, False: 0}
+    for _ in range(600):
+        k = int(rng.integers(3, 7))
+        pts = [(int(x), int(y)) for x, y in rng.integers(0, 5, size=(k, 2))]
+        want = _exact_simple(pts) and zones_area(pts) != 0
+        data = {"mapId": "m", "zoneSetId": "s", "zones": [
+            {"zoneId": "z", "zoneType": "LINE_GUIDED",
+             "vertices": [{"x": x * 0.7, "y": y * 0.7} for x, y in pts]}]}
+        try:
+            zones.parse_zone_set(data)
+            got = True
+        except ZoneInvalid:
+            got = False
+        assert got == want, pts
+        agree[want] += 1
+    assert agree[True] > 30 and agree[False] > 30
+
+
+def zones_area(pts) -> int:
+    return sum(a[0] * b[1] - a[1] * b[0] for a, b in zip(pts, pts[1:] + pts[:1], strict=True))
