@@ -318,7 +318,8 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     """Plan a timed, trackable trajectory for ``problem``.
 
     ``costmap`` may be passed by callers that cache inflation themselves (the service caches
-    per stored map); otherwise :func:`inflated_costmap` is used.
+    per stored map; it must be built for ``problem.zones``, see :func:`build_costmap`);
+    otherwise :func:`inflated_costmap` is used.
     Raises the ``planner.errors`` exceptions of the stages.
     """
     _check_distinct_ends(problem)
