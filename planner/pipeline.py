@@ -333,7 +333,8 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     """Plan a timed, trackable trajectory for ``problem``.
 
     ``costmap`` may be passed by callers that cache inflation themselves (the service caches
-    per stored map); otherwise :func:`inflated_costmap` is used.
+    per stored map; it must be built for ``problem.zones``, see :func:`build_costmap`);
+    otherwise :func:`inflated_costmap` is used.
     The route is split into legs at its rest points and joined with turns on the spot and
     dwells (:mod:`.legs`); a key point at a dead end is served by stopping and turning when
     that is faster than the loop (both are planned and timed).
