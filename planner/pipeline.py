@@ -201,7 +201,7 @@ def _sites(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
         dead_end_reach=max(DEAD_END_REACH_TURNS / robot.kappa_max,
                            DEAD_END_REACH_CELLS * problem.grid.resolution),
     )
-    if sites is None:
+    if sites is None or not zones.sites_follow_route(cmap, problem.grid, found.cells, sites.xy):
         return None
     return search.Route(cells=found.cells, xy=sites.xy, waypoint_index=sites.waypoint_index,
                         length=found.length, expansions=found.expansions)
@@ -318,7 +318,8 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     """Plan a timed, trackable trajectory for ``problem``.
 
     ``costmap`` may be passed by callers that cache inflation themselves (the service caches
-    per stored map); otherwise :func:`inflated_costmap` is used.
+    per stored map; it must be built for ``problem.zones``, see :func:`build_costmap`);
+    otherwise :func:`inflated_costmap` is used.
     Raises the ``planner.errors`` exceptions of the stages.
     """
     _check_distinct_ends(problem)

@@ -66,9 +66,11 @@ DIRECTED_LIMITATIONS = ("SOFT", "RESTRICTED", "STRICT")
 BIDIRECTED_LIMITATIONS = ("SOFT", "RESTRICTED")
 _ACTION_LISTS = ("entryActions", "duringActions", "exitActions")
 
-#: Most zones per set and vertices per zone (the raster and the checks are linear in them).
+#: Most zones per set, vertices per zone and vertices per set (the raster and the checks are
+#: linear in them, the polygon's self-intersection test quadratic in a zone's vertices).
 MAX_ZONES = 1000
 MAX_VERTICES = 1000
+MAX_SET_VERTICES = 20_000
 
 #: A PENALTY zone of factor p adds PENALTY_BASE ** p - 1 to the step-cost multiplier of its
 #: cells (p = 0: nothing; p = 0.5: a step costs about 32 times its length; p = 1: 1000 times,
@@ -91,6 +93,10 @@ STRICT_TOLERANCE = math.pi / 4
 #: direction (cosine above this), so the smoothed curve keeps a margin; the trajectory is
 #: then checked against 90 degrees itself.
 RESTRICTED_MIN_COS = 1e-6
+#: RESTRICTED and STRICT rules reach this many cells beyond their polygon in the search
+#: (into cells no direction zone holds), as far as the smoothed curve may cut the grid
+#: route's corners (the pipeline keeps the same margin from obstacles).
+DIRECTION_MARGIN_CELLS = 2.0
 #: Samples that move less than this (m) between neighbours have no heading of travel
 #: (turning in place, stops): the direction rules do not judge them.
 MIN_TRAVEL = 1e-6
@@ -124,15 +130,44 @@ class Zone:
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """(n,) bool: the points (n, 2) m lie inside the polygon or on its boundary."""
+        return self.near(xy, 0.0)
+
+    def near(self, xy: np.ndarray, dist: float) -> np.ndarray:
+        """(n,) bool: the points (n, 2) m lie inside the polygon or within ``dist`` m of it
+        (1e-12 m counts as on it). Only the points in the polygon's bounding box widened by
+        ``dist`` are tested, in chunks of bounded memory."""
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return points_in_polygon(pts, self.vertices) | (
-            polygon_distance(pts, self.vertices) <= 1e-12)
+        tol = dist + 1e-12
+        lo, hi = self.vertices.min(axis=0) - tol, self.vertices.max(axis=0) + tol
+        out = np.zeros(len(pts), dtype=bool)
+        idx = np.flatnonzero(np.all((pts >= lo) & (pts <= hi), axis=1))
+        for chunk in _chunks(idx, len(self.vertices)):
+            sub = pts[chunk]
+            out[chunk] = points_in_polygon(sub, self.vertices) | (
+                polygon_distance(sub, self.vertices) <= tol)
+        return out
 
     def distance(self, xy: np.ndarray) -> np.ndarray:
-        """(n,) m: from each point (n, 2) to the polygon (0 inside)."""
+        """(n,) m: from each point (n, 2) to the polygon (0 inside), in chunks of bounded
+        memory."""
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return np.where(points_in_polygon(pts, self.vertices), 0.0,
-                        polygon_distance(pts, self.vertices))
+        out = np.empty(len(pts))
+        for chunk in _chunks(np.arange(len(pts)), len(self.vertices)):
+            sub = pts[chunk]
+            out[chunk] = np.where(points_in_polygon(sub, self.vertices), 0.0,
+                                  polygon_distance(sub, self.vertices))
+        return out
+
+
+#: Points x polygon edges per chunk of the vectorised polygon tests (about 100 MB of
+#: temporaries at most).
+_CHUNK_ELEMENTS = 1_000_000
+
+
+def _chunks(idx: np.ndarray, edges: int) -> list[np.ndarray]:
+    """``idx`` cut into pieces of at most _CHUNK_ELEMENTS / edges points."""
+    step = max(1, _CHUNK_ELEMENTS // max(edges, 1))
+    return [idx[i:i + step] for i in range(0, len(idx), step)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -340,6 +375,11 @@ def parse_zone_set(data: Any, *, prefix: str = "") -> ZoneSet:
         raise _fail(f"zones must be an array, got {echo(zones, 60)}", f"{prefix}zones")
     if len(zones) > MAX_ZONES:
         raise _fail(f"at most {MAX_ZONES} zones per set, got {len(zones)}", f"{prefix}zones")
+    total = sum(len(z["vertices"]) for z in zones
+                if isinstance(z, dict) and isinstance(z.get("vertices"), list))
+    if total > MAX_SET_VERTICES:
+        raise _fail(f"at most {MAX_SET_VERTICES} vertices per zone set, got {total}",
+                    f"{prefix}zones")
     seen: dict[str, int] = {}
     parsed = tuple(_zone(z, i, prefix, seen) for i, z in enumerate(zones))
     assert map_id is not None and set_id is not None
@@ -391,13 +431,22 @@ def _check_simple(v: np.ndarray, field: str, zone_id: str, index: int) -> None:
     i, j = np.asarray(pairs[0]), np.asarray(pairs[1])
     p, r, q, s = v[i], d[i], v[j], d[j]
     qp = q - p
-    rxs = _cross(r[:, 0], r[:, 1], s[:, 0], s[:, 1])
-    o1 = _cross(r[:, 0], r[:, 1], qp[:, 0], qp[:, 1])  # q against edge i
-    o2 = _cross(r[:, 0], r[:, 1], qp[:, 0] + s[:, 0], qp[:, 1] + s[:, 1])  # q + s against i
-    o3 = _cross(s[:, 0], s[:, 1], -qp[:, 0], -qp[:, 1])  # p against edge j
-    o4 = _cross(s[:, 0], s[:, 1], -qp[:, 0] + r[:, 0], -qp[:, 1] + r[:, 1])  # p + r against j
-    crossing = (o1 * o2 <= eps) & (o3 * o4 <= eps)
-    collinear = (np.abs(rxs) <= eps) & (np.abs(o1) <= eps)
+    rn = np.hypot(r[:, 0], r[:, 1])
+    sn = np.hypot(s[:, 0], s[:, 1])
+    tiny = 1e-12 * scale
+
+    def side(o: np.ndarray, norm: np.ndarray) -> np.ndarray:
+        """The sign of a point's side of an edge, 0 within ``tiny`` m of its line."""
+        dist = o / norm
+        return np.where(np.abs(dist) <= tiny, 0.0, np.sign(dist))
+
+    # signed distances of each edge's ends to the other's line
+    o1 = side(_cross(r[:, 0], r[:, 1], qp[:, 0], qp[:, 1]), rn)  # q against edge i
+    o2 = side(_cross(r[:, 0], r[:, 1], qp[:, 0] + s[:, 0], qp[:, 1] + s[:, 1]), rn)
+    o3 = side(_cross(s[:, 0], s[:, 1], -qp[:, 0], -qp[:, 1]), sn)  # p against edge j
+    o4 = side(_cross(s[:, 0], s[:, 1], -qp[:, 0] + r[:, 0], -qp[:, 1] + r[:, 1]), sn)
+    crossing = (o1 * o2 <= 0) & (o3 * o4 <= 0)
+    collinear = (o1 == 0) & (o2 == 0)
     # collinear edges meet only if their projections overlap
     rr = np.maximum(np.sum(r * r, axis=1), eps)
     t0 = np.sum(qp * r, axis=1) / rr
@@ -504,20 +553,43 @@ def _local(zone: Zone, grid: OccupancyGrid) -> np.ndarray:
     return np.ascontiguousarray(grid.world_to_local(zone.vertices), dtype=np.float64)
 
 
-def cells_touched(zone: Zone, grid: OccupancyGrid) -> np.ndarray:
-    """bool (rows, cols): every cell whose closed square meets the closed polygon (widened
-    by 1e-9 cells, so a polygon along a cell border marks both sides)."""
-    out = np.zeros(grid.shape, dtype=np.bool_)
+def zone_window(zone: Zone, grid: OccupancyGrid, *, touched: bool
+                ) -> tuple[tuple[slice, slice], np.ndarray]:
+    """((rows, cols) slices of the grid, bool mask over them): the cells of the polygon's
+    bounding box (plus a cell, clipped to the grid) that it touches (``touched``: every cell
+    whose closed square meets the closed polygon, widened by 1e-9 cells, so a polygon along a
+    cell border marks both sides) or whose centre lies inside it. Only the window is
+    allocated, so many small zones on a large map cost their own size."""
     poly = _local(zone, grid)
-    _fill_centres(poly, grid.rows, grid.cols, out)
-    _touch_edges(poly, grid.rows, grid.cols, 1e-9, out)
+    r0 = max(int(math.floor(float(poly[:, 1].min()))) - 1, 0)
+    c0 = max(int(math.floor(float(poly[:, 0].min()))) - 1, 0)
+    r1 = min(int(math.floor(float(poly[:, 1].max()))) + 1, grid.rows - 1)
+    c1 = min(int(math.floor(float(poly[:, 0].max()))) + 1, grid.cols - 1)
+    where = (slice(r0, max(r1 + 1, r0)), slice(c0, max(c1 + 1, c0)))
+    out = np.zeros((max(r1 - r0 + 1, 0), max(c1 - c0 + 1, 0)), dtype=np.bool_)
+    if out.size == 0:
+        return where, out
+    shifted = np.ascontiguousarray(poly - np.array([c0, r0], dtype=float))
+    _fill_centres(shifted, out.shape[0], out.shape[1], out)
+    if touched:
+        _touch_edges(shifted, out.shape[0], out.shape[1], 1e-9, out)
+    return where, out
+
+
+def cells_touched(zone: Zone, grid: OccupancyGrid) -> np.ndarray:
+    """bool (rows, cols): every cell whose closed square meets the closed polygon (see
+    :func:`zone_window`)."""
+    out = np.zeros(grid.shape, dtype=np.bool_)
+    where, mask = zone_window(zone, grid, touched=True)
+    out[where] = mask
     return out
 
 
 def cells_centred(zone: Zone, grid: OccupancyGrid) -> np.ndarray:
     """bool (rows, cols): the cells whose centre lies inside the polygon."""
     out = np.zeros(grid.shape, dtype=np.bool_)
-    _fill_centres(_local(zone, grid), grid.rows, grid.cols, out)
+    where, mask = zone_window(zone, grid, touched=False)
+    out[where] = mask
     return out
 
 
@@ -529,7 +601,8 @@ def blocked_cells(zone_set: ZoneSet | None, grid: OccupancyGrid) -> np.ndarray |
         return None
     out = np.zeros(grid.shape, dtype=bool)
     for zone in blocked:
-        out |= cells_touched(zone, grid)
+        where, mask = zone_window(zone, grid, touched=True)
+        out[where] |= mask
     return out
 
 
@@ -548,18 +621,22 @@ def search_costs(zone_set: ZoneSet | None, grid: OccupancyGrid,
         keep = np.ones(grid.shape, dtype=np.float32)
         for zone in priorities:
             assert zone.factor is not None
-            inside = cells_centred(zone, grid)
-            keep[inside] = np.minimum(keep[inside], np.float32(1.0 - zone.factor))
-        cost = (cost + np.float32(PRIORITY_BAND)) * keep
-    if penalties:
-        extra = np.zeros(grid.shape, dtype=np.float32)
-        for zone in penalties:
-            assert zone.factor is not None
-            inside = cells_centred(zone, grid)
-            extra[inside] = np.maximum(extra[inside],
-                                       np.float32(PENALTY_BASE ** zone.factor - 1.0))
-        cost += extra
-    return np.maximum(cost, np.float32(0.0))
+            where, inside = zone_window(zone, grid, touched=False)
+            window = keep[where]
+            window[inside] = np.minimum(window[inside], np.float32(1.0 - zone.factor))
+        cost += np.float32(PRIORITY_BAND)
+        cost *= keep
+    for zone in penalties:
+        assert zone.factor is not None
+        where, inside = zone_window(zone, grid, touched=False)
+        window = cost[where]
+        # overlapping penalties: the largest one counts, added once to the (priority) band
+        extra = np.float32(PENALTY_BASE ** zone.factor - 1.0)
+        base = np.asarray(band, dtype=np.float32)[where]
+        if priorities:
+            base = (base + np.float32(PRIORITY_BAND)) * keep[where]
+        window[inside] = np.maximum(window[inside], base[inside] + extra)
+    return cost
 
 
 @dataclass(frozen=True, eq=False)
@@ -591,20 +668,59 @@ def direction_field(zone_set: ZoneSet | None, grid: OccupancyGrid, *,
     sin = np.zeros(grid.shape)
     owner = np.full(grid.shape, -1, dtype=np.int32)
     yaw = grid.origin[2]
-    for zone in directed:
+
+    def claim(zone: Zone, where: tuple[slice, slice], cells: np.ndarray) -> None:
         assert zone.direction is not None and zone.limitation is not None
-        inside = cells_centred(zone, grid)
-        clash = inside & (owner >= 0)
+        kind[where][cells] = _KINDS[(zone.zone_type, zone.limitation)]
+        cos[where][cells] = math.cos(zone.direction - yaw)
+        sin[where][cells] = math.sin(zone.direction - yaw)
+        owner[where][cells] = zone.index
+
+    for zone in directed:
+        where, inside = zone_window(zone, grid, touched=False)
+        mine = owner[where]
+        clash = inside & (mine >= 0)
         if np.any(clash):
-            other = zone_set.zones[int(owner[clash][0])]  # type: ignore[union-attr]
+            other = zone_set.zones[int(mine[clash][0])]  # type: ignore[union-attr]
             raise _fail(f"overlaps {other.zone_type} zone {echo_text(other.zone_id, 80)!r}: "
                         "two direction zones may not share a cell",
                         f"{prefix}zones[{zone.index}].vertices", zone.zone_id, zone.index)
-        kind[inside] = _KINDS[(zone.zone_type, zone.limitation)]
-        cos[inside] = math.cos(zone.direction - yaw)
-        sin[inside] = math.sin(zone.direction - yaw)
-        owner[inside] = zone.index
+        claim(zone, where, inside)
+    # the rules that forbid moves reach DIRECTION_MARGIN_CELLS beyond their zone, into cells
+    # no zone holds (in the set's order), so the smoothed curve, which may cut the grid
+    # route's corners by about that much, does not clip the zone the wrong way
+    for zone in directed:
+        if zone.limitation == "SOFT":
+            continue
+        where, ring = margin_window(zone, grid, DIRECTION_MARGIN_CELLS)
+        claim(zone, where, ring & (owner[where] < 0))
     return DirectionField(kind=kind, cos=cos, sin=sin, zone_index=owner)
+
+
+def margin_window(zone: Zone, grid: OccupancyGrid, cells: float
+                  ) -> tuple[tuple[slice, slice], np.ndarray]:
+    """((rows, cols) slices, bool mask): the cells whose centre lies outside the polygon but
+    within ``cells`` cells of it."""
+    poly = _local(zone, grid)
+    pad = int(math.ceil(cells)) + 1
+    r0 = max(int(math.floor(float(poly[:, 1].min()))) - pad, 0)
+    c0 = max(int(math.floor(float(poly[:, 0].min()))) - pad, 0)
+    r1 = min(int(math.floor(float(poly[:, 1].max()))) + pad, grid.rows - 1)
+    c1 = min(int(math.floor(float(poly[:, 0].max()))) + pad, grid.cols - 1)
+    where = (slice(r0, max(r1 + 1, r0)), slice(c0, max(c1 + 1, c0)))
+    out = np.zeros((max(r1 - r0 + 1, 0), max(c1 - c0 + 1, 0)), dtype=bool)
+    if out.size == 0:
+        return where, out
+    inside = np.zeros(out.shape, dtype=np.bool_)
+    _fill_centres(np.ascontiguousarray(poly - np.array([c0, r0], dtype=float)),
+                  out.shape[0], out.shape[1], inside)
+    rr, cc = np.nonzero(~inside)
+    centres = np.column_stack([cc + 0.5, rr + 0.5])
+    for i in range(0, len(centres), 65536):  # bounded memory: cells x edges per chunk
+        chunk = slice(i, i + 65536)
+        near = polygon_distance(centres[chunk], poly - np.array([c0, r0], dtype=float)) <= cells
+        out[rr[chunk][near], cc[chunk][near]] = True
+    return where, out
 
 
 # --------------------------------------------------------------------------- points, timing
@@ -651,7 +767,7 @@ def node_speed_caps(zone_set: ZoneSet | None, xy: np.ndarray, s_xy: np.ndarray,
     seg = np.clip(np.searchsorted(s_nodes, s_xy, side="right") - 1, 0, s_nodes.size - 2)
     for zone in zones:
         assert zone.maximum_speed is not None
-        near = zone.distance(xy) <= 0.5 * h + 1e-12
+        near = zone.near(xy, 0.5 * h)
         if not np.any(near):
             continue
         if zone.maximum_speed < robot_v_min:
@@ -782,6 +898,16 @@ def blocked_with_zones(blocked: np.ndarray, zone_set: ZoneSet | None,
     return blocked if extra is None else (np.asarray(blocked, dtype=bool) | extra)
 
 
+def body_blocked(problem: Any) -> np.ndarray:
+    """bool (rows, cols): the cells the robot's body may not overlap, the map's blocked cells
+    (unknown ones unless options.unknown_is_free) with the BLOCKED zones' cells: what a
+    footprint check (planner/footprint.py, BlockedGrid.build) must run against for the
+    footprint to keep out of BLOCKED zones as the radius does."""
+    grid = problem.grid
+    return blocked_with_zones(grid.blocked(unknown_is_free=problem.options.unknown_is_free),
+                              problem.zones, grid)
+
+
 def with_search_layers(cmap: Any, zone_set: ZoneSet | None, grid: OccupancyGrid) -> Any:
     """The costmap ``cmap`` with its ``search_cost`` (PENALTY / PRIORITY, 0 on lethal cells)
     and ``directions`` (DIRECTED / BIDIRECTED) set from the zone set; ``cmap`` itself when
@@ -793,7 +919,59 @@ def with_search_layers(cmap: Any, zone_set: ZoneSet | None, grid: OccupancyGrid)
     if cost is cmap.cost and field is None:
         return cmap
     search_cost = None if cost is cmap.cost else np.where(cmap.lethal, np.float32(0), cost)
-    return replace(cmap, search_cost=search_cost, directions=field)
+    cells = np.zeros(grid.shape, dtype=bool) if field is None else field.kind != NO_RULE
+    assert zone_set is not None
+    for zone in zone_set.of_type("PRIORITY", "PENALTY"):
+        where, mask = zone_window(zone, grid, touched=False)
+        cells[where] |= mask
+    return replace(cmap, search_cost=search_cost, directions=field, zone_cells=cells)
+
+
+def _visited(cells: np.ndarray, zone_cells: np.ndarray) -> np.ndarray:
+    """bool mask of the zone cells among the (k, 2) (row, col) cells (off-grid ones dropped),
+    grown by one cell (8-neighbourhood)."""
+    rows, cols = zone_cells.shape
+    ok = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
+    cells = cells[ok]
+    hit = np.zeros(zone_cells.shape, dtype=bool)
+    hit[cells[:, 0], cells[:, 1]] = True
+    hit &= zone_cells
+    grown = hit.copy()
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            grown[max(dr, 0):rows + min(dr, 0), max(dc, 0):cols + min(dc, 0)] |= hit[
+                max(-dr, 0):rows + min(-dr, 0), max(-dc, 0):cols + min(-dc, 0)]
+    return grown
+
+
+def sites_follow_route(cmap: Any, grid: OccupancyGrid, route_cells: np.ndarray,
+                       sites_xy: np.ndarray) -> bool:
+    """Whether the any-angle route's polyline ``sites_xy`` (m, 2) keeps to the grid route's
+    zones: pulled taut on the obstacles alone, it could cut through a PENALTY zone the search
+    went round, leave a PRIORITY zone it kept to, or cross a DIRECTED zone against its
+    direction. Accepted when the search zones' cells the polyline passes (sampled every
+    quarter cell) and those of ``route_cells`` (k, 2) lie within a cell of each other; True
+    without such zones."""
+    zone_cells = getattr(cmap, "zone_cells", None)
+    if zone_cells is None or not np.any(zone_cells):
+        return True
+    pts = np.asarray(sites_xy, dtype=float).reshape(-1, 2)
+    seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+    dense = [pts[:1]]
+    for a, b, length in zip(pts[:-1], pts[1:], seg, strict=True):
+        n = max(1, int(np.ceil(length / (0.25 * grid.resolution))))
+        dense.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    line = grid.world_to_cell(np.vstack(dense))
+    route = np.asarray(route_cells, dtype=np.int64).reshape(-1, 2)
+    # each one's zone cells, grown by a cell, must hold the other's
+    on_line, on_route = _visited(line, zone_cells), _visited(route, zone_cells)
+    line_cells = np.zeros(zone_cells.shape, dtype=bool)
+    ok = grid.in_bounds(line)
+    line_cells[line[ok, 0], line[ok, 1]] = True
+    route_mask = np.zeros(zone_cells.shape, dtype=bool)
+    route_mask[route[:, 0], route[:, 1]] = True
+    return bool(np.all(on_route[line_cells & zone_cells])
+                and np.all(on_line[route_mask & zone_cells]))
 
 
 def check_problem(problem: Any) -> None:
