@@ -14,8 +14,9 @@ version  written by          what it holds
 =======  ==================  ===================================================================
 0        (an empty store)    nothing
 1        trackplan 0.1.0     ``maps``: content-addressed occupancy grids (:mod:`.store`)
-2        trackplan 0.2.0     ``plans``: stored plans with their requests (:mod:`.plan_store`)
-3        this version        a ``tenant`` column in both (keys ``(tenant, map_id)`` and
+2        trackplan 0.2 dev   ``plans``: stored plans with their requests (:mod:`.plan_store`)
+3        trackplan 0.2 dev   ``zone_sets``: one VDA 5050 zone set per stored map (:mod:`.store`)
+4        this version        a ``tenant`` column in all three (keys ``(tenant, map_id)`` and
                              ``(tenant, plan_id)``; ``''`` without API keys)
 =======  ==================  ===================================================================
 
@@ -72,11 +73,25 @@ _PLANS_V2 = (
     "CREATE INDEX IF NOT EXISTS plans_by_created ON plans (created_at DESC, plan_id)",
 )
 
-# The tenant column: SQLite cannot change a primary key, so both tables are rebuilt with
-# their rows (seq kept, so the retention order is too).
-_TENANTS_V3 = (
+# One zone set per map (PUT replaces it); data is the zoneSet JSON as given (zlib), zones_hash
+# its content hash (planner/zones.py). No foreign key: MapStore.delete removes both rows in
+# one transaction.
+_ZONE_SETS_V3 = (
     """
-    CREATE TABLE maps_v3 (
+    CREATE TABLE IF NOT EXISTS zone_sets (
+        map_id       TEXT PRIMARY KEY,
+        zones_hash   TEXT NOT NULL,
+        data         BLOB NOT NULL,
+        updated_at   TEXT NOT NULL
+    )
+    """,
+)
+
+# The tenant column: SQLite cannot change a primary key, so the tables are rebuilt with their
+# rows (seq kept, so the plans' retention order is too).
+_TENANTS_V4 = (
+    """
+    CREATE TABLE maps_v4 (
         tenant      TEXT NOT NULL DEFAULT '',
         map_id      TEXT NOT NULL,
         name        TEXT,
@@ -94,16 +109,16 @@ _TENANTS_V3 = (
         PRIMARY KEY (tenant, map_id)
     )
     """,
-    "INSERT INTO maps_v3 (tenant, map_id, name, rows, cols, resolution, origin_x, origin_y, "
+    "INSERT INTO maps_v4 (tenant, map_id, name, rows, cols, resolution, origin_x, origin_y, "
     "origin_yaw, occupied, unknown, occupied_cells, unknown_cells, created_at) SELECT '', "
     "map_id, name, rows, cols, resolution, origin_x, origin_y, origin_yaw, occupied, unknown, "
     "occupied_cells, unknown_cells, created_at FROM maps",
     "DROP TABLE maps",
-    "ALTER TABLE maps_v3 RENAME TO maps",
+    "ALTER TABLE maps_v4 RENAME TO maps",
     "CREATE INDEX maps_by_created ON maps (tenant, created_at DESC, map_id)",
     "CREATE INDEX maps_by_id ON maps (map_id)",
     """
-    CREATE TABLE plans_v3 (
+    CREATE TABLE plans_v4 (
         seq          INTEGER PRIMARY KEY AUTOINCREMENT,
         tenant       TEXT NOT NULL DEFAULT '',
         plan_id      TEXT NOT NULL,
@@ -121,21 +136,36 @@ _TENANTS_V3 = (
         UNIQUE (tenant, plan_id)
     )
     """,
-    "INSERT INTO plans_v3 (seq, tenant, plan_id, map_id, planner_version, zones_hash, request, "
+    "INSERT INTO plans_v4 (seq, tenant, plan_id, map_id, planner_version, zones_hash, request, "
     "trajectory, path, key_points, report, length, duration, created_at) SELECT seq, '', "
     "plan_id, map_id, planner_version, zones_hash, request, trajectory, path, key_points, "
     "report, length, duration, created_at FROM plans",
     "DROP TABLE plans",
-    "ALTER TABLE plans_v3 RENAME TO plans",
+    "ALTER TABLE plans_v4 RENAME TO plans",
     "CREATE INDEX plans_by_created ON plans (tenant, created_at DESC, plan_id)",
     "CREATE INDEX plans_by_id ON plans (plan_id)",
+    """
+    CREATE TABLE zone_sets_v4 (
+        tenant       TEXT NOT NULL DEFAULT '',
+        map_id       TEXT NOT NULL,
+        zones_hash   TEXT NOT NULL,
+        data         BLOB NOT NULL,
+        updated_at   TEXT NOT NULL,
+        PRIMARY KEY (tenant, map_id)
+    )
+    """,
+    "INSERT INTO zone_sets_v4 (tenant, map_id, zones_hash, data, updated_at) SELECT '', "
+    "map_id, zones_hash, data, updated_at FROM zone_sets",
+    "DROP TABLE zone_sets",
+    "ALTER TABLE zone_sets_v4 RENAME TO zone_sets",
 )
 
 #: version -> the statements that take an SQLite file from the version before to it.
 STEPS: dict[int, tuple[str, ...]] = {
     1: (_MAPS_V1,),
     2: _PLANS_V2,
-    3: _TENANTS_V3,
+    3: _ZONE_SETS_V3,
+    4: _TENANTS_V4,
 }
 
 # -- PostgreSQL: the same versions ------------------------------------------------------------
@@ -176,7 +206,17 @@ _PG_PLANS_V2 = (
     """,
     "CREATE INDEX plans_by_created ON plans (created_at DESC, plan_id)",
 )
-_PG_TENANTS_V3 = (
+_PG_ZONE_SETS_V3 = (
+    """
+    CREATE TABLE zone_sets (
+        map_id       TEXT PRIMARY KEY,
+        zones_hash   TEXT NOT NULL,
+        data         BYTEA NOT NULL,
+        updated_at   TEXT NOT NULL
+    )
+    """,
+)
+_PG_TENANTS_V4 = (
     "ALTER TABLE maps ADD COLUMN tenant TEXT NOT NULL DEFAULT ''",
     "ALTER TABLE maps DROP CONSTRAINT maps_pkey",
     "ALTER TABLE maps ADD PRIMARY KEY (tenant, map_id)",
@@ -188,12 +228,16 @@ _PG_TENANTS_V3 = (
     "DROP INDEX plans_by_created",
     "CREATE INDEX plans_by_created ON plans (tenant, created_at DESC, plan_id)",
     "CREATE INDEX plans_by_id ON plans (plan_id)",
+    "ALTER TABLE zone_sets ADD COLUMN tenant TEXT NOT NULL DEFAULT ''",
+    "ALTER TABLE zone_sets DROP CONSTRAINT zone_sets_pkey",
+    "ALTER TABLE zone_sets ADD PRIMARY KEY (tenant, map_id)",
 )
 #: version -> the statements that take a PostgreSQL database from the version before to it.
 PG_STEPS: dict[int, tuple[str, ...]] = {
     1: (_PG_MAPS_V1,),
     2: _PG_PLANS_V2,
-    3: _PG_TENANTS_V3,
+    3: _PG_ZONE_SETS_V3,
+    4: _PG_TENANTS_V4,
 }
 assert set(PG_STEPS) == set(STEPS), "both backends have the same schema versions"
 

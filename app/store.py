@@ -48,6 +48,7 @@ its content hash.
 from __future__ import annotations
 
 import copy
+import json
 import sqlite3
 import zlib
 from dataclasses import dataclass
@@ -66,6 +67,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.costmap import Costmap
     from trackplan.planner.maps import OccupancyGrid
     from trackplan.planner.problem import PlanOptions, RobotLimits
+    from trackplan.planner.zones import ZoneSet
 
 _INFO_COLUMNS = (
     "map_id, name, rows, cols, resolution, origin_x, origin_y, origin_yaw, "
@@ -242,11 +244,13 @@ class MapStore:
         return int(row[0]) if row else 0
 
     def delete(self, map_id: str) -> bool:
-        """Remove a map; True if it existed. Raises
-        :class:`~trackplan.app.errors.Forbidden` when only another tenant has it."""
+        """Remove a map and its zone set (one transaction); True if the map existed.
+        Raises :class:`~trackplan.app.errors.Forbidden` when only another tenant has it."""
         with self.db.write() as tx:
             deleted = tx.execute("DELETE FROM maps WHERE tenant = ? AND map_id = ?",
                                  (self.tenant, map_id)).rowcount > 0
+            tx.execute("DELETE FROM zone_sets WHERE tenant = ? AND map_id = ?",
+                       (self.tenant, map_id))
         if not deleted:
             self._check_owner(map_id)
             return False
@@ -334,21 +338,66 @@ class MapStore:
         self._grids.put(map_id, grid)
         return grid
 
-    def costmap(self, map_id: str, robot: RobotLimits, options: PlanOptions) -> Costmap:
-        """The inflated costmap of a stored map for this robot and these band settings,
-        cached per (map_id, :func:`planner.pipeline.costmap_key`).
+    def costmap(self, map_id: str, robot: RobotLimits, options: PlanOptions,
+                zone_set: ZoneSet | None = None) -> Costmap:
+        """The inflated costmap of a stored map for this robot, these band settings and this
+        zone set, cached per (map_id, :func:`planner.pipeline.costmap_key`, which holds the
+        zone set's content hash).
 
         Raises :class:`trackplan.app.errors.MapNotFound`.
         """
         from trackplan.planner.pipeline import build_costmap, costmap_key
 
         grid = self.load(map_id)
-        key = (map_id, *costmap_key(robot, options))
+        key = (map_id, *costmap_key(robot, options, zone_set))
         cached = self._costmaps.get(key)
         if cached is None:
-            cached = build_costmap(grid, robot, options)
+            cached = build_costmap(grid, robot, options, zone_set)
             self._costmaps.put(key, cached)
         return cached
+
+    # -- zone sets (one per map; planner/zones.py validates them) ------------------------------
+    def put_zones(self, map_id: str, zone_set: ZoneSet) -> None:
+        """Store (or replace) the zone set of the stored map ``map_id``; raises
+        :class:`trackplan.app.errors.MapNotFound` (Forbidden: another tenant's map)."""
+        data = zlib.compress(json.dumps(zone_set.data, separators=(",", ":"),
+                                        ensure_ascii=False).encode(), 6)
+        now = datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+        with self.db.write() as tx:
+            if tx.execute("SELECT 1 FROM maps WHERE tenant = ? AND map_id = ?",
+                          (self.tenant, map_id)).fetchone() is None:
+                raise self._missing(map_id)
+            tx.execute("INSERT INTO zone_sets (tenant, map_id, zones_hash, data, updated_at) "
+                       "VALUES (?, ?, ?, ?, ?) ON CONFLICT (tenant, map_id) DO UPDATE SET "
+                       "zones_hash = excluded.zones_hash, data = excluded.data, "
+                       "updated_at = excluded.updated_at",
+                       (self.tenant, map_id, zone_set.content_hash(), data, now))
+
+    def zones_data(self, map_id: str) -> dict | None:
+        """The zone set JSON data of ``map_id`` as stored, or None without one; raises
+        :class:`trackplan.app.errors.MapNotFound` for an unknown map (Forbidden: another
+        tenant's)."""
+        if map_id not in self:
+            raise self._missing(map_id)
+        row = self.db.read_one("SELECT data FROM zone_sets WHERE tenant = ? AND map_id = ?",
+                               (self.tenant, map_id))
+        return None if row is None else json.loads(zlib.decompress(row[0]))
+
+    def zones(self, map_id: str) -> ZoneSet | None:
+        """The parsed zone set of ``map_id`` (None without one); raises MapNotFound."""
+        from trackplan.planner.zones import parse_zone_set
+
+        data = self.zones_data(map_id)
+        return None if data is None else parse_zone_set(data, prefix="zones.")
+
+    def delete_zones(self, map_id: str) -> bool:
+        """Remove the zone set of ``map_id``; True if it had one; raises MapNotFound
+        (Forbidden: another tenant's map)."""
+        if map_id not in self:
+            raise self._missing(map_id)
+        with self.db.write() as tx:
+            return tx.execute("DELETE FROM zone_sets WHERE tenant = ? AND map_id = ?",
+                              (self.tenant, map_id)).rowcount > 0
 
 
 def _unknown_mask(grid: OccupancyGrid) -> np.ndarray:

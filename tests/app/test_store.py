@@ -419,3 +419,56 @@ def socket_port():
             yield s.getsockname()[1]
 
     return port()
+
+
+def test_costmaps_are_not_stored(store: MapStore) -> None:
+    """Costmaps live in each process's cache only: building one writes nothing, and the
+    database holds the maps, zone sets and plans tables (and PostgreSQL's schema version)
+    alone."""
+    from trackplan.planner.problem import PlanOptions, RobotLimits
+
+    map_id = store.put(random_grid(6)).map_id
+    before = store.db.read("SELECT tenant, map_id, name, created_at FROM maps")
+    store.costmap(map_id, RobotLimits(radius=0.1), PlanOptions())
+    assert len(store.costmap_cache) == 1
+    assert store.db.read("SELECT tenant, map_id, name, created_at FROM maps") == before
+    if store.db.dialect == "sqlite":
+        tables = {r[0] for r in store.db.read(
+            "SELECT name FROM sqlite_master WHERE type = 'table'")} - {"sqlite_sequence"}
+    else:
+        tables = {r[0] for r in store.db.read(
+            "SELECT tablename FROM pg_tables WHERE schemaname = current_schema()")}
+        tables -= {"trackplan_schema"}
+    assert tables == {"maps", "zone_sets", "plans"}
+
+
+def test_zone_sets_on_both_backends(store: MapStore) -> None:
+    """A zone set is one more resource of a map: put replaces, get answers it as stored,
+    delete removes it, deleting the map removes it in the same transaction, and it is kept per
+    tenant like its map."""
+    from trackplan.app.errors import Forbidden
+    from trackplan.planner.zones import parse_zone_set
+
+    def zones(zone_set_id: str):
+        return parse_zone_set({"mapId": "hall", "zoneSetId": zone_set_id, "zones": [
+            {"zoneId": "spill", "zoneType": "BLOCKED", "vertices": [
+                {"x": 1.6, "y": -1.9}, {"x": 2.0, "y": -1.9}, {"x": 2.0, "y": -1.5}]}]})
+
+    map_id = store.put(random_grid(7)).map_id
+    assert store.zones_data(map_id) is None and store.delete_zones(map_id) is False
+    store.put_zones(map_id, zones("v1"))
+    store.put_zones(map_id, zones("v2"))
+    assert store.zones_data(map_id)["zoneSetId"] == "v2"
+    assert store.zones(map_id).content_hash() == zones("v2").content_hash()
+    other = store.scoped("site-b")
+    for call in (other.zones_data, other.delete_zones):
+        with pytest.raises(Forbidden):
+            call(map_id)
+    with pytest.raises(Forbidden):
+        other.put_zones(map_id, zones("theirs"))
+    assert store.delete_zones(map_id) is True and store.zones_data(map_id) is None
+    store.put_zones(map_id, zones("v3"))
+    assert store.delete(map_id) is True
+    assert store.db.read("SELECT COUNT(*) FROM zone_sets")[0][0] == 0
+    with pytest.raises(MapNotFound):
+        store.zones_data(map_id)
