@@ -584,22 +584,80 @@ def _plan_leg(problem: Problem, cmap: costmap_stage.Costmap, leg: legs.Leg,
     tries = {"forward": [False], "reverse": [True], "any": [False, True]}[direction]
     undecided = direction == "any" and held == (None, None)
     for n, rev in enumerate(tries[:1] if undecided else tries):
-        flip = math.pi if rev else 0.0
-        sub = Problem(
-            grid=problem.grid,
-            start=Pose(a.x, a.y, None if held[0] is None else held[0] + flip),
-            goal=Pose(b.x, b.y, None if held[1] is None else held[1] + flip),
-            key_points=tuple(Point(problem.key_points[i].x, problem.key_points[i].y)
-                             for i in leg.inner),
-            robot=problem.robot,
-            options=dataclasses.replace(problem.options, start_speed=v0, end_speed=v1))
+        own: list[str] = []
         try:
-            return _leg_stages(problem, sub, cmap, leg, held, None if undecided else rev,
-                               timer, warnings)
+            lp = _leg_stages(problem, _leg_problem(problem, leg, held, rev), cmap, leg, held,
+                             None if undecided else rev, timer, own)
         except HeadingUnreachable:
             if n == len(tries) - 1:
                 raise
+            continue
+        if rotate and lp.reverse is not None:
+            lp, own = _held_if_faster(problem, cmap, lp, own, (want0, b.theta), timer)
+        warnings.extend(own)
+        return lp
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _leg_problem(problem: Problem, leg: legs.Leg, held: tuple[float | None, float | None],
+                 reverse: bool) -> Problem:
+    """The sub-problem of one leg: its ends, the key points it passes, its boundary speeds,
+    the ``held`` robot headings (rad or None) as the path's (+ pi in reverse)."""
+    a, b, v0, v1 = _leg_ends(problem, leg)
+    flip = math.pi if reverse else 0.0
+    return Problem(
+        grid=problem.grid,
+        start=Pose(a.x, a.y, None if held[0] is None else held[0] + flip),
+        goal=Pose(b.x, b.y, None if held[1] is None else held[1] + flip),
+        key_points=tuple(Point(problem.key_points[i].x, problem.key_points[i].y)
+                         for i in leg.inner),
+        robot=problem.robot,
+        options=dataclasses.replace(problem.options, start_speed=v0, end_speed=v1))
+
+
+# A heading closer than this to the free path's tangent is also tried held in the path, which
+# may be faster than turning to it on the spot; a larger one would bend the path into a loop.
+HOLD_TRY_ANGLE = math.pi / 2
+
+
+def _held_if_faster(problem: Problem, cmap: costmap_stage.Costmap, free: _LegPlan,
+                    own: list[str], wanted: tuple[float | None, float | None],
+                    timer: _StageTimer) -> tuple[_LegPlan, list[str]]:
+    """The leg with its end headings (``wanted``: the robot's, rad or None) held in the path
+    where they are within HOLD_TRY_ANGLE of the free path's tangent, when that meets them and
+    is faster than the free leg with its turns on the spot; else ``free`` (with ``own``, its
+    warnings)."""
+    rev = bool(free.reverse)
+    tangents = _tangents(free)
+    diffs: list[float | None] = [None if w is None else legs.wrap(w - t - (math.pi if rev
+                                                                              else 0.0))
+                                 for w, t in zip(wanted, tangents, strict=True)]
+    tried = [w if d is not None and legs.HEADING_TOL <= abs(d) < HOLD_TRY_ANGLE else None
+             for w, d in zip(wanted, diffs, strict=True)]
+    hold = (tried[0], tried[1])
+    if hold == (None, None):
+        return free, own
+    robot = problem.robot
+    if robot.alpha_max is None:
+        return free, own  # no turns to save: the turn itself needs alpha_max
+
+    def turns(ds: list[float | None]) -> float:
+        assert robot.alpha_max is not None
+        return sum(legs.turn_time(d, legs.turn_rate_limit(robot), robot.alpha_max)
+                   for d in ds if d is not None)
+
+    mine: list[str] = []
+    try:
+        held = _leg_stages(problem, _leg_problem(problem, free.leg, hold, rev), cmap, free.leg,
+                           hold, rev, timer, mine)
+    except TrackplanError:
+        return free, own  # holding is an offer: the free leg stands
+    flip = math.pi if rev else 0.0
+    left = [None if h is not None or w is None else legs.wrap(w - t - flip)
+            for h, w, t in zip(hold, wanted, _tangents(held), strict=True)]
+    if held.profile.duration + turns(left) < free.profile.duration + turns(diffs):
+        return held, mine
+    return free, own
 
 
 def _leg_stages(problem: Problem, sub: Problem, cmap: costmap_stage.Costmap, leg: legs.Leg,

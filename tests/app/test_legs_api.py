@@ -139,12 +139,12 @@ def test_the_readme_docking_example_plans_as_the_readme_says(client):  # noqa: F
     assert r.status_code == 200, r.text
     answer = r.json()
     samples = answer["trajectory"]["samples"]
-    assert answer["report"]["duration"] == pytest.approx(25.41, abs=0.05)
-    assert answer["report"]["length"] == pytest.approx(8.92, abs=0.02)
+    assert answer["report"]["duration"] == pytest.approx(24.00, abs=0.05)
+    assert answer["report"]["length"] == pytest.approx(9.11, abs=0.02)
     pick, staging = answer["key_points"]
     assert pick["arrival"] == pytest.approx(8.00, abs=0.05)
-    assert pick["departure"] == pytest.approx(11.95, abs=0.05)
-    assert staging["arrival"] == pytest.approx(19.27, abs=0.05)
+    assert pick["departure"] == pytest.approx(11.00, abs=0.05)
+    assert staging["arrival"] == staging["departure"] == pytest.approx(18.36, abs=0.05)
     assert {s["motion"] for s in samples} == {"forward", "reverse", "turn", "stop"}
     assert samples[0]["theta"] == pytest.approx(math.pi / 2, abs=1e-3)
     last = samples[-1]
@@ -155,4 +155,4 @@ def test_the_readme_docking_example_plans_as_the_readme_says(client):  # noqa: F
     assert all(s["v"] <= 0 for s in backing)
     run = simulate(to_trajectory(TrajectoryIn.model_validate({"samples": samples})),
                    robot=SimRobot(v_min=0.0, v_max=0.8, omega_max=1.0), dt=0.005)
-    assert run.metrics.max_error <= 1e-4
+    assert run.metrics.max_error <= 2e-5
