@@ -534,7 +534,8 @@ def test_outer_deadline_is_a_problem_and_the_pool_is_replaced(client: TestClient
     assert r.status_code == 422 and problem_type(r) == "deadline-exceeded"
     assert "0.001 s" in r.json()["detail"]
     assert pool.generation == generation + 1
-    assert client.post("/v1/plans", json=plan_body()).status_code == 200  # the new pool serves
+    again = client.post("/v1/plans", json=plan_body())
+    assert again.status_code == 200, again.text  # the new pool serves
     assert re.search(r"trackplan_worker_restarts_total [1-9]", client.get("/metrics").text)
 
 
