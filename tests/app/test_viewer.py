@@ -530,6 +530,43 @@ def test_zones_are_drawn_by_type_and_a_map_without_zones_has_none(live) -> None:
     assert page.problems() == []
 
 
+def test_the_zone_set_of_a_stored_map_is_drawn(live) -> None:
+    """PUT /v1/maps/{id}/zones on the live server, then /viewer?map=<id>: the page reads the
+    set and draws one polygon per zone with its type; deleting the set leaves none."""
+    server, page = live
+    d = page.driver
+    plan, request = _stored_plan(server, "map_id")
+    map_id = request["map"]["map_id"]
+    zone_set = {"mapId": "corridor-1", "zoneSetId": "corridor-zones-1", "zones": [
+        {"zoneId": "dock", "zoneType": "SPEED_LIMIT", "maximumSpeed": 0.2, "vertices": [
+            {"x": 2.0, "y": -0.4}, {"x": 2.9, "y": -0.4}, {"x": 2.9, "y": 0.9},
+            {"x": 2.0, "y": 0.9}]},
+        {"zoneId": "pillar", "zoneType": "BLOCKED", "vertices": [
+            {"x": 2.5, "y": 1.1}, {"x": 2.9, "y": 1.1}, {"x": 2.9, "y": 1.4},
+            {"x": 2.5, "y": 1.4}]}]}
+    with httpx.Client(base_url=server.url, timeout=WAIT) as c:
+        put = c.put(f"/v1/maps/{map_id}/zones", json=zone_set)
+        assert put.status_code in (200, 201), put.text
+        try:
+            d.get(f"{server.url}/viewer?map={map_id}")
+            page.wait("document.getElementById('map-canvas').dataset.zonesLoaded === 'true'",
+                      "the zones of the map")
+            assert page.attr("#map-canvas", "data-zones") == "2"
+            assert page.attr("#map-canvas", "data-zone-types") == "SPEED_LIMIT,BLOCKED"
+            assert page.attr("#map-canvas", "data-zone-set") == "corridor-zones-1"
+            items = d.find_elements("css selector", "#zone-list li")
+            assert [(i.get_attribute("data-zone-id"), i.get_attribute("data-vertices"))
+                    for i in items] == [("dock", "4"), ("pillar", "4")]
+            assert page.problems() == []
+        finally:
+            assert c.delete(f"/v1/maps/{map_id}/zones").status_code == 204
+    d.get(f"{server.url}/viewer?map={map_id}")
+    page.wait("document.getElementById('map-canvas').dataset.zonesLoaded === 'true'",
+              "the zones of the map")
+    assert page.attr("#map-canvas", "data-zones") == "0"
+    assert page.problems() == []
+
+
 def test_the_viewer_on_the_aws_warehouse_map(live, shared_data: Path) -> None:
     """The 1536 x 1504 AWS map: it loads, a frame after zooming stays cheap, and a plan made
     through the API is drawn."""
