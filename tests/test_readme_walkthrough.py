@@ -109,9 +109,10 @@ def test_the_fleet_walkthrough_runs_against_a_live_server(tmp_path: Path) -> Non
         pytest.skip("the walkthrough needs curl and python3 on PATH")
     text = README.read_text(encoding="utf-8")
     blocks = FLEET_MARK.findall(text)
-    assert len(blocks) >= 3
+    assert len(blocks) >= 4
     joined = "\n".join(blocks)
-    for needle in ("-F yaml=@tests/data/rosmaps/", "/v1/plans/batch", "/vda5050?version="):
+    for needle in ("-F yaml=@tests/data/rosmaps/", "/zones", "/v1/plans/batch",
+                   "/vda5050?version="):
         assert needle in joined, needle
     (shown,) = FLEET_OUTPUT.findall(text)
     work = tmp_path / "work"
