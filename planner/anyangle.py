@@ -121,13 +121,24 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / max(float(np.hypot(v[0], v[1])), 1e-300)
 
 
+# Stride of the first, coarse pass of :func:`visible` over a long segment's samples.
+_COARSE = 8
+
+
 def visible(clearance: Clearance, a: np.ndarray, b: np.ndarray, need: float,
             step: float) -> bool:
     """True when the clearance at samples at most ``step`` m apart on segment a-b (world m)
     is at least ``need`` m."""
     n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / step)) + 1)
     f = np.linspace(0.0, 1.0, n)[:, None]
-    return bool(np.all(clearance(a + f * (b - a)) >= need))
+    pts = a + f * (b - a)
+    if n > 4 * _COARSE:
+        # every _COARSE-th sample first: a blocked segment is usually blocked over several
+        # samples, and half the calls (the bisections' misses) end here at a fraction of
+        # the cost; the rest are checked in full below
+        if not np.all(clearance(pts[::_COARSE]) >= need):
+            return False
+    return bool(np.all(clearance(pts) >= need))
 
 
 def _farthest_visible(clearance: Clearance, pts: np.ndarray, i: int, need: float,
