@@ -13,7 +13,10 @@ and returns a :class:`SpeedProfile` with a report (:func:`assign_time`). Its roo
   :class:`SpeedProfile`;
 - ``constraints.py``: the node speed bounds that keep the speed limit between the nodes, and
   the check of a solution against every limit;
-- ``reach.py``: the reachability pass (controllable sets, forward greedy; numba);
+- ``reach.py``: the reachability pass (controllable sets, forward greedy; numba), every
+  node's interval over the feasible profiles and the rows a node box implies;
+- ``active.py``: with alpha_max, the NLP over the nodes the reachability pass may have placed
+  wrong (packed into one short chain, certified by KKT at the others);
 - ``nlp.py``: the NLP in CasADi / IPOPT and its per-process solver cache;
 - ``assign.py``: :func:`assign_time`, which runs them in order.
 
