@@ -177,14 +177,18 @@ def _trust_touched(b: np.ndarray, lo: np.ndarray, hi: np.ndarray, tlo: np.ndarra
 
 def _solve(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, v_warm: np.ndarray,
            max_wall_time: float) -> nlp.NlpResult:
-    """The NLP's solution; with alpha_max in trust boxes around the warm start (see
-    TRUST_RADIUS), each round with IPOPT's whole max_wall_time."""
+    """The NLP's solution. With alpha_max: on the nodes the warm start may have placed wrong
+    (nlp.solve_active_nlp); if that certifies no optimum, the whole NLP in trust boxes around
+    the warm start (see TRUST_RADIUS), each round with IPOPT's whole max_wall_time. With
+    jerk_max too the warm start breaks the jerk limit, so no box around it need hold a
+    feasible profile: the whole NLP in the exact node intervals."""
     if limits.alpha_max is None:
         return nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, max_wall_time=max_wall_time)
-    if limits.jerk_max is None:
-        active = nlp.solve_active_nlp(path, limits, bounds, v_warm, max_wall_time=max_wall_time)
-        if active is not None:
-            return active
+    if limits.jerk_max is not None:
+        return nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, max_wall_time=max_wall_time)
+    active = nlp.solve_active_nlp(path, limits, bounds, v_warm, max_wall_time=max_wall_time)
+    if active is not None:
+        return active
     lb2, ub2 = nlp.squared_bounds(bounds, limits)
     lo, hi, fail = marginal_sets(nlp.alpha_rows(path, limits), lb2, ub2)
     assert fail < 0  # the warm start exists

@@ -317,13 +317,15 @@ def solve_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, *,
         lb2, ub2 = np.maximum(lb2, lo), np.minimum(ub2, hi)
         ub2 = np.maximum(lb2, ub2)
         pairs = pair_problem(rows, lb2, ub2)
-        # A node whose segments keep no row meets only its box, and the time decreases in
-        # every b: its optimum is the box's upper bound (IPOPT drops fixed variables).
-        free = np.zeros(path.n + 1, dtype=bool)
-        busy = np.any(pairs.used, axis=1)
-        free[:-1] |= busy
-        free[1:] |= busy
-        lb2 = np.where(free, lb2, ub2)
+        if limits.jerk_max is None:
+            # A node whose segments keep no row meets only its box, and the time decreases
+            # in every b: its optimum is the box's upper bound (IPOPT drops fixed variables).
+            # (Jerk rows tie three nodes: not with jerk_max.)
+            free = np.zeros(path.n + 1, dtype=bool)
+            busy = np.any(pairs.used, axis=1)
+            free[:-1] |= busy
+            free[1:] |= busy
+            lb2 = np.where(free, lb2, ub2)
     args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm), pairs)
     q = pairs.q if pairs is not None else 0
     key = (path.n, int(q), limits.a_max is not None, limits.alpha_max is not None,

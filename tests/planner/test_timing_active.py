@@ -145,3 +145,24 @@ def test_alpha_nlp_reaches_the_slsqp_optimum_and_holds_every_row(curve, alpha_ma
     assert profile.duration <= greedy * (1 + 1e-6)
     assert profile.duration <= oracle * (1 + 1e-6)
     assert profile.duration >= oracle * (1 - 1e-6)
+
+
+@pytest.mark.parametrize("jerk_max", [0.5, 0.2])
+def test_jerk_and_alpha_together_hold_on_the_nlp(jerk_max):
+    # The reachability warm start breaks the jerk limit, so the NLP must not be boxed around
+    # it: the whole problem in the exact node intervals.
+    path, limits, _, _, _ = problem(n=300, alpha_max=0.15)
+    limits = TimingLimits(**{**LIMITS, "a_max": 0.5, "alpha_max": 0.15, "jerk_max": jerk_max,
+                             "start_speed": 0.0, "end_speed": 0.0})
+    free, _, _ = assign_time(path, TimingLimits(**{**LIMITS, "a_max": 0.5, "alpha_max": 0.15,
+                                                   "start_speed": 0.0, "end_speed": 0.0}))
+    profile, report, warnings = assign_time(path, limits)
+    assert report.method == "nlp" and warnings == []
+    b = profile.v**2
+    a_ub, b_ub = written_out_rows(path, 0.5, 0.15)
+    assert np.all(a_ub @ b <= b_ub * (1 + 1e-6))
+    a = np.diff(b) / (2 * path.ds)
+    dt = 2 * path.ds / (profile.v[:-1] + profile.v[1:])
+    jerk = np.abs(np.diff(a) / (0.5 * (dt[:-1] + dt[1:])))
+    assert np.max(jerk) <= jerk_max * (1 + 1e-6)
+    assert profile.duration > free.duration
