@@ -40,7 +40,7 @@ from collections.abc import Callable
 import cachetools
 import numpy as np
 
-from trackplan.planner import search
+from trackplan.planner import search, zones
 from trackplan.planner.costmap import Costmap
 from trackplan.planner.errors import NoPath, PathCollision, PointBlocked, TrackplanError
 from trackplan.planner.footprint import (
@@ -67,15 +67,17 @@ PlanFn = Callable[..., Plan]
 
 
 def blocked_grid(problem: Problem) -> BlockedGrid:
-    """The problem map's blocked-cell table (unknown cells as the search treats them), cached
-    per (map content, unknown_is_free) in a small per-process LRU."""
+    """The cells the body may not overlap (unknown cells as the search treats them, and the
+    zone set's BLOCKED zones, planner/zones.py), cached per (map content, unknown_is_free,
+    zone set hash) in a small per-process LRU."""
     unknown_is_free = problem.options.unknown_is_free
-    key = (problem.grid.content_hash(), unknown_is_free)
+    key = (problem.grid.content_hash(), unknown_is_free, zones.zones_hash(problem.zones))
     with _GRID_LOCK:
         cached = _GRID_CACHE.get(key)
         if cached is not None:
             return cached
-    result = BlockedGrid.from_occupancy(problem.grid, unknown_is_free=unknown_is_free)
+    result = BlockedGrid.build(zones.body_blocked(problem), problem.grid.resolution,
+                               problem.grid.origin)
     with _GRID_LOCK:
         _GRID_CACHE[key] = result
     return result
