@@ -79,6 +79,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def stop_server(proc: subprocess.Popen) -> None:
+    """SIGTERM (the service drains), SIGKILL after 60 s."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 def start_server(folder: Path, env: dict[str, str]) -> tuple[subprocess.Popen, str]:
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
@@ -216,11 +225,7 @@ def main(argv: list[str]) -> int:
             rows = [run_level(url, requests, n, max(args.requests, 10 * n)) for n in LEVELS]
             walls = batch_rounds(url, requests, args.batch_rounds) if args.batch_rounds else {}
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            stop_server(proc)
     print(f"POST /v1/plans on the nav2 depot by map_id ({grid.shape[1]} x {grid.shape[0]} "
           f"cells), {os.cpu_count()} cores, server workers = "
           f"{args.workers or 'default (core count)'}\n")
@@ -251,11 +256,7 @@ def scenario_main(args: argparse.Namespace) -> int:
                 return 1
             rows = [run_level(url, [body], n, max(args.requests, 10 * n)) for n in LEVELS]
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            stop_server(proc)
     print(f"POST /v1/plans with {path.name} as a client sends it (map inline), robot.alpha_max "
           f"= {body['robot'].get('alpha_max')}, {os.cpu_count()} cores, server workers = "
           f"{args.workers or 'default (core count)'}\n")
