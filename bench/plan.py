@@ -237,7 +237,7 @@ def scenario_cases() -> list[tuple[str, Problem]]:
 
 def scenario_table(runs: int = 3) -> str:
     """Durations against TOPP-RA on the returned geometry, and solve times side by side."""
-    from bench.toppra_ref import toppra_timing, yardstick
+    from bench.toppra_ref import legs_duration, toppra_timing
 
     lines = [
         f"Scenario files: median of {runs} runs after a cold one. TOPP-RA duration: on theta(s) "
@@ -263,11 +263,11 @@ def scenario_table(runs: int = 3) -> str:
             keep = np.concatenate([[True], np.diff(s) > 1e-9])
             tp.append(toppra_timing(s[keep], np.asarray(result.trajectory.theta)[keep], limits,
                                     np.linspace(0.0, s[-1], rep.timing.points)).solve_time)
-        ref = yardstick(result.trajectory, timing.TimingLimits(**result.report.limits))
+        ref = legs_duration(result.trajectory, timing.TimingLimits(**result.report.limits))
         rep = result.report
         lines.append(
-            f"| {name} | {rep.timing.points} | {rep.duration:.2f} | {ref.duration:.2f} | "
-            f"{rep.duration / ref.duration - 1:+.2%} | {statistics.median(solve) * 1e3:.1f} | "
+            f"| {name} | {rep.timing.points} | {rep.duration:.2f} | {ref:.2f} | "
+            f"{rep.duration / ref - 1:+.2%} | {statistics.median(solve) * 1e3:.1f} | "
             f"{rep.timing.iterations} | {statistics.median(tp) * 1e3:.1f} | "
             f"{statistics.median(stage) * 1e3:.1f} | {statistics.median(total) * 1e3:.0f} | "
             f"{rep.timing.method} |")

@@ -9,11 +9,12 @@ TOPP-RA enforces the limits at its grid points only.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from trackplan.planner.timing import TimingLimits
+from trackplan.planner.trajectory import FIELDS, Trajectory
 
 BIG = 1e6
 
@@ -71,3 +72,26 @@ def yardstick(trajectory, limits: TimingLimits, points: int = 6000) -> ToppraRes
     keep = np.concatenate([[True], np.diff(s) > 1e-9])
     s, theta = s[keep], np.asarray(trajectory.theta, dtype=float)[keep]
     return toppra_timing(s, theta, limits, np.linspace(s[0], s[-1], points))
+
+
+def legs_duration(trajectory, limits: TimingLimits, points: int = 6000) -> float:
+    """s: TOPP-RA's time (:func:`yardstick`) for each driving stretch of ``trajectory``, from
+    rest to rest between the samples where the robot stands or turns on the spot (s constant),
+    plus the time spent there as planned (a turn is the closed-form rest-to-rest rotation, a
+    dwell is what was asked). One stretch, with the limits' boundary speeds, for a plan
+    without rests."""
+    moving = np.diff(np.asarray(trajectory.s, dtype=float)) > 1e-9
+    total, i, n = 0.0, 0, len(trajectory)
+    while i < n - 1:
+        j = i
+        while j < n - 1 and moving[j] == moving[i]:
+            j += 1
+        if moving[i]:
+            piece = Trajectory(**{f: getattr(trajectory, f)[i:j + 1] for f in FIELDS})
+            ends = replace(limits, start_speed=0.0 if i > 0 else limits.start_speed,
+                           end_speed=0.0 if j < n - 1 else limits.end_speed)
+            total += yardstick(piece, ends, points).duration
+        else:
+            total += float(trajectory.t[j] - trajectory.t[i])
+        i = j
+    return total

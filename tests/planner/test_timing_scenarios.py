@@ -12,7 +12,6 @@ import pytest
 
 from trackplan.app import schemas
 from trackplan.planner import plan, timing
-from trackplan.planner.trajectory import FIELDS, Trajectory
 
 pytestmark = pytest.mark.slow
 
@@ -75,35 +74,14 @@ def test_limits_hold_in_the_samples(shared_data, name, robot):
 @pytest.mark.parametrize(("name", "robot"), CASES)
 def test_duration_agrees_with_toppra(shared_data, name, robot):
     pytest.importorskip("toppra")
-    from bench.toppra_ref import yardstick
+    from bench.toppra_ref import legs_duration
 
     _, result = planned(shared_data, name, robot)
     report = result.report
-    ref = legs_yardstick(result.trajectory, timing.TimingLimits(**report.limits), yardstick)
+    ref = legs_duration(result.trajectory, timing.TimingLimits(**report.limits))
     assert report.duration <= ref * (1 + TOPPRA_RTOL), (report.duration, ref)
     # the samples keep the limits everywhere, TOPP-RA at its grid points: not much faster
     assert report.duration >= ref * (1 - TOPPRA_RTOL)
-
-
-def legs_yardstick(traj, limits, yardstick) -> float:
-    """TOPP-RA's time for each driving stretch of ``traj`` (from rest to rest between the
-    samples where the robot stands or turns on the spot, s constant), plus the time spent
-    there as planned (a turn's time is the closed-form rest-to-rest rotation)."""
-    moving = np.diff(traj.s) > 1e-9
-    total, i, n = 0.0, 0, len(traj)
-    while i < n - 1:
-        j = i
-        while j < n - 1 and moving[j] == moving[i]:
-            j += 1
-        if moving[i]:
-            piece = Trajectory(**{f: getattr(traj, f)[i:j + 1] for f in FIELDS})
-            ends = replace(limits, start_speed=0.0 if i > 0 else limits.start_speed,
-                                       end_speed=0.0 if j < n - 1 else limits.end_speed)
-            total += yardstick(piece, ends).duration
-        else:
-            total += float(traj.t[j] - traj.t[i])
-        i = j
-    return total
 
 
 _UNBOUNDED = {"a_max": None, "alpha_max": None}
