@@ -187,6 +187,24 @@ def _direction_rule(kind, c, s, mx, my, rules):
     return abs(dot) >= rules[2], 0.0  # BIDIRECTED RESTRICTED: along the axis only
 
 
+@njit(cache=True, inline="always")
+def _move_weight(length, a, b, use_cost, cost, use_dir, dkind, dcos, dsin, mx, my, rules):
+    """(allowed, weight) of the move of ``length`` cells from flat cell a to b along the unit
+    vector (mx, my): the length, scaled by the mean clearance cost of both cells with
+    ``use_cost``; with ``use_dir`` the direction rules of both cells may forbid it or add
+    their SOFT cost (see :func:`_direction_rule`)."""
+    w = length
+    if use_cost:
+        w *= 1.0 + 0.5 * (cost[a] + cost[b])
+    if use_dir:
+        ok_a, extra_a = _direction_rule(dkind[a], dcos[a], dsin[a], mx, my, rules)
+        ok_b, extra_b = _direction_rule(dkind[b], dcos[b], dsin[b], mx, my, rules)
+        if not (ok_a and ok_b):
+            return False, 0.0
+        w += length * 0.5 * (extra_a + extra_b)
+    return True, w
+
+
 @njit(cache=True, nogil=True)
 def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
             g, heap_f, heap_g, heap_i, pos, came, state, dkind, dcos, dsin, use_dir, rules):
@@ -257,17 +275,10 @@ def _kernel(occ, cost, use_cost, width, start, goal, max_exp,
             s = state[nb]
             if s == _CLOSED:
                 continue
-            w = step[d]
-            if use_cost:
-                w *= 1.0 + 0.5 * (cost[cur] + cost[nb])
-            if use_dir:
-                ok_a, extra_a = _direction_rule(dkind[cur], dcos[cur], dsin[cur], mx[d], my[d],
-                                                rules)
-                ok_b, extra_b = _direction_rule(dkind[nb], dcos[nb], dsin[nb], mx[d], my[d],
-                                                rules)
-                if not (ok_a and ok_b):
-                    continue
-                w += step[d] * 0.5 * (extra_a + extra_b)
+            ok, w = _move_weight(step[d], cur, nb, use_cost, cost, use_dir, dkind, dcos, dsin,
+                                 mx[d], my[d], rules)
+            if not ok:
+                continue
             gn = gcur + w
             if s == _UNSEEN:
                 g[nb] = gn
@@ -520,6 +531,29 @@ _WHERE = {"outside": "is outside the map", "obstacle": "is in an obstacle",
           "inflation": "is free but within the robot radius of an obstacle (the inflation)"}
 
 
+def _check_route_points(grid: Any, lethal: np.ndarray, named: list, cells: np.ndarray,
+                        inside: np.ndarray, distance: np.ndarray | None) -> None:
+    """StartBlocked, GoalBlocked or KeyPointBlocked for the first of the route's ``named``
+    points ((name, (x, y) m) pairs, at ``cells``, ``inside`` the map or not) that lies off
+    the map or in a lethal cell, with where it lies and the nearest free point."""
+    for j, (name, p) in enumerate(named):
+        if inside[j] and not lethal[cells[j, 0], cells[j, 1]]:
+            continue
+        found = _nearest_free_m(grid, lethal, p)
+        where = _where_blocked(grid, cells[j], bool(inside[j]), distance)
+        point, dist = found if found is not None else (None, None)
+        tail = ("" if found is None else
+                f"; the nearest free point is ({found[0][0]:.2f}, {found[0][1]:.2f}), "
+                f"{found[1]:.2f} m away")
+        msg = f"{_describe(name, p)} {_WHERE[where]}{tail}"
+        x, y = float(p[0]), float(p[1])
+        kind: type[PointBlocked] = {"start": StartBlocked, "goal": GoalBlocked}.get(
+            name, KeyPointBlocked)
+        extra: dict[str, Any] = {"index": j - 1} if kind is KeyPointBlocked else {"field": name}
+        raise kind(msg, x=x, y=y, nearest_free=dist, nearest_free_point=point, inside=where,
+                   **extra)
+
+
 def route(
     grid: Any,
     lethal: np.ndarray,
@@ -562,22 +596,7 @@ def route(
     xy = np.array([p for _, p in named], dtype=float)
     cells = np.asarray(grid.world_to_cell(xy), dtype=np.int64).reshape(-1, 2)
     inside = np.asarray(grid.in_bounds(cells), dtype=bool).reshape(-1)
-    for j, (name, p) in enumerate(named):
-        if inside[j] and not lethal[cells[j, 0], cells[j, 1]]:
-            continue
-        found = _nearest_free_m(grid, lethal, p)
-        where = _where_blocked(grid, cells[j], bool(inside[j]), distance)
-        point, dist = found if found is not None else (None, None)
-        tail = ("" if found is None else
-                f"; the nearest free point is ({found[0][0]:.2f}, {found[0][1]:.2f}), "
-                f"{found[1]:.2f} m away")
-        msg = f"{_describe(name, p)} {_WHERE[where]}{tail}"
-        x, y = float(p[0]), float(p[1])
-        kind: type[PointBlocked] = {"start": StartBlocked, "goal": GoalBlocked}.get(
-            name, KeyPointBlocked)
-        extra: dict[str, Any] = {"index": j - 1} if kind is KeyPointBlocked else {"field": name}
-        raise kind(msg, x=x, y=y, nearest_free=dist, nearest_free_point=point, inside=where,
-                   **extra)
+    _check_route_points(grid, lethal, named, cells, inside, distance)
 
     budget = max_expansions
     pieces = [cells[:1]]
