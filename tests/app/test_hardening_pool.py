@@ -410,8 +410,12 @@ def test_a_job_that_never_started_is_503_and_replaces_nothing(server, big_map) -
         r = httpx.post(f"{s.url}/v1/plans", json=quick_plan(), timeout=60)
         return r, time.monotonic() - t0
 
+    # the costmap alone (cache off) takes 0.5-2 s: the busy plan also drives 130 m through a
+    # key point (about 1.3 s more), so the queue timeout surely runs out behind it
+    busy_plan = {**big_plan(map_id), "key_points": [{"x": 30.0, "y": 60.0}],
+                 "goal": {"x": 60.0, "y": 1.5}}
     busy, (rejected, took) = run_concurrently([
-        lambda: httpx.post(f"{s.url}/v1/plans", json=big_plan(map_id), timeout=120),
+        lambda: httpx.post(f"{s.url}/v1/plans", json=busy_plan, timeout=120),
         late,
     ])
     assert busy.status_code == 200, busy.text

@@ -462,9 +462,13 @@ def test_a_batch_under_a_busy_pool_still_answers_and_lets_other_requests_through
     # One worker, two admissions: a slow plan holds the worker, then a batch and a second
     # single plan arrive. The batch counts once; its plans take turns with the other plan.
     s = server(TRACKPLAN_QUEUE_LIMIT="3")
-    rows = ["." * 300] * 300
+    # the slow plan zigzags through eight key points across a 30 m hall: 1.5-2 s of work on an
+    # idle 2-core machine (one key point on a 15 m hall, as before, now plans in 0.05 s and
+    # was done before the batch arrived)
+    rows = ["." * 600] * 600
+    zigzag = [{"x": 2.0 + 3.3 * i, "y": 28.0 if i % 2 == 0 else 2.0} for i in range(8)]
     slow = {"map": {"resolution": 0.05, "rows": rows}, "start": {"x": 0.5, "y": 0.5},
-            "goal": {"x": 14.5, "y": 14.5}, "key_points": [{"x": 1.0, "y": 14.0}],
+            "goal": {"x": 29.5, "y": 29.5}, "key_points": zigzag,
             "robot": {"radius": 0.1, "v_min": 0.1, "v_max": 1.0, "omega_max": 0.785}}
     with httpx.Client(base_url=s.url, timeout=120) as c:
         map_id = c.post("/v1/maps", json=tiny_map()).json()["map_id"]
