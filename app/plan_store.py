@@ -49,7 +49,12 @@ from typing import TYPE_CHECKING, Any
 from trackplan import __version__
 from trackplan.app.errors import Forbidden, PlanNotFound, StoreFull
 from trackplan.app.migrations import migrate
-from trackplan.app.stores.database import SqliteDatabase, is_postgres_url, open_database
+from trackplan.app.stores.database import (
+    SqliteDatabase,
+    is_postgres_url,
+    newest_first_page,
+    open_database,
+)
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.app.schemas import PlanRequest, PlanResponse
@@ -271,18 +276,10 @@ class PlanStore:
         """Up to ``limit`` summaries, newest first, after the key ``(created_at, plan_id)``
         of the previous page's last (None: from the newest); and the key to continue from
         (None after the last page). The same paging as the map store's."""
-        if after is None:
-            rows = self.db.read(
-                f"SELECT {_INFO} FROM plans WHERE tenant = ? "
-                "ORDER BY created_at DESC, plan_id LIMIT ?", (self.tenant, limit + 1))
-        else:
-            created, plan_id = after
-            rows = self.db.read(
-                f"SELECT {_INFO} FROM plans WHERE tenant = ? AND (created_at < ? OR "
-                "(created_at = ? AND plan_id > ?)) ORDER BY created_at DESC, plan_id LIMIT ?",
-                (self.tenant, created, created, plan_id, limit + 1))
-        records = [_record(r) for r in rows[:limit]]
-        last = records[-1] if records and len(rows) > limit else None
+        rows, more = newest_first_page(self.db, "plans", _INFO, "plan_id", self.tenant, limit,
+                                       after)
+        records = [_record(r) for r in rows]
+        last = records[-1] if records and more else None
         return records, ((last.created_at, last.plan_id) if last else None)
 
     def __len__(self) -> int:

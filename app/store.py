@@ -61,7 +61,7 @@ import numpy as np
 from trackplan.app.caches import LRU
 from trackplan.app.errors import Forbidden, MapNotFound, StoreFull
 from trackplan.app.migrations import migrate
-from trackplan.app.stores.database import SqliteDatabase, open_database
+from trackplan.app.stores.database import SqliteDatabase, newest_first_page, open_database
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from trackplan.planner.costmap import Costmap
@@ -294,20 +294,11 @@ class MapStore:
         """Up to ``limit`` records, newest first, starting after the key ``after``
         (``(created_at, map_id)`` of the last record of the previous page; None: from the
         newest); returns them and the key to continue from, None after the last page."""
-        if after is None:
-            rows = self.db.read(
-                f"SELECT {_INFO_COLUMNS} FROM maps WHERE tenant = ? "
-                "ORDER BY created_at DESC, map_id LIMIT ?", (self.tenant, limit + 1))
-        else:
-            created, map_id = after
-            rows = self.db.read(
-                f"SELECT {_INFO_COLUMNS} FROM maps WHERE tenant = ? AND (created_at < ? OR "
-                "(created_at = ? AND map_id > ?)) ORDER BY created_at DESC, map_id LIMIT ?",
-                (self.tenant, created, created, map_id, limit + 1))
-        records = [_record(row) for row in rows[:limit]]
-        more = len(rows) > limit
-        last = records[-1] if records else None
-        return records, ((last.created_at, last.map_id) if more and last else None)
+        rows, more = newest_first_page(self.db, "maps", _INFO_COLUMNS, "map_id", self.tenant,
+                                       limit, after)
+        records = [_record(row) for row in rows]
+        last = records[-1] if records and more else None
+        return records, ((last.created_at, last.map_id) if last else None)
 
     def __contains__(self, map_id: object) -> bool:
         if not isinstance(map_id, str):

@@ -81,6 +81,25 @@ class Database(Protocol):  # pragma: no cover - typing only
     def close(self) -> None: ...
 
 
+def newest_first_page(db: Database, table: str, columns: str, id_column: str, tenant: str,
+                      limit: int, after: tuple[str, str] | None) -> tuple[list[tuple], bool]:
+    """Up to ``limit`` rows (``columns``) of ``table`` for ``tenant``, newest first by
+    (created_at DESC, ``id_column``), after the key ``after`` = (created_at, id) of the
+    previous page's last row (None: from the newest); and whether more rows follow. Keyset
+    paging, the same for maps and plans. ``table``, ``columns`` and ``id_column`` are the
+    stores' own constants, never client input."""
+    if after is None:
+        rows = db.read(f"SELECT {columns} FROM {table} WHERE tenant = ? "
+                       f"ORDER BY created_at DESC, {id_column} LIMIT ?", (tenant, limit + 1))
+    else:
+        created, key = after
+        rows = db.read(
+            f"SELECT {columns} FROM {table} WHERE tenant = ? AND (created_at < ? OR "
+            f"(created_at = ? AND {id_column} > ?)) ORDER BY created_at DESC, {id_column} "
+            "LIMIT ?", (tenant, created, created, key, limit + 1))
+    return rows[:limit], len(rows) > limit
+
+
 def open_database(db: str | Path, *, durable: bool = True, pool_size: int = 4) -> Database:
     """The database ``db`` names (a path or a PostgreSQL URL)."""
     text = str(db)
