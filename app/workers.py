@@ -79,6 +79,7 @@ import collections
 import contextlib
 import ctypes
 import functools
+import gc
 import json
 import logging
 import multiprocessing
@@ -407,6 +408,10 @@ def _worker_main(conn: Connection, options: WorkerOptions) -> None:
     with contextlib.suppress(AttributeError, OSError):
         os.nice(WORKER_NICENESS)
     _init_worker(options)
+    # The modules, solvers and caches built so far live as long as the process: moved out of
+    # the collector's generations, a full collection (one every few plans, set off by the
+    # samples' many small objects) no longer walks them; about 7 % of a plan's time.
+    gc.freeze()
     _limit_memory(options.memory_limit)
     conn.send(("ready", os.getpid()))
     while True:

@@ -80,11 +80,17 @@ _COSTMAP_CACHE: cachetools.LRUCache = cachetools.LRUCache(maxsize=_COSTMAP_CACHE
 _COSTMAP_LOCK = threading.Lock()
 
 
-class _StageTimer:
-    """Accumulates wall time per stage name, s."""
+class _PlanRun:
+    """What one call of :func:`plan` shares across its legs and alternatives: the wall time
+    per stage name (s; ``run(name)`` times a stage), the search's margin mask and the A*
+    results by segment (:class:`search.SegmentMemo`), so that the dead-end alternative and
+    a leg fitted again with held headings do not search their segments again."""
 
-    def __init__(self) -> None:
+    def __init__(self, problem: Problem) -> None:
         self.times: dict[str, float] = {}
+        self.searches = search.SegmentMemo()
+        self._problem = problem
+        self._margins: dict[tuple[int, float], tuple[costmap_stage.Costmap, np.ndarray]] = {}
         self._start = time.perf_counter()
 
     @contextmanager
@@ -97,6 +103,27 @@ class _StageTimer:
 
     def finish(self) -> dict[str, float]:
         return {**self.times, "total": time.perf_counter() - self._start}
+
+    def margin_mask(self, cmap: costmap_stage.Costmap, margin: float) -> np.ndarray:
+        """bool (rows, cols): lethal, and also within ``margin`` m beyond the radius, except
+        in a window a cell wider than the margin around each of the plan's route points
+        (start, every key point, goal: so a point near a wall can leave the band, whichever
+        leg it ends). One array per costmap and margin in a plan, so the segment memo can key
+        by it."""
+        kept = self._margins.get((id(cmap), margin))
+        if kept is None:
+            problem, grid = self._problem, self._problem.grid
+            margin_cells = int(np.ceil(margin / grid.resolution)) + 1
+            wide = cmap.distance < problem.robot.radius + margin
+            points = np.array([(problem.start.x, problem.start.y),
+                               *((p.x, p.y) for p in problem.key_points),
+                               (problem.goal.x, problem.goal.y)], dtype=float)
+            for row, col in grid.world_to_cell(points):
+                r0, c0 = max(row - margin_cells, 0), max(col - margin_cells, 0)
+                wide[r0:row + margin_cells + 1, c0:col + margin_cells + 1] = False
+            wide |= cmap.lethal
+            kept = self._margins[id(cmap), margin] = (cmap, wide)  # cmap held: its id stays
+        return kept[1]
 
 
 def build_costmap(grid, robot: RobotLimits, options: PlanOptions,
@@ -159,31 +186,22 @@ def node_count(length: float, resolution: float, max_abs_dkappa: float = 0.0) ->
 
 
 def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
-                       key_xy: list[tuple[float, float]], margin: float) -> search.Route:
-    """The A* route, kept ``margin`` m beyond the radius where the map allows.
-
-    Around each route point the margin is lifted (a window a cell wider than the margin), so
-    a point near a wall can leave the band; elsewhere the search stays out of it. Falls back
-    to the radius alone when the margin closes a passage; the errors of that second search
-    are the ones reported.
-    """
-    grid = problem.grid
-    margin_cells = int(np.ceil(margin / grid.resolution)) + 1
+                       key_xy: list[tuple[float, float]], margin: float,
+                       run: _PlanRun) -> search.Route:
+    """The A* route, kept ``margin`` m beyond the radius where the map allows
+    (:meth:`_PlanRun.margin_mask`). Falls back to the radius alone when the margin closes a
+    passage; the errors of that second search are the ones reported."""
     ends = ((problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y))
-    wide = cmap.distance < problem.robot.radius + margin
-    points = np.array([ends[0], *key_xy, ends[1]], dtype=float)
-    for row, col in grid.world_to_cell(points):
-        r0, c0 = max(row - margin_cells, 0), max(col - margin_cells, 0)
-        wide[r0:row + margin_cells + 1, c0:col + margin_cells + 1] = False
-    wide |= cmap.lethal
     try:
-        return search.route(grid, wide, ends[0], ends[1], key_xy, cost=cmap.step_cost,
+        return search.route(problem.grid, run.margin_mask(cmap, margin), ends[0], ends[1],
+                            key_xy, cost=cmap.step_cost,
                             max_expansions=problem.options.max_expansions,
-                            directions=cmap.directions)
+                            directions=cmap.directions, memo=run.searches)
     except (PointBlocked, NoPath):
-        return search.route(grid, cmap.lethal, ends[0], ends[1], key_xy, cost=cmap.step_cost,
-                            max_expansions=problem.options.max_expansions,
-                            distance=cmap.distance, directions=cmap.directions)
+        return search.route(problem.grid, cmap.lethal, ends[0], ends[1], key_xy,
+                            cost=cmap.step_cost, max_expansions=problem.options.max_expansions,
+                            distance=cmap.distance, directions=cmap.directions,
+                            memo=run.searches)
 
 
 def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
@@ -223,27 +241,27 @@ def _sites(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
 
 
 def _geometry(problem: Problem, cmap: costmap_stage.Costmap, key_xy: list[tuple[float, float]],
-              timer: _StageTimer, warnings: list[str]) -> tuple[search.Route, spline.SplineFit]:
+              run: _PlanRun, warnings: list[str]) -> tuple[search.Route, spline.SplineFit]:
     """The grid route and the fitted path: the fit on the any-angle route first; if that
     route has no clear corners or its fit fails, the fit on the grid route itself, then on a
     grid route that keeps a turn radius of clearance. Returns (grid route, fit); the errors
     of the first grid fit are the ones raised when all fail."""
     robot, res = problem.robot, problem.grid.resolution
-    with timer("search"):
-        found = _route_with_margin(problem, cmap, key_xy, SEARCH_MARGIN_CELLS * res)
-    with timer("anyangle"):
+    with run("search"):
+        found = _route_with_margin(problem, cmap, key_xy, SEARCH_MARGIN_CELLS * res, run)
+    with run("anyangle"):
         sites = _sites(problem, cmap, found, key_xy)
     fit: spline.SplineFit | None = None
     if sites is not None:
         try:
-            with timer("smoothing"):
+            with run("smoothing"):
                 fit = _fit(problem, cmap, sites, key_xy)
         except (CurvatureInfeasible, PathCollision):
             pass  # the grid route's own fit below decides
     if fit is not None and _passed(fit) == len(key_xy):
         return found, fit
     try:
-        with timer("smoothing"):
+        with run("smoothing"):
             grid_fit = _fit(problem, cmap, found, key_xy)
         # the any-angle route only ever adds: it must pass as many key points
         return found, (fit if fit is not None and _passed(fit) >= _passed(grid_fit)
@@ -254,10 +272,10 @@ def _geometry(problem: Problem, cmap: costmap_stage.Costmap, key_xy: list[tuple[
         # A route hugging obstacles can leave a turn no room; search once more keeping a
         # turn radius (1 / kappa_max) of clearance where the map allows, and fit that.
         roomy_margin = max(1.0 / robot.kappa_max, 2 * SEARCH_MARGIN_CELLS * res)
-        with timer("search"):
-            found = _route_with_margin(problem, cmap, key_xy, roomy_margin)
+        with run("search"):
+            found = _route_with_margin(problem, cmap, key_xy, roomy_margin, run)
         try:
-            with timer("smoothing"):
+            with run("smoothing"):
                 fit = _fit(problem, cmap, found, key_xy)
         except (CurvatureInfeasible, PathCollision):
             raise first from None
@@ -298,13 +316,13 @@ def node_density(path: spline.SmoothPath, robot: RobotLimits,
     Equal steps of W put nodes evenly in time where u binds and evenly in length on straights
     (half the time-optimal spacing there: the 1 / v_max term)."""
     s = np.linspace(0.0, path.length, max(3, int(path.length / resolution) * 4 + 1))
-    k = np.abs(path.evaluate(s)[3])
+    _, _, _, kappa, dkappa = path.evaluate_with_slope(s)
     with np.errstate(divide="ignore"):
-        u = np.minimum(robot.v_max, robot.omega_max / k)
+        u = np.minimum(robot.v_max, robot.omega_max / np.abs(kappa))
         if robot.alpha_max is not None:
             # at constant speed alpha = dkappa/ds v^2: where kappa changes fast alpha_max
             # slows the robot as omega_max does in tight turns
-            u = np.minimum(u, np.sqrt(robot.alpha_max / np.abs(path.dkappa_ds(s))))
+            u = np.minimum(u, np.sqrt(robot.alpha_max / np.abs(dkappa)))
     u = np.clip(u, robot.v_min, robot.v_max)
     w = 1.0 / robot.v_max + 1.0 / u
     steps = 0.5 * (w[1:] + w[:-1]) * np.diff(s)
@@ -348,17 +366,18 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
         return plan_with_footprint(problem, plan, costmap=costmap)
     _check_distinct_ends(problem)
     zones.check_problem(problem)
-    timer = _StageTimer()
-    with timer("inflation"):
+    run = _PlanRun(problem)
+    with run("inflation"):
         cmap = costmap if costmap is not None else inflated_costmap(problem)
     split = legs.split(problem)
     _check_rests(problem, split)
     if len(split) > 1:
-        _check_route(problem, cmap)
-    best = _plan_legs(problem, cmap, split, timer)
+        with run("search"):
+            _check_route(problem, cmap, run)
+    best = _plan_legs(problem, cmap, split, run)
     if best.dead_ends:  # found only where the robot may stop and turn
         try:
-            other = _plan_legs(problem, cmap, legs.split(problem, best.dead_ends), timer)
+            other = _plan_legs(problem, cmap, legs.split(problem, best.dead_ends), run)
         except TrackplanError:
             pass  # stopping there is an offer: the plan that drives through stands
         else:
@@ -371,7 +390,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
             f"path misses it by {strict[0].deviation:.3f} m: "
             f"{_removal_reason(best.warnings, i)}) and options.strict_key_points is set",
             index=i)
-    return _finish(problem, best, timer)
+    return _finish(problem, best, run)
 
 
 @dataclass(frozen=True, eq=False)
@@ -422,13 +441,12 @@ def _check_rests(problem: Problem, split: list[legs.Leg]) -> None:
             field=f"key_points[{i}].{what}")
 
 
-def _check_route(problem: Problem, cmap: costmap_stage.Costmap) -> None:
+def _check_route(problem: Problem, cmap: costmap_stage.Costmap, run: _PlanRun) -> None:
     """The whole route's search, so that a blocked point or a leg without a path is named
-    as the problem numbers them before the legs are planned one by one."""
-    search.route(problem.grid, cmap.lethal, (problem.start.x, problem.start.y),
-                 (problem.goal.x, problem.goal.y), [(p.x, p.y) for p in problem.key_points],
-                 cost=cmap.cost, max_expansions=problem.options.max_expansions,
-                 distance=cmap.distance)
+    as the problem numbers them before the legs are planned one by one (the legs then find
+    their segments in the run's memo)."""
+    _route_with_margin(problem, cmap, [(p.x, p.y) for p in problem.key_points],
+                       SEARCH_MARGIN_CELLS * problem.grid.resolution, run)
 
 
 def _dead_end_choice(loop: _Planned, turn: _Planned) -> _Planned:
@@ -458,13 +476,13 @@ def _removal_reason(warnings: tuple[str, ...], i: int) -> str:
     return "the curvature limit"
 
 
-def _finish(problem: Problem, planned: _Planned, timer: _StageTimer) -> Plan:
+def _finish(problem: Problem, planned: _Planned, run: _PlanRun) -> Plan:
     """The Plan of the joined legs, its report aggregated over them (durations add up, the
     worst leg's deviation, turns and dwells counted in the durations)."""
     robot, res = problem.robot, problem.grid.resolution
     trajectory = planned.trajectory
     warnings = [*planned.warnings, *_replay_warnings(trajectory)]
-    with timer("trajectory"):
+    with run("trajectory"):
         smoothed = np.concatenate([lp.fit.path.dense(SMOOTHED_SPACING_CELLS * res)
                                    for lp in planned.legs])
         warnings.extend(zones.check_plan(problem, trajectory, smoothed))
@@ -479,7 +497,7 @@ def _finish(problem: Problem, planned: _Planned, timer: _StageTimer) -> Plan:
         max_abs_kappa=float(np.max(np.abs(trajectory.kappa))),
         kappa_max=robot.kappa_max,
         timing=_timing_report([lp.report for lp in planned.legs], planned.resting),
-        stage_times=timer.finish(),
+        stage_times=run.finish(),
         warnings=tuple(warnings),
         limits=limits.as_dict(),
         peaks=_peaks(planned, robot),
@@ -523,20 +541,20 @@ def _peaks(planned: _Planned, robot: RobotLimits) -> Peaks:
 
 
 def _plan_legs(problem: Problem, cmap: costmap_stage.Costmap, split: list[legs.Leg],
-               timer: _StageTimer) -> _Planned:
+               run: _PlanRun) -> _Planned:
     """Every leg through the stages, in order (without turning on the spot a leg starts with
     the heading the last one ended with), their directions, and the joined trajectory."""
     warnings: list[str] = []
     planned: list[_LegPlan] = []
     heading: float | None = None
     for leg in split:
-        lp = _plan_leg(problem, cmap, leg, heading, timer, warnings)
+        lp = _plan_leg(problem, cmap, leg, heading, run, warnings)
         planned.append(lp)
         heading = None if lp.reverse is None else _tangents(lp)[1] + math.pi * lp.reverse
     reverse = _directions(problem, planned)
     planned = [dataclasses.replace(lp, reverse=rev) for lp, rev in zip(planned, reverse,
                                                                         strict=True)]
-    with timer("trajectory"):
+    with run("trajectory"):
         pieces, drive_times, resting, turns = _pieces(problem, planned)
         trajectory = legs.join(pieces, problem.options.sample_dt)
     robot = problem.robot
@@ -583,7 +601,7 @@ def _heading_field(problem: Problem, leg: legs.Leg, end: int) -> str:
 
 
 def _plan_leg(problem: Problem, cmap: costmap_stage.Costmap, leg: legs.Leg,
-              arriving: float | None, timer: _StageTimer, warnings: list[str]) -> _LegPlan:
+              arriving: float | None, run: _PlanRun, warnings: list[str]) -> _LegPlan:
     """One leg through the stages. Where the robot may turn on the spot (allowed, and at
     rest) its end headings are free; elsewhere the fit is held to them (the heading the robot
     arrives with, ``arriving`` rad, at a rest point without its own) and HeadingUnreachable
@@ -605,13 +623,13 @@ def _plan_leg(problem: Problem, cmap: costmap_stage.Costmap, leg: legs.Leg,
         own: list[str] = []
         try:
             lp = _leg_stages(problem, _leg_problem(problem, leg, held, rev), cmap, leg, held,
-                             None if undecided else rev, timer, own)
+                             None if undecided else rev, run, own)
         except HeadingUnreachable:
             if n == len(tries) - 1:
                 raise
             continue
         if rotate and lp.reverse is not None:
-            lp, own = _held_if_faster(problem, cmap, lp, own, (want0, b.theta), timer)
+            lp, own = _held_if_faster(problem, cmap, lp, own, (want0, b.theta), run)
         warnings.extend(own)
         return lp
     raise AssertionError("unreachable")  # pragma: no cover
@@ -641,7 +659,7 @@ HOLD_TRY_ANGLE = math.pi / 2
 
 def _held_if_faster(problem: Problem, cmap: costmap_stage.Costmap, free: _LegPlan,
                     own: list[str], wanted: tuple[float | None, float | None],
-                    timer: _StageTimer) -> tuple[_LegPlan, list[str]]:
+                    run: _PlanRun) -> tuple[_LegPlan, list[str]]:
     """The leg with its end headings (``wanted``: the robot's, rad or None) held in the path
     where they are within HOLD_TRY_ANGLE of the free path's tangent, when that meets them and
     is faster than the free leg with its turns on the spot; else ``free`` (with ``own``, its
@@ -668,7 +686,7 @@ def _held_if_faster(problem: Problem, cmap: costmap_stage.Costmap, free: _LegPla
     mine: list[str] = []
     try:
         held = _leg_stages(problem, _leg_problem(problem, free.leg, hold, rev), cmap, free.leg,
-                           hold, rev, timer, mine)
+                           hold, rev, run, mine)
     except TrackplanError:
         return free, own  # holding is an offer: the free leg stands
     flip = math.pi if rev else 0.0
@@ -681,13 +699,13 @@ def _held_if_faster(problem: Problem, cmap: costmap_stage.Costmap, free: _LegPla
 
 def _leg_stages(problem: Problem, sub: Problem, cmap: costmap_stage.Costmap, leg: legs.Leg,
                 held: tuple[float | None, float | None], reverse: bool | None,
-                timer: _StageTimer, warnings: list[str]) -> _LegPlan:
+                run: _PlanRun, warnings: list[str]) -> _LegPlan:
     """The stages on a leg's sub-problem ``sub``; its warnings and errors renumbered to the
     problem's key points; HeadingUnreachable where a ``held`` heading (rad, the robot's) is
     not met to 1e-3 rad."""
     own: list[str] = []
     try:
-        found, fit = _geometry(sub, cmap, [(p.x, p.y) for p in sub.key_points], timer, own)
+        found, fit = _geometry(sub, cmap, [(p.x, p.y) for p in sub.key_points], run, own)
     except PointBlocked as exc:
         raise legs.renumbered_error(exc, leg) from None
     ends = fit.path.evaluate(np.array([0.0, fit.path.length]))[2]
@@ -708,7 +726,7 @@ def _leg_stages(problem: Problem, sub: Problem, cmap: costmap_stage.Costmap, leg
                 "rotate_in_place false, or it is moving there); allow turning on the spot, "
                 "leave the heading free or move the point", field=field, difference=diff)
     own.extend(fit.warnings)
-    s_nodes, nodes, limits, profile, report = _time_path(sub, fit.path, timer, own)
+    s_nodes, nodes, limits, profile, report = _time_path(sub, fit.path, run, own)
     warnings.extend(legs.renumber(w, leg.inner) for w in own)
     return _LegPlan(leg=leg, found=found, fit=fit, s_nodes=s_nodes, nodes=nodes, limits=limits,
                     profile=profile, report=report, reverse=reverse)
@@ -724,14 +742,14 @@ def _cusp(path: spline.SmoothPath, resolution: float) -> float:
     return float(jump[np.argmax(np.abs(jump))])
 
 
-def _time_path(problem: Problem, path: spline.SmoothPath, timer: _StageTimer,
+def _time_path(problem: Problem, path: spline.SmoothPath, run: _PlanRun,
                warnings: list[str]) -> tuple[np.ndarray, timing.TimingPath,
                                              timing.TimingLimits, timing.SpeedProfile,
                                              TimingReport]:
     """The velocity and timing stages on ``path``: (node arc lengths (N+1,) m, TimingPath,
     TimingLimits, SpeedProfile, TimingReport)."""
     robot, grid, opts = problem.robot, problem.grid, problem.options
-    with timer("velocity"):
+    with run("velocity"):
         s_dense, weight = node_density(path, robot, grid.resolution)
         # the widest step (on straights, weight 2 / v_max per m) must stay within the spacing
         # node_count allows: count the path as the length the weights make it
@@ -748,7 +766,7 @@ def _time_path(problem: Problem, path: spline.SmoothPath, timer: _StageTimer,
         start_speed, end_speed = opts.boundary_speeds(robot)
         limits = timing.TimingLimits.from_robot(robot, start_speed=start_speed,
                                                 end_speed=end_speed)
-    with timer("timing"):
+    with run("timing"):
         profile, report, timing_warnings = timing.assign_time(
             nodes, limits, method=opts.timing, max_wall_time=opts.nlp_max_wall_time)
         warnings.extend(timing_warnings)

@@ -475,6 +475,42 @@ def astar(
 # --------------------------------------------------------------------------- route
 
 
+class SegmentMemo:
+    """The A* results of one plan's route segments, so that a plan that searches the same
+    segment again (the dead-end alternative splits the route into other legs; a leg is
+    fitted again with held headings) pays for it once.
+
+    Keyed by the identity of the arrays searched on and the two end cells. The memo holds a
+    reference to every array it keyed by, so no id is reused while it lives; make one per
+    plan (the arrays of a cached costmap are fine: they are not written). Only successful
+    searches are kept: a NoPath or DeadlineExceeded is raised again by searching again, as
+    is a DeadlineExceeded for a budget below the expansions the kept search needed.
+    """
+
+    def __init__(self) -> None:
+        self._results: dict[tuple[int, int, int, tuple[int, int], tuple[int, int]],
+                            SearchResult] = {}
+        self._held: list[Any] = []
+
+    def astar(self, occupied: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
+              cost: np.ndarray | None = None, max_expansions: int | None = None,
+              directions: Any = None) -> SearchResult:
+        """:func:`astar`, or the result of the same search earlier in this memo's plan."""
+        key = (id(occupied), id(cost), id(directions), (int(start[0]), int(start[1])),
+               (int(goal[0]), int(goal[1])))
+        found = self._results.get(key)
+        if found is None or (max_expansions is not None and found.expansions > max_expansions):
+            # searching again gives the same answer, or the same DeadlineExceeded for a
+            # smaller budget than the search needed
+            found = astar(occupied, start, goal, cost=cost, max_expansions=max_expansions,
+                          directions=directions)
+            self._held.extend((occupied, cost, directions))
+            self._results[key] = found
+        return found
+
+
+
+
 def _world_point(point: Any, name: str) -> tuple[float, float]:
     """(x, y) in m of a pair, an (x, y, theta) triple, or an object with ``x`` and ``y``."""
     try:
@@ -565,6 +601,7 @@ def route(
     max_expansions: int | None = None,
     distance: np.ndarray | None = None,
     directions: Any = None,
+    memo: SegmentMemo | None = None,
 ) -> Route:
     """Optimal grid route start -> each key point in order -> goal, in world coordinates.
 
@@ -577,6 +614,9 @@ def route(
     the nearest blocked cell (0 on one); read only to say whether a blocked route point is in
     an obstacle or only in the inflation (without it, the grid's ``occupied`` and
     ``unknown`` say). directions: optional per-cell direction rules (see :func:`astar`).
+    memo: optional :class:`SegmentMemo` of this plan: a segment searched before on the same
+    arrays is not searched again (the answer is the same; its expansions are charged to
+    ``max_expansions`` as if it were).
 
     Raises StartBlocked, GoalBlocked, KeyPointBlocked(index=i) for a point outside the map or
     in a lethal cell (message with its world coordinates, whether it lies in an obstacle or
@@ -606,8 +646,8 @@ def route(
     for leg in range(len(named) - 1):
         a, b = tuple(cells[leg]), tuple(cells[leg + 1])
         try:
-            res = astar(lethal, a, b, cost=cost, max_expansions=budget,
-                        directions=directions)
+            res = (memo.astar if memo is not None else astar)(
+                lethal, a, b, cost=cost, max_expansions=budget, directions=directions)
         except NoPath:
             raise NoPath(f"no path from {_describe(*named[leg])} to "
                          f"{_describe(*named[leg + 1])}", leg=leg,

@@ -166,6 +166,19 @@ class SmoothPath:
         theta = ref + _wrap(raw - ref)
         return p[:, 0].copy(), p[:, 1].copy(), theta, curvature(d1, d2)
 
+    def evaluate_with_slope(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                          np.ndarray, np.ndarray]:
+        """:meth:`evaluate` and :meth:`dkappa_ds` at arc lengths s (n,) m in one pass (the
+        arc-length inversion, most of the cost, done once): x, y, theta, kappa, dkappa/ds."""
+        s = np.clip(np.asarray(s, dtype=float).ravel(), 0.0, self.length)
+        u = self.u_at(s)
+        p, d1, d2, d3 = self._spline.derivatives(u, (0, 1, 2, 3))
+        raw = np.arctan2(d1[:, 1], d1[:, 0])
+        ref = np.interp(s, self._s_tab, self._theta_tab)
+        speed2 = np.einsum("ij,ij->i", d1, d1)
+        return (p[:, 0].copy(), p[:, 1].copy(), ref + _wrap(raw - ref), curvature(d1, d2),
+                kappa_slope_scaled(d1, d2, d3) / speed2**3)
+
     def dkappa_ds(self, s: np.ndarray) -> np.ndarray:
         """d kappa / ds (n,) in 1/m^2 at arc lengths s (n,); on a cubic it jumps at
         knots (r''' does), on the polished quintic it is continuous."""

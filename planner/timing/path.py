@@ -45,6 +45,11 @@ class ArcLengthCurve(Protocol):
         """d kappa / ds (n,), 1/m^2, at arc lengths s (n,)."""
         ...
 
+    def evaluate_with_slope(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                          np.ndarray, np.ndarray]:
+        """``evaluate`` and ``dkappa_ds`` together (a curve may share their work)."""
+        ...
+
     def kappa_abs_max_between(self, s_nodes: np.ndarray) -> np.ndarray:
         """(n,) 1/m, the largest |kappa| over [s_{i-1}, s_{i+1}] around each of the sorted
         arc lengths s_nodes (n,)."""
@@ -86,8 +91,9 @@ def constraint_fractions(curve: ArcLengthCurve, s_nodes: np.ndarray) -> np.ndarr
     ds = np.diff(s_nodes)
     fine = np.linspace(0.0, 1.0, PEAK_PIECES + 1)
     s = (s_nodes[:-1, None] + ds[:, None] * fine).ravel()
-    kappa = np.abs(curve.evaluate(s)[3]).reshape(ds.size, fine.size)
-    dkappa = np.abs(curve.dkappa_ds(s)).reshape(ds.size, fine.size)
+    shape = curve.evaluate_with_slope(s)
+    kappa = np.abs(shape[3]).reshape(ds.size, fine.size)
+    dkappa = np.abs(shape[4]).reshape(ds.size, fine.size)
     peaks = np.column_stack([_parabola_peak(fine, kappa), _parabola_peak(fine, dkappa)])
     base = np.broadcast_to(np.array([0.0, *INTERIOR_FRACTIONS, 1.0]),
                            (ds.size, len(INTERIOR_FRACTIONS) + 2))
@@ -237,13 +243,12 @@ class TimingPath:
         """The curve (e.g. the spline stage's SmoothPath) at arc lengths s_nodes (N+1,), m,
         with the constraint points of :func:`constraint_fractions`."""
         s_nodes = np.asarray(s_nodes, dtype=float)
-        x, y, theta, kappa = curve.evaluate(s_nodes)
-        dkappa = curve.dkappa_ds(s_nodes)
+        x, y, theta, kappa, dkappa = curve.evaluate_with_slope(s_nodes)
         lam = constraint_fractions(curve, s_nodes)
         inner = lam[:, 1:-1]
         s_in = (s_nodes[:-1, None] + np.diff(s_nodes)[:, None] * inner).ravel()
-        k_in = curve.evaluate(s_in)[3].reshape(inner.shape)
-        dk_in = np.asarray(curve.dkappa_ds(s_in), dtype=float).reshape(inner.shape)
+        _, _, _, k_in, dk_in = curve.evaluate_with_slope(s_in)
+        k_in, dk_in = k_in.reshape(inner.shape), np.asarray(dk_in, float).reshape(inner.shape)
         return cls(s=s_nodes, theta=theta, kappa=kappa, dkappa_ds=dkappa,
                    dx=np.diff(x), dy=np.diff(y), lam=lam,
                    kappa_pts=np.column_stack([kappa[:-1], k_in, kappa[1:]]),

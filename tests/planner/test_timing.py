@@ -535,6 +535,9 @@ class Circle:
     def kappa_abs_max_between(self, s_nodes):
         return np.full(np.shape(s_nodes), 1 / self.r)
 
+    def evaluate_with_slope(self, s):
+        return (*self.evaluate(s), self.dkappa_ds(s))
+
 
 def test_timing_path_from_a_curve_times_the_circle():
     r = 0.5
