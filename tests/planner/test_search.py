@@ -391,3 +391,32 @@ def test_invalid_arguments_name_the_input(kwargs, text) -> None:
     with pytest.raises(InvalidInput) as err:
         astar(occupied, start, goal, **args)
     assert text in str(err.value)
+
+
+def test_segment_memo_searches_each_segment_once_with_the_same_answer() -> None:
+    from trackplan.planner import search
+
+    rng = np.random.default_rng(3)
+    occ = rng.random((60, 60)) < 0.15
+    occ[0, 0] = occ[59, 59] = occ[0, 59] = False
+    calls = []
+    memo = search.SegmentMemo()
+    real = search.astar
+    try:
+        search.astar = lambda *a, **k: calls.append(a[1:3]) or real(*a, **k)
+        first = memo.astar(occ, (0, 0), (59, 59))
+        again = memo.astar(occ, (0, 0), (59, 59))
+        other = memo.astar(occ, (0, 0), (0, 59))
+        # another array, even with the same cells, is another search
+        memo.astar(occ.copy(), (0, 0), (59, 59))
+    finally:
+        search.astar = real
+    assert calls == [((0, 0), (59, 59)), ((0, 0), (0, 59)), ((0, 0), (59, 59))]
+    assert again is first
+    fresh = astar(occ, (0, 0), (59, 59))
+    assert first.length == fresh.length and np.array_equal(first.cells, fresh.cells)
+    assert other.length == astar(occ, (0, 0), (0, 59)).length
+    # a budget below what the kept search needed fails as the search itself would
+    with pytest.raises(DeadlineExceeded):
+        memo.astar(occ, (0, 0), (59, 59), max_expansions=first.expansions - 1)
+    assert memo.astar(occ, (0, 0), (59, 59), max_expansions=first.expansions) is first
