@@ -96,22 +96,31 @@ def _horner(P, i, tau, nus):
     """(len(nus), n, 2) derivatives r^(nu) of the power-form pieces P (intervals, k + 1, 2) at
     local offsets tau (n,) in intervals i (n,)."""
     k = P.shape[1] - 1
-    out = np.zeros((nus.size, tau.size, 2))
+    m = nus.size
+    # falling factorials q! / (q - nu)!, once per call rather than per point
+    fac = np.zeros((m, k + 1))
+    for a in range(m):
+        nu = nus[a]
+        for q in range(nu, k + 1):
+            f = 1.0
+            for z in range(q - nu + 1, q + 1):
+                f *= z
+            fac[a, q] = f
+    out = np.zeros((m, tau.size, 2))
     for j in range(tau.size):
         t = tau[j]
         row = P[i[j]]
-        for a in range(nus.size):
+        for a in range(m):
             nu = nus[a]
             if nu > k:
                 continue
-            for d in range(2):
-                acc = 0.0
-                for q in range(k, nu - 1, -1):
-                    f = 1.0
-                    for z in range(q - nu + 1, q + 1):
-                        f *= z
-                    acc = acc * t + f * row[q, d]
-                out[a, j, d] = acc
+            acc_x = 0.0
+            acc_y = 0.0
+            for q in range(k, nu - 1, -1):
+                acc_x = acc_x * t + fac[a, q] * row[q, 0]
+                acc_y = acc_y * t + fac[a, q] * row[q, 1]
+            out[a, j, 0] = acc_x
+            out[a, j, 1] = acc_y
     return out
 
 
