@@ -77,6 +77,9 @@ log = logging.getLogger("trackplan.http")
 DOCS_STATIC = "/static/docs"
 #: Responses of at least this many bytes are gzip-compressed when the client accepts it.
 GZIP_MINIMUM_SIZE = 1000
+#: The gzip level (nginx's default): in the event loop a 1300-sample plan (335 kB) takes about
+#: 3 ms at level 1 against 20 ms at level 6, for an answer about 10 % larger (115 kB, not 105).
+GZIP_LEVEL = 1
 REQUEST_ID_HEADER = "X-Request-ID"
 # A client's request id is echoed only if it is short and plain (it goes into logs).
 _REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
@@ -575,12 +578,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                *simulations.schema_router.routes]
     _install_handlers(app)
     # Inside RequestContext: JSON of 1 kB or more is gzip-compressed for clients that accept
-    # it (a plan of 400 kB leaves as about 100 kB); images and compressed types pass as they are.
+    # it (a plan of 400 kB leaves as about 130 kB); images and compressed types pass as they are.
     if settings.api_keys_file:  # inside RequestContext: refusals get a request id and a log line
         from trackplan.app.tenants import TenantAuth, load_keys
 
         app.add_middleware(TenantAuth, keys=load_keys(settings.api_keys_file))
-    app.add_middleware(GZipMiddleware, minimum_size=GZIP_MINIMUM_SIZE, compresslevel=6)
+    app.add_middleware(GZipMiddleware, minimum_size=GZIP_MINIMUM_SIZE, compresslevel=GZIP_LEVEL)
     app.add_middleware(RequestContext, state=state, fastapi_app=app)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
