@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sparse
+from numba import njit
 from scipy.interpolate import BSpline
 from scipy.linalg import LinAlgError
 
@@ -40,54 +41,105 @@ from trackplan.planner.spline.piecewise import (
 )
 from trackplan.planner.spline.sites import Clearance
 
-__all__ = ["BLOCK_INTERVALS", "KAPPA_TARGET", "POLISH_DEGREE", "POLISH_H_CELLS", "polished_path",
+__all__ = ["KAPPA_TARGET", "POLISH_DEGREE", "POLISH_H_CELLS", "polished_path",
            "quintic_polish"]
 
 POLISH_DEGREE = 5
 POLISH_H_CELLS = 2.0  # the polish's smoothing length hp, in cells
 KAPPA_TARGET = 0.999  # aim just under kappa_max so that sampling cannot hide a violation
 _GL6_X, _GL6_W = np.polynomial.legendre.leggauss(6)
-# knot intervals per block of the polish's normal equations: a route up to ~2.5 km of 0.05 m
-# cells is one block, a longer one is summed block by block
-BLOCK_INTERVALS = 50_000
 
 
-def _banded_upper(A: sparse.csr_matrix, k: int) -> np.ndarray:
-    """(k + 1, n) upper band storage of the symmetric matrix A (n, n) of bandwidth k."""
-    ab = np.zeros((k + 1, A.shape[0]))
-    for d in range(k + 1):
-        ab[k - d, d:] = A.diagonal(d)
-    return ab
+@njit(cache=True, nogil=True)
+def _basis_and_third(tq, span, x, out):
+    """The k + 1 = 6 quintic B-splines nonzero at x in knot span ``span`` of the knots tq
+    (basis functions span - 5 .. span) and their third derivatives: out (2, 6). The
+    triangular recurrence of the basis values and their derivatives (de Boor; Piegl and
+    Tiller, "The NURBS Book", algorithm A2.3)."""
+    p = 5
+    ndu = np.zeros((p + 1, p + 1))
+    left = np.zeros(p + 1)
+    right = np.zeros(p + 1)
+    ndu[0, 0] = 1.0
+    for j in range(1, p + 1):
+        left[j] = x - tq[span + 1 - j]
+        right[j] = tq[span + j] - x
+        saved = 0.0
+        for r in range(j):
+            ndu[j, r] = right[r + 1] + left[j - r]
+            temp = ndu[r, j - 1] / ndu[j, r]
+            ndu[r, j] = saved + right[r + 1] * temp
+            saved = left[j - r] * temp
+        ndu[j, j] = saved
+    a = np.zeros((2, p + 1))
+    for r in range(p + 1):
+        out[0, r] = ndu[r, p]
+        s1, s2 = 0, 1
+        a[0, 0] = 1.0
+        d = 0.0
+        for k in range(1, 4):
+            d = 0.0
+            rk, pk = r - k, p - k
+            if r >= k:
+                a[s2, 0] = a[s1, 0] / ndu[pk + 1, rk]
+                d = a[s2, 0] * ndu[rk, pk]
+            j1 = 1 if rk >= -1 else -rk
+            j2 = k - 1 if r - 1 <= pk else p - r
+            for j in range(j1, j2 + 1):
+                a[s2, j] = (a[s1, j] - a[s1, j - 1]) / ndu[pk + 1, rk + j]
+                d += a[s2, j] * ndu[rk + j, pk]
+            if r <= pk:
+                a[s2, k] = -a[s1, k - 1] / ndu[pk + 1, r]
+                d += a[s2, k] * ndu[r, pk]
+            s1, s2 = s2, s1
+        out[1, r] = d * (p * (p - 1) * (p - 2))
 
 
-def _normal_equations(cubic: PiecewisePolynomial, tq: np.ndarray, D3: sparse.csr_matrix,
-                      hp: float, origin: np.ndarray, i0: int, i1: int
-                      ) -> tuple[sparse.csr_matrix, np.ndarray]:
-    """The polish's normal matrix (n, n) and right-hand side (n, 2) from the knot intervals
-    i0:i1 of the cubic alone: 6 Gauss-Legendre nodes per interval integrate both terms
-    (degree <= 10) exactly."""
-    k = POLISH_DEGREE
-    a, b = cubic.breaks[i0:i1], cubic.breaks[i0 + 1 : i1 + 1]
-    half = 0.5 * (b - a)
-    nodes = ((a + half)[:, None] + half[:, None] * _GL6_X[None, :]).ravel()
-    wq = (half[:, None] * _GL6_W[None, :]).ravel()
+@njit(cache=True, nogil=True)
+def _assemble(tq, breaks, gl_x, gl_w, r, hp6, ab, rhs):
+    """Add the polish's normal equations to the band ab (6, n) (upper band storage) and rhs
+    (n, 2): per knot interval i its Gauss-Legendre nodes (r (intervals * len(gl_x), 2), the
+    cubic there minus the origin, in that order), basis functions i .. i + 5."""
+    k = 5
+    basis = np.zeros((2, k + 1))
+    q = gl_x.size
+    for i in range(breaks.size - 1):
+        half = 0.5 * (breaks[i + 1] - breaks[i])
+        mid = breaks[i] + half
+        for g in range(q):
+            x = mid + half * gl_x[g]
+            w = half * gl_w[g]
+            _basis_and_third(tq, i + k, x, basis)
+            row = i * q + g
+            for a in range(k + 1):
+                rhs[i + a, 0] += w * basis[0, a] * r[row, 0]
+                rhs[i + a, 1] += w * basis[0, a] * r[row, 1]
+                for d in range(k + 1 - a):
+                    ab[k - d, i + a + d] += w * (basis[0, a] * basis[0, a + d]
+                                                 + hp6 * basis[1, a] * basis[1, a + d])
+
+
+def _normal_equations(cubic: PiecewisePolynomial, tq: np.ndarray, hp: float,
+                      origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The polish's normal matrix in upper band storage (6, n) and its right-hand side (n, 2):
+    6 Gauss-Legendre nodes per knot interval integrate both terms (degree <= 10) exactly.
+    Assembled interval by interval into the band, so memory is that of the band alone."""
+    br = cubic.breaks
+    n = tq.size - POLISH_DEGREE - 1
+    half = 0.5 * np.diff(br)
+    nodes = ((br[:-1] + half)[:, None] + half[:, None] * _GL6_X[None, :]).ravel()
     r = cubic(nodes) - origin
-    B = BSpline.design_matrix(nodes, tq, k).tocsr()
-    B3 = BSpline.design_matrix(nodes, tq[3:-3], k - 3).tocsr() @ D3
-    W = sparse.diags(wq)
-    A = (B.T @ W @ B + hp**6 * (B3.T @ W @ B3)).tocsr()
-    return A, B.T @ (wq[:, None] * r)
+    ab = np.zeros((POLISH_DEGREE + 1, n))
+    rhs = np.zeros((n, 2))
+    _assemble(tq, br, _GL6_X, _GL6_W, np.ascontiguousarray(r), hp**6, ab, rhs)
+    return ab, rhs
 
 
 def quintic_polish(t: np.ndarray, c: np.ndarray, u_val: np.ndarray, u_tan: np.ndarray,
            hp: float) -> tuple[np.ndarray, np.ndarray]:
     """Knots (n + 6,) and coefficients (n, 2) m of the clamped quintic q(u) on the cubic's
     breaks minimising  integral |q - r|^2 du + hp^6 integral |q'''|^2 du  (r the cubic (t, c),
-    hp in m of u), with q = r at u_val and q' = r' at u_tan (the module docstring).
-
-    The normal equations are summed over blocks of BLOCK_INTERVALS knot intervals, so that
-    the quadrature's sparse matrices (36 nonzeros per interval) never span a long path at
-    once: memory stays that of one block plus the band."""
+    hp in m of u), with q = r at u_val and q' = r' at u_tan (the module docstring)."""
     cubic = PiecewisePolynomial(t, c)
     br = cubic.breaks
     k = POLISH_DEGREE
@@ -95,14 +147,7 @@ def quintic_polish(t: np.ndarray, c: np.ndarray, u_val: np.ndarray, u_tan: np.nd
     n = tq.size - k - 1
     origin = c[0].copy()
     D1 = derivative_operator(tq, k, n)
-    D3 = derivative_operator(tq, k, n, order=3)
-    ab = np.zeros((k + 1, n))
-    rhs = np.zeros((n, 2))
-    for i0 in range(0, br.size - 1, BLOCK_INTERVALS):
-        A, rb = _normal_equations(cubic, tq, D3, hp, origin, i0,
-                                  min(i0 + BLOCK_INTERVALS, br.size - 1))
-        ab += _banded_upper(A, k)
-        rhs += rb
+    ab, rhs = _normal_equations(cubic, tq, hp, origin)
     # A is banded (bandwidth k), and so is its KKT system with the constraints (:mod:`.kkt`)
     Cv = BSpline.design_matrix(u_val, tq, k).tocsr()
     Ct = BSpline.design_matrix(u_tan, tq[1:-1], k - 1).tocsr() @ D1

@@ -185,15 +185,37 @@ def test_a_thousand_key_points_plan_within_bounded_memory():
     assert 1300.0 < result.report.length < 1700.0
 
 
-def test_polish_summed_in_blocks_is_the_polish(monkeypatch):
+def test_polish_normal_equations_match_scipys_design_matrices():
+    # The compiled assembly (basis values and third derivatives by the triangular recurrence,
+    # added into the band) against the same integrals from scipy's B-spline design matrices
+    # and sparse products, on uneven knots.
+    import scipy.sparse as sparse
+    from scipy.interpolate import BSpline
+
+    from trackplan.planner.spline.piecewise import PiecewisePolynomial, derivative_operator
+
     rng = np.random.default_rng(2)
     u = np.cumsum(np.r_[0.0, rng.uniform(0.03, 0.07, 400)])
     t = np.concatenate((np.full(3, u[0]), u, np.full(3, u[-1])))
     g = np.linspace(u[0], u[-1], u.size + 2)  # one coefficient per basis function
     c = np.column_stack((g, 0.2 * np.sin(g))) + rng.normal(0.0, 0.002, (g.size, 2))
-    u_val, u_tan = u[[0, 57, 203, -1]], u[[0, 203, -1]]
-    tq, whole = polish.quintic_polish(t, c, u_val, u_tan, 0.1)
-    monkeypatch.setattr(polish, "BLOCK_INTERVALS", 37)
-    tq_b, blocks = polish.quintic_polish(t, c, u_val, u_tan, 0.1)
-    np.testing.assert_array_equal(tq_b, tq)
-    np.testing.assert_allclose(blocks, whole, atol=1e-9)
+    cubic, k, hp = PiecewisePolynomial(t, c), polish.POLISH_DEGREE, 0.1
+    tq = np.concatenate((np.full(k, u[0]), u, np.full(k, u[-1])))
+    ab, rhs = polish._normal_equations(cubic, tq, hp, c[0])
+
+    n = tq.size - k - 1
+    half = 0.5 * np.diff(u)
+    x, w = np.polynomial.legendre.leggauss(6)
+    nodes = ((u[:-1] + half)[:, None] + half[:, None] * x[None, :]).ravel()
+    wq = (half[:, None] * w[None, :]).ravel()
+    B = BSpline.design_matrix(nodes, tq, k).tocsr()
+    B3 = BSpline.design_matrix(nodes, tq[3:-3], k - 3).tocsr() @ derivative_operator(
+        tq, k, n, order=3)
+    W = sparse.diags(wq)
+    A = (B.T @ W @ B + hp**6 * (B3.T @ W @ B3)).toarray()
+    band = np.zeros_like(ab)
+    for d in range(k + 1):
+        band[k - d, d:] = np.diagonal(A, d)
+    scale = np.max(np.abs(band))
+    np.testing.assert_allclose(ab, band, atol=1e-12 * scale)
+    np.testing.assert_allclose(rhs, B.T @ (wq[:, None] * (cubic(nodes) - c[0])), atol=1e-12)
