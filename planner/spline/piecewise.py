@@ -75,7 +75,12 @@ def clamped_knots(u: np.ndarray, degree: int = 3) -> np.ndarray:
 def _derivative_step(t: np.ndarray, k: int, n: int) -> sparse.csr_matrix:
     span = t[k + 1 : k + n] - t[1:n]
     f = k / span
-    return sparse.diags([-f, f], [0, 1], shape=(n - 1, n), format="csr")
+    # row i is -f[i] at column i and f[i] at i + 1, built as CSR directly (sparse.diags takes
+    # milliseconds for this in recent scipy)
+    rows = n - 1
+    data = np.column_stack((-f, f)).ravel()
+    indices = (np.arange(rows)[:, None] + np.arange(2)[None, :]).ravel()
+    return sparse.csr_matrix((data, indices, np.arange(0, 2 * rows + 1, 2)), shape=(rows, n))
 
 
 def derivative_operator(t: np.ndarray, k: int, n: int, order: int = 1) -> sparse.csr_matrix:
