@@ -65,7 +65,11 @@ class Costmap:
     col_nearest: int32 (rows + 2, cols + 2): in the grid padded by one blocked ring, the row
         of the nearest blocked cell in each padded cell's column. col_tie: bool, same shape,
         True when another blocked cell is equally far on the other side. (None: computed from
-        ``distance == 0`` on first use.)
+        ``distance == 0`` on first use.) col_block_gap: int32 (rows + 2, ceil((cols + 2) /
+        GAP_BLOCK)): per padded row, the least row gap, in cells, between that row's cells and
+        the nearest blocked cell of any column in each block of GAP_BLOCK columns (None:
+        computed with the column tables on first use); clearance_at skips a block whose gap
+        and column distance together cannot beat the best found.
     search_cost: float32 (rows, cols) or None: ``cost`` with the PENALTY / PRIORITY zones'
         additions (planner/zones.py, search_costs); None without such zones.
     directions: a planner.zones.DirectionField (the DIRECTED / BIDIRECTED rules per cell) or
@@ -85,6 +89,7 @@ class Costmap:
     col_nearest: np.ndarray | None = None
     col_tie: np.ndarray | None = None
     search_cost: np.ndarray | None = None
+    col_block_gap: np.ndarray | None = None
     directions: Any = None
     zone_cells: np.ndarray | None = None
 
@@ -119,13 +124,18 @@ class Costmap:
             col_nearest, col_tie = _column_tables(np.asarray(self.distance) == 0)
             object.__setattr__(self, "col_nearest", col_nearest)
             object.__setattr__(self, "col_tie", col_tie)
+        if self.col_block_gap is None:
+            gap = _block_gaps(self.col_nearest, GAP_BLOCK)
+            gap.flags.writeable = False
+            object.__setattr__(self, "col_block_gap", gap)
         ox, oy, yaw = self.origin
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dy = pts[:, 0] - ox, pts[:, 1] - oy
         u = (c * dx + s * dy) / self.resolution
         v = (-s * dx + c * dy) / self.resolution
         out = np.zeros(len(pts))
-        _clearance_kernel(u, v, self.col_nearest, self.col_tie, out)
+        _clearance_kernel(u, v, self.col_nearest, self.col_tie, self.col_block_gap, GAP_BLOCK,
+                          out)
         return out * self.resolution
 
     def nearest_free(self, cell: tuple[int, int]) -> tuple[tuple[int, int], float]:
@@ -329,14 +339,41 @@ def _row_transform(col_nearest, resolution, radius, band, scaling, distance, cos
                 cost[r - 1, c - 1] = max(math.exp(-scaling * (dist - radius)), _TINY)
 
 
+# Columns per block of Costmap.col_block_gap: far from obstacles the scan of clearance_at
+# steps a block at a time (about 2 d / GAP_BLOCK steps for a clearance of d cells, not 2 d).
+GAP_BLOCK = 8
+
+
 @numba.njit(cache=True, nogil=True)
-def _clearance_kernel(u, v, col_nearest, col_tie, out):
+def _block_gaps(col_nearest, block):
+    """(R, ceil(C / block)) int32: for every padded row r and block of ``block`` columns, the
+    least max(|col_nearest[r, c] - r| - 1, 0) over the block's columns: no blocked square of
+    those columns is nearer than that many rows to any point of a cell of row r (the nearest
+    blocked cell of a column by rows is the nearest for every point of the cell)."""
+    R, C = col_nearest.shape
+    nb = (C + block - 1) // block
+    out = np.empty((R, nb), dtype=np.int32)
+    for r in range(R):
+        for b in range(nb):
+            least = R
+            for c in range(b * block, min((b + 1) * block, C)):
+                g = abs(col_nearest[r, c] - r) - 1
+                if g < least:
+                    least = g
+            out[r, b] = max(least, 0)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _clearance_kernel(u, v, col_nearest, col_tie, block_gap, block, out):
     """Exact point-to-square distance in cells for points (u, v) in grid cell units.
 
     Scans columns outward from the point's own, each giving its nearest blocked square from
     pass 1 in O(1) (the nearest row by cell count is also nearest to any point of the cell,
     except for ties, which col_tie resolves); a direction stops once its column gap alone
-    exceeds the best distance so far.
+    exceeds the best distance so far. At each block boundary the block's least row gap
+    (block_gap) bounds every column of the block from below: a block that cannot beat the
+    best is passed over whole, which keeps the answer exact.
     """
     R, C = col_nearest.shape
     rows, cols = R - 2, C - 2
@@ -356,6 +393,13 @@ def _clearance_kernel(u, v, col_nearest, col_tie, out):
                 gu = max(qc - 1 - ui, ui - qc, 0.0)
                 if gu * gu >= best:
                     break
+                # entering a block at its near edge (for this direction): skip it whole when
+                # even its nearest column at its least row gap is no better than the best
+                if (qc % block == 0) if step == 1 else (qc % block == block - 1):
+                    gb = block_gap[pr, qc // block]
+                    if gu * gu + gb * gb >= best:
+                        qc += step * block
+                        continue
                 qr = col_nearest[pr, qc]
                 gv = max(qr - 1 - vi, vi - qr, 0.0)
                 if col_tie[pr, qc]:
