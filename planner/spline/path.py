@@ -44,23 +44,26 @@ def _segment_lengths(spline: PiecewisePolynomial, breaks: np.ndarray) -> np.ndar
     a, b = breaks[:-1], breaks[1:]
     half = 0.5 * (b - a)
     nodes = (a + half)[:, None] + half[:, None] * _GL_X[None, :]
-    d1 = spline(nodes.ravel(), 1)
+    inside = np.repeat(np.arange(a.size), _GL_X.size)  # the nodes are interior
+    d1 = spline.derivatives(nodes.ravel(), (1,), inside)[0]
     speed = np.hypot(d1[:, 0], d1[:, 1]).reshape(nodes.shape)
     return half * (speed @ _GL_W)
 
 
 def _arc_length(spline: PiecewisePolynomial, breaks: np.ndarray, s_breaks: np.ndarray,
-                u: np.ndarray) -> np.ndarray:
+                u: np.ndarray, i: np.ndarray | None = None) -> np.ndarray:
     """s(u) (n,) m for u (n,) within [breaks[0], breaks[-1]]; s_breaks (b,) the arc length at
-    the breaks (b,)."""
-    i = np.clip(np.searchsorted(breaks, u, side="right") - 1, 0, breaks.size - 2)
+    the breaks (b,); i optionally the knot interval of every u (as ``spline.interval``)."""
+    if i is None:
+        i = spline.interval(u)
     # integrate from the nearer end of the knot interval: exact at the knots (so s(u) agrees
     # with the knots' arc lengths, and s(end) is the length), half the span otherwise
     right = u - breaks[i] > breaks[i + 1] - u
     a = np.where(right, breaks[i + 1], breaks[i])
     half = 0.5 * (u - a)
     nodes = (a + half)[:, None] + half[:, None] * _GL4_X[None, :]
-    d1 = spline(nodes.ravel(), 1)
+    # the nodes lie between u and an end of its interval: in that interval
+    d1 = spline.derivatives(nodes.ravel(), (1,), np.repeat(i, _GL4_X.size))[0]
     speed = np.hypot(d1[:, 0], d1[:, 1]).reshape(nodes.shape)
     return np.where(right, s_breaks[i + 1], s_breaks[i]) + half * (speed @ _GL4_W)
 
@@ -145,9 +148,10 @@ class SmoothPath:
         s = np.clip(np.asarray(s, dtype=float).ravel(), 0.0, self.length)
         u = np.clip(self._u_of_s(s), self._breaks[0], self._breaks[-1])
         # One Newton step on s(u) - s = 0: the Hermite table is O(h^4), this makes it exact.
-        d1 = self._spline(u, 1)
+        i = self._spline.interval(u)
+        d1 = self._spline.derivatives(u, (1,), i)[0]
         speed = np.hypot(d1[:, 0], d1[:, 1])
-        u = u - (_arc_length(self._spline, self._breaks, self._s_breaks, u) - s) / speed
+        u = u - (_arc_length(self._spline, self._breaks, self._s_breaks, u, i) - s) / speed
         return np.clip(u, self._breaks[0], self._breaks[-1])
 
     def s_at_u(self, u: np.ndarray) -> np.ndarray:
