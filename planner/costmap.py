@@ -99,12 +99,15 @@ class Costmap:
         """(rows, cols)."""
         return self.lethal.shape  # type: ignore[return-value]
 
-    def clearance_at(self, xy: np.ndarray) -> np.ndarray:
+    def clearance_at(self, xy: np.ndarray, cap: float | None = None) -> np.ndarray:
         """(n, 2) world x, y in m -> (n,) float64 m: distance to the nearest blocked square.
 
         Points outside the map give 0 (outside counts as blocked), as do points inside blocked
         cells. Exact up to float rounding (the squares are the cells as closed squares of
         side ``resolution``); at a cell centre it equals ``distance`` to float32 precision.
+        ``cap`` (m): the distance where it is below cap, else cap (the same value to the last
+        bit below it): the search for the nearest square stops at cap, so in open space a
+        point costs the cap's width of columns instead of its whole clearance's.
         """
         pts = np.asarray(xy, dtype=np.float64)
         if pts.ndim == 1 and pts.shape[0] == 2:
@@ -125,8 +128,9 @@ class Costmap:
         u = (c * dx + s * dy) / self.resolution
         v = (-s * dx + c * dy) / self.resolution
         out = np.zeros(len(pts))
-        _clearance_kernel(u, v, self.col_nearest, self.col_tie, out)
-        return out * self.resolution
+        limit = np.inf if cap is None else max(float(cap), 0.0) / self.resolution
+        _clearance_kernel(u, v, self.col_nearest, self.col_tie, out, limit * limit)
+        return out * self.resolution if cap is None else np.minimum(out * self.resolution, cap)
 
     def nearest_free(self, cell: tuple[int, int]) -> tuple[tuple[int, int], float]:
         """The non-lethal cell whose centre is nearest the centre of ``cell`` (row, col), and
@@ -330,13 +334,14 @@ def _row_transform(col_nearest, resolution, radius, band, scaling, distance, cos
 
 
 @numba.njit(cache=True, nogil=True)
-def _clearance_kernel(u, v, col_nearest, col_tie, out):
-    """Exact point-to-square distance in cells for points (u, v) in grid cell units.
+def _clearance_kernel(u, v, col_nearest, col_tie, out, cap2):
+    """Exact point-to-square distance in cells for points (u, v) in grid cell units, or
+    sqrt(cap2) where it is not below that (cap2 in cells^2; inf for no cap).
 
     Scans columns outward from the point's own, each giving its nearest blocked square from
     pass 1 in O(1) (the nearest row by cell count is also nearest to any point of the cell,
     except for ties, which col_tie resolves); a direction stops once its column gap alone
-    exceeds the best distance so far.
+    exceeds the best distance so far (at first the cap).
     """
     R, C = col_nearest.shape
     rows, cols = R - 2, C - 2
@@ -349,7 +354,7 @@ def _clearance_kernel(u, v, col_nearest, col_tie, out):
         # v in [qr - 1, qr].
         pr = int(math.floor(vi)) + 1
         pc = int(math.floor(ui)) + 1
-        best = np.inf
+        best = cap2
         for step in (1, -1):
             qc = pc if step == 1 else pc - 1
             while 0 <= qc < C:

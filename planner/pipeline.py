@@ -10,6 +10,7 @@ the spot and dwells. Each stage's wall time and every warning are recorded in th
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import threading
 import time
@@ -66,6 +67,11 @@ SEARCH_MARGIN_CELLS = 2.0
 # 1.3 / kappa_max and the spur cut at 3 / kappa_max are found on the grid route's cells.
 DEAD_END_REACH_TURNS = 8.0
 DEAD_END_REACH_CELLS = 20.0
+# The any-angle and spline stages compare clearances with the radius (plus a margin of a few
+# cells at most: a corner hugging an obstacle, a clearance gradient); they are given the
+# clearance capped this many cells beyond the radius (exact below), which in open space
+# saves the search for a nearest obstacle metres away.
+GEOMETRY_CLEARANCE_CAP_CELLS = 8.0
 # The smoothed path reported to clients is sampled this many cells apart.
 SMOOTHED_SPACING_CELLS = 1.0
 # Tolerances of the self-consistency check (docs/paper.md, note 10): the open-loop replay of
@@ -186,6 +192,13 @@ def _route_with_margin(problem: Problem, cmap: costmap_stage.Costmap,
                             distance=cmap.distance, directions=cmap.directions)
 
 
+def _geometry_clearance(problem: Problem, cmap: costmap_stage.Costmap) -> anyangle.Clearance:
+    """The costmap's clearance for the any-angle and spline stages, capped
+    GEOMETRY_CLEARANCE_CAP_CELLS beyond the radius."""
+    return functools.partial(cmap.clearance_at, cap=problem.robot.radius
+                             + GEOMETRY_CLEARANCE_CAP_CELLS * problem.grid.resolution)
+
+
 def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
          key_xy: list[tuple[float, float]]) -> spline.SplineFit:
     """The spline stage on a route."""
@@ -194,7 +207,7 @@ def _fit(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
         (problem.start.x, problem.start.y), (problem.goal.x, problem.goal.y),
         start_heading=problem.start.theta, goal_heading=problem.goal.theta,
         resolution=problem.grid.resolution, kappa_max=problem.robot.kappa_max,
-        clearance=cmap.clearance_at, radius=problem.robot.radius,
+        clearance=_geometry_clearance(problem, cmap), radius=problem.robot.radius,
         smoothing=problem.options.smoothing,
     )
 
@@ -207,7 +220,7 @@ def _sites(problem: Problem, cmap: costmap_stage.Costmap, found: search.Route,
     exact = np.array([(problem.start.x, problem.start.y), *key_xy,
                       (problem.goal.x, problem.goal.y)], dtype=float)
     sites = anyangle.anyangle_route(
-        found, exact, cmap.clearance_at, radius=robot.radius,
+        found, exact, _geometry_clearance(problem, cmap), radius=robot.radius,
         resolution=problem.grid.resolution,
         # wider than v_max / omega_max buys no speed (omega_max * rho >= v_max there)
         largest_turn=max(robot.v_max / robot.omega_max, 1.0 / robot.kappa_max),
