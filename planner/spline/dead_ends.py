@@ -2,9 +2,11 @@
 
 A key point where the route turns back on itself (its way in and its way out stay closer than
 the 2 / kappa_max a U-turn needs, for more than twice that width on both sides) is passed in a
-teardrop loop when there is room: the route's tip gives way to a half circle of radius
-1.3 / kappa_max about the point, eased onto the lane by two arcs of the same radius (every point
-of it at least the radius from obstacles). Otherwise the point is given up before the first fit
+teardrop loop when there is room: the route's tip gives way to a half circle about the point,
+eased onto the lane by two arcs of the same radius (every point of it at least the radius from
+obstacles), of radius four smoothing lengths where that fits (a loop only a couple of smoothing
+lengths across is one the fit cannot follow: its curvature piles up round by round until the
+point is given up), else 1.3 / kappa_max. Otherwise the point is given up before the first fit
 (docs/paper.md, step 4): smoothing only pulls such lanes together and never adds the loop
 passing it would take, and rounds of smoothing around it would spread over the open space
 beside it and stay on the turn left behind. The spur's sites then leave the fit, cut where the
@@ -44,9 +46,12 @@ def settle_dead_ends(sites: Sites, keys: KeyPointState, cfg: FitSettings,
         lo, hi = spur(sites.xy, k, spur_gap, tree=tree)
         if min(u[k] - u[lo], u[hi] - u[k]) <= 2.0 * spur_gap:
             continue
-        loop = None if loops is None else teardrop(
-            sites, k, cfg.loop_radius, cfg.resolution, cfg.clearance, clear_min,
-            sites.kp_site[keys.pinned])
+        loop, radius = None, cfg.loop_radius
+        for radius in [] if loops is None else cfg.loop_radii:
+            loop = teardrop(sites, k, radius, cfg.resolution, cfg.clearance, clear_min,
+                            sites.kp_site[keys.pinned])
+            if loop is not None:
+                break
         if loop is not None:
             assert loops is not None
             loops.append(int(i))
@@ -60,7 +65,7 @@ def settle_dead_ends(sites: Sites, keys: KeyPointState, cfg: FitSettings,
             warnings.append(
                 f"key point key_points[{i}] at ({x:.3f}, {y:.3f}) is at the end "
                 f"of a dead end: the path turns there in a loop of radius "
-                f"{cfg.loop_radius:.4g} m instead of turning back"
+                f"{radius:.4g} m instead of turning back"
             )
             continue
         keys.turned_back[i] = True

@@ -29,6 +29,7 @@ __all__ = [
     "spur",
     "spur_cut",
     "teardrop",
+    "v_teardrop",
 ]
 
 # (n, 2) world m -> (n,) m to the nearest obstacle
@@ -225,7 +226,7 @@ def teardrop(sites: Sites, k: int, R: float, res: float, clearance: Clearance,
         return None
     K = xy[k]
     if math.dist(xy[lo], xy[hi]) > 2.5 * res:
-        return None
+        return v_teardrop(sites, k, R, res, clearance, clear_min, kept)
     d = 0.5 * (xy[lo] + xy[hi]) - K
     if np.hypot(*d) < 0.8 * xe:
         return None
@@ -243,6 +244,82 @@ def teardrop(sites: Sites, k: int, R: float, res: float, clearance: Clearance,
     at = parts[0].shape[0] + parts[1].shape[0] - 1  # the last point of the second piece: K
     local[at] = 0.0
     # the loop's ends are the lane's point ~ lo/hi: leave them to the route's sites
+    return lo, hi, world(local[1:-1]), at - 1
+
+
+# A V-shaped dead end (way in and way out straight lines meeting at the key point) is looped
+# when its lanes part at most this angle (rad): the spur test (lanes within a U-turn's width
+# for twice that length) lets through V's of up to ~15 degrees.
+V_LOOP_ANGLE = math.radians(30.0)
+
+
+def _v_teardrop_pieces(R: float, beta: float, step: float) -> tuple[list[np.ndarray], float]:
+    """The V teardrop's four arcs (see :func:`v_teardrop`) in its local frame, points about
+    ``step`` m apart (consecutive pieces share no point), and t (m): how far along each lane
+    from K the loop leaves it."""
+    cb, sb = math.cos(beta), math.sin(beta)
+    t = R * cb + R * math.sqrt(cb * cb - 2.0 * sb + 2.0)
+    c1 = np.array([t * cb - R * sb, t * sb + R * cb])  # the entry arc's centre
+    phi = math.atan2(c1[1], c1[0] - R)  # where the circle about (R, 0) meets the entry arc
+    a_lane = beta - 0.5 * math.pi  # the entry arc's angle at the lane
+    a_touch = phi - math.pi  # ... and where it meets the circle (clockwise from a_lane)
+    sweep_in = (a_lane - a_touch) % (2.0 * math.pi)
+
+    def n(length: float) -> int:
+        return max(3, int(math.ceil(length / step)) + 1)
+
+    n_in, n_half = n(R * sweep_in), n(R * (math.pi - phi))
+    c2 = np.array([c1[0], -c1[1]])
+    return [_arc(c1[0], c1[1], R, a_lane, a_lane - sweep_in, n_in),
+            _arc(R, 0.0, R, phi, math.pi, n_half)[1:],
+            _arc(R, 0.0, R, math.pi, 2.0 * math.pi - phi, n_half)[1:],
+            _arc(c2[0], c2[1], R, -a_touch, -a_touch - sweep_in, n_in)[1:]
+            ], t
+
+
+def v_teardrop(sites: Sites, k: int, R: float, res: float, clearance: Clearance,
+               clear_min: float, kept: np.ndarray
+               ) -> tuple[int, int, np.ndarray, int] | None:
+    """:func:`teardrop` where the way in and the way out are two straight lanes meeting at K
+    at a small angle 2 beta (a V, such as the any-angle route's taut string makes at a key
+    point it must go to and come back from): in the frame with K at the origin, x along the
+    V's bisector and the way in on the +y side, the circle of radius R about (R, 0), entered
+    and left by arcs of radius R tangent to each lane and to the circle. Same result; None
+    also when the lanes part wider than V_LOOP_ANGLE or are not straight to within a cell."""
+    u, xy = sites.u, sites.xy
+    K = xy[k]
+    xe = (1.0 + math.sqrt(3.0)) * R
+    ends = [int(np.searchsorted(u, u[k] - xe, side="right")) - 1,
+            int(np.searchsorted(u, u[k] + xe, side="left"))]
+    a, b = (xy[j] - K for j in ends)
+    if min(np.hypot(*a), np.hypot(*b)) < 0.8 * xe:
+        return None
+    a, b = a / np.hypot(*a), b / np.hypot(*b)
+    beta = 0.5 * math.acos(max(-1.0, min(1.0, float(a @ b))))
+    if not 1e-9 < beta <= 0.5 * V_LOOP_ANGLE:
+        return None
+    parts, t = _v_teardrop_pieces(R, beta, res)
+    lo = int(np.searchsorted(u, u[k] - t, side="right")) - 1
+    hi = int(np.searchsorted(u, u[k] + t, side="left"))
+    if lo < 0 or hi > u.size - 1 or np.any((kept > lo) & (kept < hi) & (kept != k)):
+        return None
+    for lane, span in ((a, xy[lo:k]), (b, xy[k + 1:hi + 1])):
+        off = span - K
+        if np.max(np.abs(off[:, 0] * lane[1] - off[:, 1] * lane[0])) > res:
+            return None  # the lane bends before the loop leaves it
+    d = (a + b) / np.hypot(*(a + b))
+    nrm = a - (a @ d) * d
+    nrm = nrm / np.hypot(*nrm)
+
+    def world(local: np.ndarray) -> np.ndarray:
+        return K + local[:, :1] * d + local[:, 1:] * nrm
+
+    fine = world(np.vstack(_v_teardrop_pieces(R, beta, 0.25 * res)[0]))
+    if np.any(np.asarray(clearance(fine), dtype=float) < clear_min):
+        return None
+    local = np.vstack(parts)
+    at = parts[0].shape[0] + parts[1].shape[0] - 1  # the last point of the second piece: K
+    local[at] = 0.0
     return lo, hi, world(local[1:-1]), at - 1
 
 

@@ -20,6 +20,10 @@ __all__ = ["FitSettings", "KeyPointState", "SiteWeights"]
 
 _CHECK_PER_CELL = 8  # check samples per resolution of arc length
 _LOOP_RADII = 1.3  # a dead end's teardrop loop has radius 1.3 / kappa_max (slack for smoothing)
+# ... or, where there is room, this many smoothing lengths h0: the fit follows a loop only when
+# its circle is a few h0 across (at 1.3 / kappa_max = 2.2 h0 its curvature piles up and the key
+# point is given up after many rounds; from about 3 h0 on it is passed in a few)
+_LOOP_H0 = 4.0
 # The local smoothing length never grows past max(30 h0, 8 / kappa_max): rounding a corner to
 # the robot's tightest radius needs an h of a few radii, not one of the whole map.
 _H_MAX_H0 = 30.0
@@ -81,8 +85,15 @@ class FitSettings:
 
     @property
     def loop_radius(self) -> float:
-        """m: the radius of a dead end's teardrop loop."""
+        """m: the smallest radius of a dead end's teardrop loop."""
         return _LOOP_RADII / self.kappa_max
+
+    @property
+    def loop_radii(self) -> list[float]:
+        """m, widest first: the radii a dead end's teardrop loop is tried with,
+        max(_LOOP_H0 h0, loop_radius) and loop_radius."""
+        return sorted({max(_LOOP_H0 * self.h0, self.loop_radius), self.loop_radius},
+                      reverse=True)
 
     @property
     def cut_gaps(self) -> list[float]:
