@@ -280,16 +280,21 @@ class Refiner:
             width = 2.0 * self.mean_step + self._h_eff(ua, ub)
             s0, s1 = self._site_range(ua, ub, width)
             hit = bool(strict[a : b + 1].any())
-            if hit and np.all(sw.w_mult[s0:s1] >= _W_CAP):
+            capped = bool(np.all(sw.w_mult[s0:s1] >= _W_CAP))
+            if hit and capped:
                 self._push_sites_off(check, a, b, s0, s1)
+                continue
+            if capped:
+                # within the margin but clear, the cells already interpolated: nothing left
+                # to give here, and no repair under way that curvature smoothing must wait for
                 continue
             span = _bump_span(self.u, ua - width, ub + width, width)
             bump = _bump(self.u[span], ua - width, ub + width, width)
             sw.w_mult[span] = np.minimum(sw.w_mult[span] * 10.0**bump, _W_CAP)
-            # the bump's floor (3.7e-33) is > 0 beyond its span too: as the whole-path bump
-            # did, this marks every site touched and undoes every key-point window factor
-            sw.kp_factor[:] = 1.0
-            touched[:] = True
+            # the repair's own span: there the key-point windows are undone, and curvature
+            # smoothing waits for the repair to settle (elsewhere it goes on meanwhile)
+            sw.kp_factor[span] = 1.0
+            touched[span] = True
             if hit:
                 sw.guarded[span] |= bump >= 0.5
             self.repairs += int(hit)
