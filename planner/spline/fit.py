@@ -135,8 +135,6 @@ def _final_path(refiner: Refiner) -> tuple[SmoothPath, float]:
                                    refiner.u)
     c, check = refiner.c, refiner.check
     assert c is not None and check is not None
-    path = SmoothPath.from_bspline(fitter.t, c, spacing=cfg.step)
-    max_abs_kappa = float(np.max(np.abs(check.kappa)))
     pinned_u = u[keys.pinned_sites(sites)]
     tan_u = u[[int(sites.kp_site[i]) for i in np.flatnonzero(keys.pinned)
                if keys.dirs[i] is not None]]
@@ -146,7 +144,9 @@ def _final_path(refiner: Refiner) -> tuple[SmoothPath, float]:
         cfg.clearance, cfg.radius, cfg.soft_margin, cfg.kappa_max)
     if polished is not None:
         return polished
-    return path, max_abs_kappa
+    # the cubic itself: built only when the polish is refused (it costs a whole path's table)
+    return (SmoothPath.from_bspline(fitter.t, c, spacing=cfg.step),
+            float(np.max(np.abs(check.kappa))))
 
 
 def _removed_reason(keys: KeyPointState, i: int, cfg: FitSettings) -> str:

@@ -128,6 +128,22 @@ def test_clearance_at_matches_brute_force(blocked, origin, res, seed):
 
 
 @settings(max_examples=40, deadline=None)
+@given(blocked=sparse_maps(), cap_cells=st.floats(0.0, 12.0), seed=st.integers(0, 2**32 - 1))
+def test_capped_clearance_is_the_brute_force_distance_below_the_cap(blocked, cap_cells, seed):
+    # With a cap the answer is min(distance, cap): the brute-force distance wherever that is
+    # below the cap, the cap elsewhere (outside the map 0, as without one).
+    rows, cols = blocked.shape
+    res = 0.05
+    rng = np.random.default_rng(seed)
+    uv = np.column_stack([rng.uniform(-1, cols + 1, 300), rng.uniform(-1, rows + 1, 300)])
+    cm = inflate(blocked, res, 0.0)
+    got = cm.clearance_at(to_world(uv, res, (0.0, 0.0, 0.0)), cap=cap_cells * res)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < cols) & (uv[:, 1] >= 0) & (uv[:, 1] < rows)
+    exact = np.where(inside, brute_point_distance(blocked, uv), 0.0) * res
+    np.testing.assert_allclose(got, np.minimum(exact, cap_cells * res), rtol=0, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
 @given(blocked=sparse_maps(), radius_cells=st.floats(0.0, 5.0), yaw=st.floats(-math.pi, math.pi))
 def test_lethal_iff_centre_clearance_below_radius(blocked, radius_cells, yaw):
     exact = brute_centre_distance(blocked)

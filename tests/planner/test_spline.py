@@ -867,3 +867,38 @@ def test_polish_keeps_exact_points_and_headings():
     assert _angle_diff(theta[0], 0.3) <= 1e-6 and _angle_diff(theta[1], -0.4) <= 1e-6
     assert [kp.status for kp in result.key_points] == ["passed", "passed"]
     assert_path_valid(result, 4.0, kps)
+
+
+def _lane(a, b, step):
+    """Points about ``step`` m apart on the segment a -> b (world m), a included, b not."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    n = max(1, int(math.ceil(math.dist(a, b) / step)))
+    return a + np.linspace(0.0, 1.0, n + 1)[:-1, None] * (b - a)
+
+
+@pytest.mark.parametrize("half_angle_deg", [0.0, 3.0, 6.0, 10.0])
+def test_dead_end_in_open_space_on_a_fine_grid_is_passed_in_a_loop(half_angle_deg):
+    # A key point the route goes to and comes back from, in open space on 0.03 m cells
+    # (kappa_max 10: the teardrop of 1.3 / kappa_max = 0.13 m is only about two smoothing
+    # lengths across there): straight lanes meeting at K, one lane (0 degrees, the goal 0.5 m
+    # short of the start) as the grid route has it, or a narrow V as the any-angle route's
+    # taut string makes it. K is passed, in a loop (heading across the V's bisector at K),
+    # with |kappa| <= kappa_max.
+    res, kappa_max = 0.03, 10.0
+    beta = math.radians(half_angle_deg)
+    K = np.array([1.0, 2.0])
+    start = K + 3.0 * np.array([math.cos(beta), math.sin(beta)])
+    goal = K + 2.5 * np.array([math.cos(beta), -math.sin(beta)])
+    sites = np.vstack((_lane(start, K, res), _lane(K, goal, res), goal))
+    k = int(np.argmin(np.hypot(*(sites - K).T)))
+    result = fit_path(sites, np.array([0, k, len(sites) - 1]), K[None], start, goal,
+                      resolution=res, kappa_max=kappa_max, clearance=empty_map, radius=0.3)
+    assert_path_valid(result, kappa_max, [K])
+    kp = result.key_points[0]
+    assert kp.status == "passed"
+    assert any("key_points[0]" in w and "loop" in w for w in result.warnings)
+    _, _, theta, _ = result.path.evaluate(np.array([kp.s]))
+    assert abs(math.cos(theta[0])) <= 0.1  # across the bisector (the x axis), not along it
+    # the loop turns once round, and the path rejoins the lanes: it ends where it should
+    x, y, _, _ = result.path.evaluate(np.array([0.0, result.path.length]))
+    np.testing.assert_allclose([x[0], y[0], x[1], y[1]], [*start, *goal], atol=1e-9)
