@@ -87,6 +87,9 @@ class SmoothPath:
     _u_of_s: CubicHermiteSpline = field(repr=False)
     _s_tab: np.ndarray = field(repr=False)
     _theta_tab: np.ndarray = field(repr=False)  # unwrapped heading at _s_tab
+    # the last u_at query (s, u): evaluate and dkappa_ds are mostly asked at the same s in
+    # turn (the timing nodes, their constraint points); one tuple, replaced whole
+    _last_u: list = field(default_factory=lambda: [None], repr=False, compare=False)
 
     @classmethod
     def from_bspline(cls, knots: np.ndarray, coefficients: np.ndarray,
@@ -143,12 +146,17 @@ class SmoothPath:
     def u_at(self, s: np.ndarray) -> np.ndarray:
         """Spline parameter u (n,) of arc lengths s (n,) m, clipped to [0, length]."""
         s = np.clip(np.asarray(s, dtype=float).ravel(), 0.0, self.length)
+        last = self._last_u[0]
+        if last is not None and last[0].shape == s.shape and np.array_equal(last[0], s):
+            return last[1].copy()
         u = np.clip(self._u_of_s(s), self._breaks[0], self._breaks[-1])
         # One Newton step on s(u) - s = 0: the Hermite table is O(h^4), this makes it exact.
         d1 = self._spline(u, 1)
         speed = np.hypot(d1[:, 0], d1[:, 1])
         u = u - (_arc_length(self._spline, self._breaks, self._s_breaks, u) - s) / speed
-        return np.clip(u, self._breaks[0], self._breaks[-1])
+        u = np.clip(u, self._breaks[0], self._breaks[-1])
+        self._last_u[0] = (s.copy(), u.copy())
+        return u
 
     def s_at_u(self, u: np.ndarray) -> np.ndarray:
         """Arc length s (n,) m at spline parameters u (n,)."""
