@@ -44,7 +44,7 @@ def _segment_lengths(spline: PiecewisePolynomial, breaks: np.ndarray) -> np.ndar
     a, b = breaks[:-1], breaks[1:]
     half = 0.5 * (b - a)
     nodes = (a + half)[:, None] + half[:, None] * _GL_X[None, :]
-    d1 = spline(nodes.ravel(), 1)
+    d1 = spline.derivatives(nodes.ravel(), (1,), np.repeat(np.arange(a.size), _GL_X.size))[0]
     speed = np.hypot(d1[:, 0], d1[:, 1]).reshape(nodes.shape)
     return half * (speed @ _GL_W)
 
@@ -60,7 +60,8 @@ def _arc_length(spline: PiecewisePolynomial, breaks: np.ndarray, s_breaks: np.nd
     a = np.where(right, breaks[i + 1], breaks[i])
     half = 0.5 * (u - a)
     nodes = (a + half)[:, None] + half[:, None] * _GL4_X[None, :]
-    d1 = spline(nodes.ravel(), 1)
+    # every node lies in u's own knot interval i
+    d1 = spline.derivatives(nodes.ravel(), (1,), np.repeat(i, _GL4_X.size))[0]
     speed = np.hypot(d1[:, 0], d1[:, 1]).reshape(nodes.shape)
     return np.where(right, s_breaks[i + 1], s_breaks[i]) + half * (speed @ _GL4_W)
 

@@ -135,10 +135,14 @@ class PiecewisePolynomial:
         """Index (n,) of the knot interval of every u (n,); the right-hand one at a knot."""
         return np.clip(np.searchsorted(self.breaks, u, side="right") - 1, 0, self.breaks.size - 2)
 
-    def derivatives(self, u: np.ndarray, nus: Sequence[int]) -> list[np.ndarray]:
-        """[r^(nu)(u) for nu in nus], each (n, 2), locating the intervals once."""
+    def derivatives(self, u: np.ndarray, nus: Sequence[int],
+                    i: np.ndarray | None = None) -> list[np.ndarray]:
+        """[r^(nu)(u) for nu in nus], each (n, 2), locating the intervals once (i optionally
+        the known interval of every u: a u at the interval's right end then takes that
+        interval's piece, equal to the next one's there up to rounding)."""
         u = np.asarray(u, dtype=float).ravel()
-        i = self.interval(u)
+        if i is None:
+            i = self.interval(u)
         tau = u - self.breaks[i]
         out = _horner(self.P, i, tau, np.asarray(nus, dtype=np.int64))
         return list(out)
