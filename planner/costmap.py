@@ -129,7 +129,8 @@ class Costmap:
         v = (-s * dx + c * dy) / self.resolution
         out = np.zeros(len(pts))
         limit = np.inf if cap is None else max(float(cap), 0.0) / self.resolution
-        _clearance_kernel(u, v, self.col_nearest, self.col_tie, out, limit * limit)
+        _clearance_kernel(u, v, self.col_nearest, self.col_tie, out, limit * limit,
+                          self.distance, 1.0 / self.resolution)
         return out * self.resolution if cap is None else np.minimum(out * self.resolution, cap)
 
     def nearest_free(self, cell: tuple[int, int]) -> tuple[tuple[int, int], float]:
@@ -334,14 +335,16 @@ def _row_transform(col_nearest, resolution, radius, band, scaling, distance, cos
 
 
 @numba.njit(cache=True, nogil=True)
-def _clearance_kernel(u, v, col_nearest, col_tie, out, cap2):
+def _clearance_kernel(u, v, col_nearest, col_tie, out, cap2, distance, inv_res):
     """Exact point-to-square distance in cells for points (u, v) in grid cell units, or
     sqrt(cap2) where it is not below that (cap2 in cells^2; inf for no cap).
 
     Scans columns outward from the point's own, each giving its nearest blocked square from
     pass 1 in O(1) (the nearest row by cell count is also nearest to any point of the cell,
     except for ties, which col_tie resolves); a direction stops once its column gap alone
-    exceeds the best distance so far (at first the cap).
+    exceeds the best distance so far (at first the cap). With a cap, a point whose cell centre
+    is farther than the cap plus half a cell diagonal from every blocked square (``distance``,
+    m, times inv_res, 1/m) is at least the cap away (the distance is 1-Lipschitz): no scan.
     """
     R, C = col_nearest.shape
     rows, cols = R - 2, C - 2
@@ -355,6 +358,11 @@ def _clearance_kernel(u, v, col_nearest, col_tie, out, cap2):
         pr = int(math.floor(vi)) + 1
         pc = int(math.floor(ui)) + 1
         best = cap2
+        # half the cell diagonal (0.70711), and float32's rounding of the centre's distance
+        low = distance[pr - 1, pc - 1] * inv_res * (1.0 - 1e-6) - 0.7072
+        if low > 0.0 and low * low >= cap2:
+            out[i] = math.sqrt(cap2)
+            continue
         for step in (1, -1):
             qc = pc if step == 1 else pc - 1
             while 0 <= qc < C:
