@@ -19,7 +19,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from trackplan.planner.errors import CurvatureInfeasible
 from trackplan.planner.spline.sites import (
+    MERGE_EPS,
     Sites,
     leave_out,
     replace_sites,
@@ -29,7 +31,7 @@ from trackplan.planner.spline.sites import (
 )
 from trackplan.planner.spline.state import FitSettings, KeyPointState
 
-__all__ = ["settle_dead_ends"]
+__all__ = ["check_length_left", "settle_dead_ends"]
 
 
 def settle_dead_ends(sites: Sites, keys: KeyPointState, cfg: FitSettings,
@@ -74,6 +76,23 @@ def settle_dead_ends(sites: Sites, keys: KeyPointState, cfg: FitSettings,
         lo, hi = spur_cut(sites, k, sites.kp_site[keys.pinned], cfg.clearance, clear_min,
                           cfg.cut_gaps, cfg.step)
         sites, _ = leave_out(sites, lo, hi, sites.kp_site[keys.pinned])
+        check_length_left(sites, keys, int(i), cfg)
         u = sites.u
         tree = cKDTree(sites.xy)
     return sites
+
+
+def check_length_left(sites: Sites, keys: KeyPointState, i: int, cfg: FitSettings) -> None:
+    """CurvatureInfeasible when giving key point i up (its spur's sites cut) has left a route
+    of no length: the start and the goal coincide and the route was only the way to the key
+    point and back, which the robot cannot turn round in."""
+    if sites.u[-1] > MERGE_EPS:
+        return
+    x, y = keys.xy[i]
+    raise CurvatureInfeasible(
+        f"key_points[{i}] at ({x:.3f}, {y:.3f}) is at the end of a dead end that the route goes "
+        f"to and comes back from (the goal at the start): turning back there needs a U-turn "
+        f"{cfg.u_turn:.4g} m wide (radius 1 / kappa_max = {1 / cfg.kappa_max:.4g} m), or a "
+        f"teardrop loop of radius {cfg.loop_radius:.4g} m, which the lane does not leave room "
+        "for, and without the key point there is no path left to drive",
+        field="robot.omega_max")

@@ -41,6 +41,7 @@ from trackplan.planner.spline.checks import (
     curvature_room_error,
     runs,
 )
+from trackplan.planner.spline.dead_ends import check_length_left
 from trackplan.planner.spline.fitter import Fitter
 from trackplan.planner.spline.piecewise import PiecewisePolynomial
 from trackplan.planner.spline.sites import Clearance, Sites, leave_out, spur_cut
@@ -483,6 +484,7 @@ class Refiner:
         if hi - lo > 1:
             # re-parametrise without them, carrying the local weights over
             self.sites, keep = leave_out(sites, lo, hi, sites.kp_site[keys.pinned])
+            check_length_left(self.sites, keys, i, cfg)
             self.fitter = Fitter(self.sites, cfg.h0)
             sw.keep_only(keep)
             self.last_peak.clear()

@@ -15,6 +15,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
 
+from trackplan.planner import PlanOptions, Point, Pose, Problem, RobotLimits, plan
 from trackplan.planner.errors import (
     CurvatureInfeasible,
     GoalBlocked,
@@ -22,6 +23,7 @@ from trackplan.planner.errors import (
     KeyPointBlocked,
     PathCollision,
 )
+from trackplan.planner.maps import OccupancyGrid
 from trackplan.planner.spline import SmoothPath, SplineFit, fit_path, polish
 
 FREE = 1e9  # clearance of an empty map
@@ -902,3 +904,21 @@ def test_dead_end_in_open_space_on_a_fine_grid_is_passed_in_a_loop(half_angle_de
     # the loop turns once round, and the path rejoins the lanes: it ends where it should
     x, y, _, _ = result.path.evaluate(np.array([0.0, result.path.length]))
     np.testing.assert_allclose([x[0], y[0], x[1], y[1]], [*start, *goal], atol=1e-9)
+
+
+def test_out_and_back_route_whose_dead_end_is_given_up_is_curvature_infeasible():
+    # The goal at the start and the only key point at the end of a lane 0.1 m wider than the
+    # robot (radius 0.3 m, kappa_max 10: a U-turn needs 0.2 m, no loop fits): giving the key
+    # point up leaves no path at all. That is a named error saying so, not a numerical failure
+    # of the fit on a route of no length.
+    rows = ["@" * 80] * 3 + ["@" + "." * 78 + "@"] * 14 + ["@" * 80] * 3
+    grid = OccupancyGrid.from_rows(rows, resolution=0.05)
+    for rotate in (True, False):
+        problem = Problem(grid=grid, start=Pose(0.5, 0.5), goal=Pose(0.5, 0.5),
+                          key_points=(Point(3.5, 0.5),),
+                          robot=RobotLimits(radius=0.3, v_min=0.1, v_max=1.0, omega_max=1.0,
+                                            a_max=0.5, alpha_max=1.0),
+                          options=PlanOptions(rotate_in_place=rotate))
+        with pytest.raises(CurvatureInfeasible, match=r"key_points\[0\].*dead end") as err:
+            plan(problem)
+        assert err.value.field == "robot.omega_max"
