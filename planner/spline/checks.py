@@ -77,10 +77,34 @@ def _samples_per_interval(spline: PiecewisePolynomial, breaks: np.ndarray,
     return np.maximum(2, np.ceil(np.maximum(h, bound / 1.5) / step).astype(int))
 
 
+def _peak_kappa(spline: PiecewisePolynomial, u: np.ndarray, kappa: np.ndarray,
+                floor: float) -> np.ndarray:
+    """kappa (n,) with every local maximum of |kappa| above ``floor`` (1/m) replaced by the
+    largest |kappa| (its sign kept) on 32 steps between its two neighbouring samples.
+
+    Between samples a sharp peak is under-read by O(spacing^2), which can exceed the fit's
+    margin under kappa_max (0.1 %); 16 times denser, that error falls 256-fold."""
+    a = np.abs(kappa)
+    j = np.flatnonzero((a[1:-1] >= a[:-2]) & (a[1:-1] >= a[2:]) & (a[1:-1] > floor)) + 1
+    if not j.size:
+        return kappa
+    frac = np.linspace(0.0, 1.0, 33)
+    ua, ub = u[j - 1], u[j + 1]
+    _, d1, d2 = spline.jet((ua[:, None] + (ub - ua)[:, None] * frac).ravel())
+    dense = np.abs(curvature(d1, d2)).reshape(j.size, frac.size)
+    dense = np.where(np.isfinite(dense), dense, np.inf)
+    out = kappa.copy()
+    out[j] = np.sign(kappa[j]) * np.maximum(a[j], dense.max(axis=1))
+    return out
+
+
 def check_samples(t: np.ndarray, c: np.ndarray, breaks: np.ndarray, step: float,
-                  clearance: Clearance, prev: Check | None = None, eps: float = 0.0) -> Check:
+                  clearance: Clearance, prev: Check | None = None, eps: float = 0.0,
+                  peak_floor: float = np.inf) -> Check:
     """The cubic (t, c) (knots, coefficients (n, 2) m) sampled every <= 1.5 step (m) of arc
-    length over its distinct knots ``breaks``, with clearance and kappa.
+    length over its distinct knots ``breaks``, with clearance and kappa; at every local
+    maximum of |kappa| above ``peak_floor`` (1/m) the peak between its neighbours (see
+    :func:`_peak_kappa`).
 
     With ``prev`` (a check of the same knots) the knot intervals whose four coefficients all
     moved less than ``eps`` (m) keep prev's samples: the curve there moved less than eps (a
@@ -120,6 +144,8 @@ def check_samples(t: np.ndarray, c: np.ndarray, breaks: np.ndarray, step: float,
         kappa[j] = curvature(d1, d2)
         clear[j] = _clearance_at(clearance, xy_j)
     kappa = np.where(np.isfinite(kappa), kappa, np.inf)
+    if np.isfinite(peak_floor):
+        kappa = _peak_kappa(spline, u, kappa, peak_floor)
     return Check(u=u, xy=xy, kappa=kappa, clear=clear, t=t, c=c, per=per)
 
 

@@ -56,6 +56,7 @@ _PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give i
 MAX_ROUNDS = 60  # fit-and-check rounds before the last fit is judged as it is
 _SOFT_ROUNDS = 3  # rounds spent on clearance margin (not violations)
 _W_CAP = 1e6  # data-weight multiplier cap: h_eff down to 0.03 h0, i.e. interpolation
+_PEAK_FLOOR = 0.9  # peaks of |kappa| above this fraction of kappa_max are read between samples
 
 # a constraint blamed for a curvature violation: ("kp", key point index) or ("end", "start")
 Suspect = tuple[str, int | str]
@@ -185,7 +186,8 @@ class Refiner:
         self.fitted = self._constraints()
         self.c = self._solve()
         self.check = check_samples(self.fitter.t, self.c, self.u, cfg.step, cfg.clearance,
-                                   self.check, 1e-7 * cfg.resolution)
+                                   self.check, 1e-7 * cfg.resolution,
+                                   peak_floor=_PEAK_FLOOR * cfg.kappa_max)
         return self.check
 
     def _round(self) -> bool:
