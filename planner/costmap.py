@@ -104,12 +104,15 @@ class Costmap:
         """(rows, cols)."""
         return self.lethal.shape  # type: ignore[return-value]
 
-    def clearance_at(self, xy: np.ndarray) -> np.ndarray:
+    def clearance_at(self, xy: np.ndarray, cap: float | None = None) -> np.ndarray:
         """(n, 2) world x, y in m -> (n,) float64 m: distance to the nearest blocked square.
 
         Points outside the map give 0 (outside counts as blocked), as do points inside blocked
         cells. Exact up to float rounding (the squares are the cells as closed squares of
         side ``resolution``); at a cell centre it equals ``distance`` to float32 precision.
+        ``cap`` (m): the distance where it is below cap, else cap (the same value to the last
+        bit below it): the search for the nearest square stops at cap, so in open space a
+        point costs the cap's width of columns instead of its whole clearance's.
         """
         pts = np.asarray(xy, dtype=np.float64)
         if pts.ndim == 1 and pts.shape[0] == 2:
@@ -134,9 +137,10 @@ class Costmap:
         u = (c * dx + s * dy) / self.resolution
         v = (-s * dx + c * dy) / self.resolution
         out = np.zeros(len(pts))
+        limit = np.inf if cap is None else max(float(cap), 0.0) / self.resolution
         _clearance_kernel(u, v, self.col_nearest, self.col_tie, self.col_block_gap, GAP_BLOCK,
-                          out)
-        return out * self.resolution
+                          out, limit * limit, self.distance, 1.0 / self.resolution)
+        return out * self.resolution if cap is None else np.minimum(out * self.resolution, cap)
 
     def nearest_free(self, cell: tuple[int, int]) -> tuple[tuple[int, int], float]:
         """The non-lethal cell whose centre is nearest the centre of ``cell`` (row, col), and
@@ -365,15 +369,20 @@ def _block_gaps(col_nearest, block):
 
 
 @numba.njit(cache=True, nogil=True)
-def _clearance_kernel(u, v, col_nearest, col_tie, block_gap, block, out):
-    """Exact point-to-square distance in cells for points (u, v) in grid cell units.
+def _clearance_kernel(u, v, col_nearest, col_tie, block_gap, block, out, cap2, distance,
+                      inv_res):
+    """Exact point-to-square distance in cells for points (u, v) in grid cell units, or
+    sqrt(cap2) where it is not below that (cap2 in cells^2; inf for no cap).
 
     Scans columns outward from the point's own, each giving its nearest blocked square from
     pass 1 in O(1) (the nearest row by cell count is also nearest to any point of the cell,
     except for ties, which col_tie resolves); a direction stops once its column gap alone
-    exceeds the best distance so far. At each block boundary the block's least row gap
-    (block_gap) bounds every column of the block from below: a block that cannot beat the
-    best is passed over whole, which keeps the answer exact.
+    exceeds the best distance so far (at first the cap). At each block boundary the block's
+    least row gap (block_gap) bounds every column of the block from below: a block that
+    cannot beat the best is passed over whole, which keeps the answer exact. With a cap, a
+    point whose cell centre is farther than the cap plus half a cell diagonal from every
+    blocked square (``distance``, m, times inv_res, 1/m) is at least the cap away (the
+    distance is 1-Lipschitz): no scan.
     """
     R, C = col_nearest.shape
     rows, cols = R - 2, C - 2
@@ -386,7 +395,12 @@ def _clearance_kernel(u, v, col_nearest, col_tie, block_gap, block, out):
         # v in [qr - 1, qr].
         pr = int(math.floor(vi)) + 1
         pc = int(math.floor(ui)) + 1
-        best = np.inf
+        best = cap2
+        # half the cell diagonal (0.70711), and float32's rounding of the centre's distance
+        low = distance[pr - 1, pc - 1] * inv_res * (1.0 - 1e-6) - 0.7072
+        if low > 0.0 and low * low >= cap2:
+            out[i] = math.sqrt(cap2)
+            continue
         for step in (1, -1):
             qc = pc if step == 1 else pc - 1
             while 0 <= qc < C:

@@ -152,7 +152,8 @@ class PiecewisePolynomial:
     def derivatives(self, u: np.ndarray, nus: Sequence[int],
                     i: np.ndarray | None = None) -> list[np.ndarray]:
         """[r^(nu)(u) for nu in nus], each (n, 2), locating the intervals once (i optionally
-        the known interval of every u)."""
+        the known interval of every u: a u at the interval's right end then takes that
+        interval's piece, equal to the next one's there up to rounding)."""
         u = np.asarray(u, dtype=float).ravel()
         if i is None:
             i = self.interval(u)

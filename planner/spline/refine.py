@@ -41,6 +41,7 @@ from trackplan.planner.spline.checks import (
     curvature_room_error,
     runs,
 )
+from trackplan.planner.spline.dead_ends import check_length_left
 from trackplan.planner.spline.fitter import Fitter
 from trackplan.planner.spline.piecewise import PiecewisePolynomial
 from trackplan.planner.spline.sites import Clearance, Sites, leave_out, spur_cut
@@ -55,6 +56,7 @@ _PATIENCE = 3  # rounds of unyielding curvature at a key point / heading: give i
 MAX_ROUNDS = 60  # fit-and-check rounds before the last fit is judged as it is
 _SOFT_ROUNDS = 3  # rounds spent on clearance margin (not violations)
 _W_CAP = 1e6  # data-weight multiplier cap: h_eff down to 0.03 h0, i.e. interpolation
+_PEAK_FLOOR = 0.9  # peaks of |kappa| above this fraction of kappa_max are read between samples
 
 # a constraint blamed for a curvature violation: ("kp", key point index) or ("end", "start")
 Suspect = tuple[str, int | str]
@@ -184,7 +186,8 @@ class Refiner:
         self.fitted = self._constraints()
         self.c = self._solve()
         self.check = check_samples(self.fitter.t, self.c, self.u, cfg.step, cfg.clearance,
-                                   self.check, 1e-7 * cfg.resolution)
+                                   self.check, 1e-7 * cfg.resolution,
+                                   peak_floor=_PEAK_FLOOR * cfg.kappa_max)
         return self.check
 
     def _round(self) -> bool:
@@ -280,16 +283,21 @@ class Refiner:
             width = 2.0 * self.mean_step + self._h_eff(ua, ub)
             s0, s1 = self._site_range(ua, ub, width)
             hit = bool(strict[a : b + 1].any())
-            if hit and np.all(sw.w_mult[s0:s1] >= _W_CAP):
+            capped = bool(np.all(sw.w_mult[s0:s1] >= _W_CAP))
+            if hit and capped:
                 self._push_sites_off(check, a, b, s0, s1)
+                continue
+            if capped:
+                # within the margin but clear, the cells already interpolated: nothing left
+                # to give here, and no repair under way that curvature smoothing must wait for
                 continue
             span = _bump_span(self.u, ua - width, ub + width, width)
             bump = _bump(self.u[span], ua - width, ub + width, width)
             sw.w_mult[span] = np.minimum(sw.w_mult[span] * 10.0**bump, _W_CAP)
-            # the bump's floor (3.7e-33) is > 0 beyond its span too: as the whole-path bump
-            # did, this marks every site touched and undoes every key-point window factor
-            sw.kp_factor[:] = 1.0
-            touched[:] = True
+            # the repair's own span: there the key-point windows are undone, and curvature
+            # smoothing waits for the repair to settle (elsewhere it goes on meanwhile)
+            sw.kp_factor[span] = 1.0
+            touched[span] = True
             if hit:
                 sw.guarded[span] |= bump >= 0.5
             self.repairs += int(hit)
@@ -478,6 +486,7 @@ class Refiner:
         if hi - lo > 1:
             # re-parametrise without them, carrying the local weights over
             self.sites, keep = leave_out(sites, lo, hi, sites.kp_site[keys.pinned])
+            check_length_left(self.sites, keys, i, cfg)
             self.fitter = Fitter(self.sites, cfg.h0)
             sw.keep_only(keep)
             self.last_peak.clear()
