@@ -244,11 +244,13 @@ class SmoothPath:
         # stay inside the knot interval of the gap: the polynomial takes the right-hand piece
         # at a knot, so the right end is nudged left
         ub = ua + (ub - ua) * (1.0 - 1e-9)
-        up = (self._abs_kappa_slope(ua) > 0) & (self._abs_kappa_slope(ub) < 0) & (ub > ua)
-        lo, hi = ua[up], ub[up]
+        ia = self._spline.interval(ua)  # the gap's knot interval, which the bisection keeps
+        up = ((self._abs_kappa_slope(ua, ia) > 0) & (self._abs_kappa_slope(ub, ia) < 0)
+              & (ub > ua))
+        lo, hi, inside = ua[up], ub[up], ia[up]
         for _ in range(24):
             mid = 0.5 * (lo + hi)
-            rising = self._abs_kappa_slope(mid) > 0
+            rising = self._abs_kappa_slope(mid, inside) > 0
             lo, hi = np.where(rising, mid, lo), np.where(rising, hi, mid)
         if not lo.size:
             return uu, k
@@ -259,10 +261,11 @@ class SmoothPath:
         order = np.argsort(uu, kind="stable")
         return uu[order], k[order]
 
-    def _abs_kappa_slope(self, u: np.ndarray) -> np.ndarray:
+    def _abs_kappa_slope(self, u: np.ndarray, i: np.ndarray | None = None) -> np.ndarray:
         """d|kappa|/du times |r'|^5 (n,) at spline parameters u (n,) (right-hand piece at a
-        knot): its sign is all the peak search needs."""
-        d1, d2, d3 = self._spline.derivatives(u, (1, 2, 3))
+        knot; i optionally the knot interval of every u): its sign is all the peak search
+        needs."""
+        d1, d2, d3 = self._spline.derivatives(u, (1, 2, 3), i)
         cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
         return np.sign(cross) * kappa_slope_scaled(d1, d2, d3)
 
