@@ -368,7 +368,8 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     otherwise :func:`inflated_costmap` is used.
     The route is split into legs at its rest points and joined with turns on the spot and
     dwells (:mod:`.legs`); a key point at a dead end is served by stopping and turning when
-    that is faster than the loop (both are planned and timed).
+    that is faster than the loop (both are planned and timed), or when no plan passes it
+    without turning on the spot.
     Raises the ``planner.errors`` exceptions of the stages. A robot with a footprint is
     planned as the disc of its inscribed radius and checked with the polygon
     (``planner/footprint_plan.py``).
@@ -387,14 +388,7 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
     if len(split) > 1:
         with run("search"):
             _check_route(problem, cmap, run)
-    best = _plan_legs(problem, cmap, split, run)
-    if best.dead_ends:  # found only where the robot may stop and turn
-        try:
-            other = _plan_legs(problem, cmap, legs.split(problem, best.dead_ends), run)
-        except TrackplanError:
-            pass  # stopping there is an offer: the plan that drives through stands
-        else:
-            best = _dead_end_choice(best, other)
+    best = _plan_through_dead_ends(problem, cmap, split, run)
     strict = [k for k in best.key_points if k.status == "removed"]
     if problem.options.strict_key_points and strict:
         i = best.key_points.index(strict[0])
@@ -404,6 +398,63 @@ def plan(problem: Problem, *, costmap: costmap_stage.Costmap | None = None) -> P
             f"{_removal_reason(best.warnings, i)}) and options.strict_key_points is set",
             index=i)
     return _finish(problem, best, run)
+
+
+def _plan_through_dead_ends(problem: Problem, cmap: costmap_stage.Costmap,
+                            split: list[legs.Leg], run: _PlanRun) -> _Planned:
+    """The legs planned, and where the route turns back at a key point (a dead end) and the
+    robot may stop and turn there, also planned stopping and turning there: the faster of
+    the two. When the plan that drives through fails (no loop fits and giving the point up
+    leaves no path, or it collides), the plan that stops and turns is the answer, with a
+    warning; when that fails too, the first error stands."""
+    try:
+        best = _plan_legs(problem, cmap, split, run)
+    except (CurvatureInfeasible, PathCollision) as first:
+        dead = _route_dead_ends(problem, cmap, split, run)
+        if not dead:
+            raise
+        try:
+            turn = _plan_legs(problem, cmap, legs.split(problem, dead), run)
+        except TrackplanError:
+            raise first from None
+        names = ", ".join(f"key_points[{i}]" for i in dead)
+        note = (f"{names}: the route turns back there (a dead end) and no path passes it "
+                f"without turning on the spot ({first}): the plan stops and turns there")
+        return dataclasses.replace(turn, warnings=(*turn.warnings, note))
+    if best.dead_ends:  # found only where the robot may stop and turn
+        try:
+            other = _plan_legs(problem, cmap, legs.split(problem, best.dead_ends), run)
+        except TrackplanError:
+            pass  # stopping there is an offer: the plan that drives through stands
+        else:
+            best = _dead_end_choice(best, other)
+    return best
+
+
+def _may_turn(problem: Problem) -> bool:
+    """Whether the robot may stop and turn on the spot at a key point: allowed, and it has
+    the acceleration limits a rest and a turn need."""
+    robot = problem.robot
+    return (problem.options.rotate_in_place and robot.a_max is not None
+            and robot.alpha_max is not None)
+
+
+def _route_dead_ends(problem: Problem, cmap: costmap_stage.Costmap, split: list[legs.Leg],
+                     run: _PlanRun) -> tuple[int, ...]:
+    """The inner key points where the legs' grid routes turn back (the run's memo has
+    searched them), where the robot may stop and turn there; () where it may not."""
+    if not _may_turn(problem):
+        return ()
+    margin = SEARCH_MARGIN_CELLS * problem.grid.resolution
+    dead: list[int] = []
+    for leg in split:
+        if not leg.inner:
+            continue
+        sub = _leg_problem(problem, leg, (None, None), False)
+        found = _route_with_margin(sub, cmap, [(p.x, p.y) for p in sub.key_points], margin, run)
+        dead += [leg.inner[q] for q in legs.dead_ends(found.xy, found.waypoint_index,
+                                                      _spur_gap(problem))]
+    return tuple(dead)
 
 
 @dataclass(frozen=True, eq=False)
@@ -570,9 +621,7 @@ def _plan_legs(problem: Problem, cmap: costmap_stage.Costmap, split: list[legs.L
     with run("trajectory"):
         pieces, drive_times, resting, turns = _pieces(problem, planned)
         trajectory = legs.join(pieces, problem.options.sample_dt)
-    robot = problem.robot
-    may_turn = (problem.options.rotate_in_place and robot.a_max is not None
-                and robot.alpha_max is not None)
+    may_turn = _may_turn(problem)
     dead = [lp.leg.inner[q] for lp in planned if may_turn
             for q in legs.dead_ends(lp.found.xy, lp.found.waypoint_index,
                                     _spur_gap(problem))]

@@ -25,6 +25,7 @@ from trackplan.planner.errors import (
 )
 from trackplan.planner.maps import OccupancyGrid
 from trackplan.planner.spline import SmoothPath, SplineFit, fit_path, polish
+from trackplan.planner.trajectory import TURN
 
 FREE = 1e9  # clearance of an empty map
 
@@ -909,16 +910,33 @@ def test_dead_end_in_open_space_on_a_fine_grid_is_passed_in_a_loop(half_angle_de
 def test_out_and_back_route_whose_dead_end_is_given_up_is_curvature_infeasible():
     # The goal at the start and the only key point at the end of a lane 0.1 m wider than the
     # robot (radius 0.3 m, kappa_max 10: a U-turn needs 0.2 m, no loop fits): giving the key
-    # point up leaves no path at all. That is a named error saying so, not a numerical failure
-    # of the fit on a route of no length.
+    # point up leaves no path at all. Without turning on the spot that is a named error
+    # saying so, not a numerical failure of the fit on a route of no length; with it, the
+    # robot drives there, stops, turns round and drives back.
     rows = ["@" * 80] * 3 + ["@" + "." * 78 + "@"] * 14 + ["@" * 80] * 3
     grid = OccupancyGrid.from_rows(rows, resolution=0.05)
-    for rotate in (True, False):
-        problem = Problem(grid=grid, start=Pose(0.5, 0.5), goal=Pose(0.5, 0.5),
-                          key_points=(Point(3.5, 0.5),),
-                          robot=RobotLimits(radius=0.3, v_min=0.1, v_max=1.0, omega_max=1.0,
-                                            a_max=0.5, alpha_max=1.0),
-                          options=PlanOptions(rotate_in_place=rotate))
-        with pytest.raises(CurvatureInfeasible, match=r"key_points\[0\].*dead end") as err:
-            plan(problem)
-        assert err.value.field == "robot.omega_max"
+
+    def problem(rotate):
+        return Problem(grid=grid, start=Pose(0.5, 0.5), goal=Pose(0.5, 0.5),
+                       key_points=(Point(3.5, 0.5),),
+                       robot=RobotLimits(radius=0.3, v_min=0.1, v_max=1.0, omega_max=1.0,
+                                         a_max=0.5, alpha_max=1.0),
+                       options=PlanOptions(rotate_in_place=rotate))
+
+    with pytest.raises(CurvatureInfeasible, match=r"key_points\[0\].*dead end") as err:
+        plan(problem(False))
+    assert err.value.field == "robot.omega_max"
+    result = plan(problem(True))
+    traj = result.trajectory
+    assert result.key_points[0].status == "passed"
+    assert any("no path passes it without turning on the spot" in w
+               for w in result.report.warnings)
+    # out 3 m and back 3 m along the lane, one half turn on the spot at the key point
+    turning = traj.motion == TURN
+    assert turning.any() and np.all(traj.v[turning] == 0.0)
+    turned = np.unwrap(traj.theta)
+    assert abs(abs(turned[-1] - turned[0]) - math.pi) < 1e-3
+    assert result.report.length == pytest.approx(6.0, abs=0.05)
+    assert np.hypot(traj.x[-1] - 0.5, traj.y[-1] - 0.5) < 1e-6
+    far = int(np.argmax(traj.x))
+    assert np.hypot(traj.x[far] - 3.5, traj.y[far] - 0.5) < 1e-6
