@@ -22,12 +22,18 @@ decrease-key (per entry its f float64, its g as float32 for tie-breaking, its ce
 cell its heap position int32), the direction each cell was entered from (uint8) and its state
 (uint8: unseen, open, closed). Only the state array is zeroed; the others are read only where
 the state says they were written, so untouched pages of ``np.empty`` never cost physical
-memory. The kernel releases the GIL, so threads can search in parallel.
+memory. The kernel releases the GIL, so threads can search in parallel: :func:`route`
+searches its segments at once on up to the process's cores where their working memory
+together stays under :data:`PARALLEL_SEARCH_BYTES` (the answers, expansions and errors are
+those of the segment-by-segment search).
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
+import os
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +48,7 @@ from trackplan.planner.errors import (
     NoPath,
     PointBlocked,
     StartBlocked,
+    TrackplanError,
 )
 
 SQRT2 = math.sqrt(2.0)
@@ -590,6 +597,53 @@ def _check_route_points(grid: Any, lethal: np.ndarray, named: list, cells: np.nd
                    **extra)
 
 
+# The segments of a route are searched at once on up to this many threads (the kernel releases
+# the GIL), where their working memory together stays under PARALLEL_SEARCH_BYTES: a route
+# across a warehouse takes about half the wall time on two cores; a map too large for two
+# searches' working memory at once is searched one segment at a time.
+PARALLEL_SEARCH_BYTES = 256 * 2**20
+_POOL_LOCK = threading.Lock()
+_POOLS: dict[int, concurrent.futures.ThreadPoolExecutor] = {}  # by thread count
+# a forked child (a worker process) cannot use its parent's threads: it makes its own pools
+os.register_at_fork(after_in_child=_POOLS.clear)
+
+
+def _search_threads(segments: int, cells: int) -> int:
+    """How many segments to search at once: up to the cores this process may use, within
+    PARALLEL_SEARCH_BYTES of working memory."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(segments, cores, PARALLEL_SEARCH_BYTES // max(1, cells * BYTES_PER_CELL)))
+
+
+def _searched_ahead(search: Any, occupied: np.ndarray, segments: list, *, cost: Any,
+                    max_expansions: int | None, directions: Any
+                    ) -> dict[int, SearchResult | TrackplanError]:
+    """Each segment's search (a SearchResult, or the NoPath / DeadlineExceeded it raised)
+    with the whole budget, run concurrently by segment index; {} when one thread would do
+    (the caller then searches segment by segment, stopping at the first failure). A
+    DeadlineExceeded with the whole budget, or a NoPath, is final for any smaller budget."""
+    threads = _search_threads(len(segments), int(occupied.size))
+    if threads < 2:
+        return {}
+
+    def one(segment: tuple) -> SearchResult | TrackplanError:
+        try:
+            return search(occupied, *segment, cost=cost, max_expansions=max_expansions,
+                          directions=directions)
+        except (NoPath, DeadlineExceeded) as exc:
+            return exc
+
+    with _POOL_LOCK:
+        pool = _POOLS.get(threads)
+        if pool is None:
+            pool = _POOLS[threads] = concurrent.futures.ThreadPoolExecutor(
+                max_workers=threads, thread_name_prefix="trackplan-search")
+    return dict(enumerate(pool.map(one, segments)))
+
+
 def route(
     grid: Any,
     lethal: np.ndarray,
@@ -638,16 +692,24 @@ def route(
     inside = np.asarray(grid.in_bounds(cells), dtype=bool).reshape(-1)
     _check_route_points(grid, lethal, named, cells, inside, distance)
 
+    search = memo.astar if memo is not None else astar
+    segments = [(tuple(cells[k]), tuple(cells[k + 1])) for k in range(len(named) - 1)]
+    ahead = _searched_ahead(search, lethal, segments, cost=cost,
+                            max_expansions=max_expansions, directions=directions)
     budget = max_expansions
     pieces = [cells[:1]]
     waypoint_index = [0]
     length = 0.0
     expansions = 0
-    for leg in range(len(named) - 1):
-        a, b = tuple(cells[leg]), tuple(cells[leg + 1])
+    for leg, (a, b) in enumerate(segments):
         try:
-            res = (memo.astar if memo is not None else astar)(
-                lethal, a, b, cost=cost, max_expansions=budget, directions=directions)
+            res = ahead.get(leg)
+            if isinstance(res, TrackplanError):
+                raise res
+            if res is None or (budget is not None and res.expansions > budget):
+                # not searched ahead, or over what is left of the budget: as astar fails
+                res = search(lethal, a, b, cost=cost, max_expansions=budget,
+                             directions=directions)
         except NoPath:
             raise NoPath(f"no path from {_describe(*named[leg])} to "
                          f"{_describe(*named[leg + 1])}", leg=leg,

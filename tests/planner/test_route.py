@@ -278,3 +278,43 @@ def test_lethal_mask_must_match_the_map() -> None:
     with pytest.raises(InvalidInput, match=r"lethal has shape \(5, 10\), the map \(6, 10\)"):
         route(grid, grid.blocked()[:5], (1.3, -1.7), (5.9, 0.9))
     assert route(grid, grid.blocked(), (1.3, -1.7), (5.9, 0.9), None).waypoint_index.size == 2
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_segments_searched_at_once_give_the_sequential_answers(monkeypatch, threads) -> None:
+    # The same routes, expansion counts and errors (which leg, which kind) whether the
+    # segments are searched one by one or ahead on threads, each with the whole budget.
+    from trackplan.planner import search
+
+    rng = np.random.default_rng(5)
+    rows = ["".join("@" if rng.random() < 0.2 else "." for _ in range(90)) for _ in range(70)]
+    grid = OccupancyGrid.from_rows(rows, resolution=0.1)
+    lethal = grid.occupied.copy()
+    free = np.argwhere(~lethal)
+    chosen = free[rng.choice(len(free), 5, replace=False)]
+    pts = [tuple(p) for p in np.asarray(grid.cell_to_world(chosen), dtype=float)]
+    cost = rng.random(lethal.shape)
+
+    def outcome(**kw):
+        try:
+            r = route(grid, lethal, pts[0], pts[-1], pts[1:-1], cost=cost, **kw)
+        except (NoPath, DeadlineExceeded) as exc:
+            return type(exc).__name__, str(exc)
+        return r.cells.tolist(), r.expansions
+
+    def both(**kw):
+        monkeypatch.setattr(search, "_search_threads", lambda n, cells: 1)
+        alone = outcome(**kw)
+        monkeypatch.setattr(search, "_search_threads", lambda n, cells: min(n, threads))
+        return alone, outcome(**kw)
+
+    whole = both()
+    assert whole[0] == whole[1] and isinstance(whole[0][1], int)
+    total = whole[0][1]
+    for budget in (total, total - 1, total // 2, 10):
+        alone, ahead = both(max_expansions=budget)
+        assert alone == ahead
+    assert both(max_expansions=total - 1)[0][0] == "DeadlineExceeded"
+    lethal[:, 45] = True  # a wall: some leg has no path
+    alone, ahead = both()
+    assert alone == ahead and alone[0] == "NoPath"
