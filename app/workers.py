@@ -178,6 +178,11 @@ def _init_worker(options: WorkerOptions) -> None:
     from trackplan.app.store import MapStore
 
     configure_logging(options.log_level)
+    from trackplan.planner import search
+
+    # One worker per core already keeps the cores busy: a route searched on more threads
+    # than that halves the service's throughput (bench service, synthetic warehouse).
+    search.limit_search_threads(1)
     _WORKER["store"] = MapStore(
         options.db, map_cache=options.map_cache, costmap_cache=options.costmap_cache,
         map_cache_bytes=options.map_cache_bytes, costmap_cache_bytes=options.costmap_cache_bytes,

@@ -608,13 +608,28 @@ _POOLS: dict[int, concurrent.futures.ThreadPoolExecutor] = {}  # by thread count
 os.register_at_fork(after_in_child=_POOLS.clear)
 
 
+_THREADS: list[int | None] = [None]  # limit_search_threads's value
+
+
+def limit_search_threads(threads: int | None) -> None:
+    """Search at most ``threads`` segments of a route at once in this process (None: as many
+    as its cores). A process that is one of a pool sized to the cores (the service's
+    workers) sets 1: its neighbours already keep every core busy, and more threads than
+    cores only slow every plan down."""
+    if threads is not None and threads < 1:
+        raise ValueError("threads must be >= 1 or None")
+    _THREADS[0] = threads
+
+
 def _search_threads(segments: int, cells: int) -> int:
-    """How many segments to search at once: up to the cores this process may use, within
-    PARALLEL_SEARCH_BYTES of working memory."""
+    """How many segments to search at once: up to the cores this process may use (or its
+    limit_search_threads), within PARALLEL_SEARCH_BYTES of working memory."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not on Linux
         cores = os.cpu_count() or 1
+    if _THREADS[0] is not None:
+        cores = min(cores, _THREADS[0])
     return max(1, min(segments, cores, PARALLEL_SEARCH_BYTES // max(1, cells * BYTES_PER_CELL)))
 
 
