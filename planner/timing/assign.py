@@ -177,7 +177,8 @@ def _trust_touched(b: np.ndarray, lo: np.ndarray, hi: np.ndarray, tlo: np.ndarra
 
 def _solve(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, v_warm: np.ndarray,
            max_wall_time: float) -> nlp.NlpResult:
-    """The NLP's solution. With alpha_max: on the nodes the warm start may have placed wrong
+    """The NLP's solution. With alpha_max: the barrier method's point with a proven duality
+    gap (nlp.solve_certified); else IPOPT on the nodes the warm start may have placed wrong
     (nlp.solve_active_nlp); if that certifies no optimum, the whole NLP in trust boxes around
     the warm start (see TRUST_RADIUS), each round with IPOPT's whole max_wall_time. With
     jerk_max too the warm start breaks the jerk limit, so no box around it need hold a
@@ -186,6 +187,9 @@ def _solve(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, v_warm: 
         return nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, max_wall_time=max_wall_time)
     if limits.jerk_max is not None:
         return nlp.solve_nlp(path, limits, bounds, v_warm=v_warm, max_wall_time=max_wall_time)
+    certified = nlp.solve_certified(path, limits, bounds, v_warm, max_wall_time=max_wall_time)
+    if certified is not None:
+        return certified
     active = nlp.solve_active_nlp(path, limits, bounds, v_warm, max_wall_time=max_wall_time)
     if active is not None:
         return active

@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from trackplan.planner.timing.active import build_packed, solve_active
+from trackplan.planner.timing.barrier import barrier_point, duality_gap
 from trackplan.planner.timing.constraints import SpeedBounds
 from trackplan.planner.timing.limits import TimingLimits
 from trackplan.planner.timing.path import TimingPath
@@ -404,3 +405,43 @@ def solve_active_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds
     b, status, success, iterations, solve_time = out
     return NlpResult(v=np.sqrt(b), status=status, success=success and bool(
         np.all(np.isfinite(b))), iterations=iterations, solve_time=solve_time)
+
+
+# A barrier point whose proven duality gap (:func:`.barrier.duality_gap`) is within this
+# fraction of its duration is the NLP's optimum to IPOPT's tolerance (the packed NLP's tol is
+# 1e-8 of the packed segments' time); on the bench plan NLP paths the gap is below 1e-9.
+CERTIFY_RTOL = 1e-8
+# A warm-start node this close (relative) to its interval's upper end is at it.
+_AT_UPPER_RTOL = 1e-9
+
+
+def solve_certified(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
+                    v_warm: np.ndarray, *, max_wall_time: float = 5.0) -> NlpResult | None:
+    """With alpha_max (and no jerk_max): the NLP's optimum by the barrier method of
+    :mod:`.barrier`, started from the feasible warm start v_warm (N+1,) m/s, with a proven
+    bound on its distance to the optimum (status "barrier_certified", iterations its Newton
+    steps, solve_time all of it); None when the warm start already puts every node at its
+    interval's upper end (:func:`solve_active_nlp` certifies that at once), the barrier
+    method does not converge, its gap is above CERTIFY_RTOL or it took longer than
+    max_wall_time s (the limit the caller gives IPOPT)."""
+    assert limits.alpha_max is not None and limits.jerk_max is None
+    t0 = time.perf_counter()
+    lb2, ub2 = squared_bounds(bounds, limits)
+    rows = alpha_rows(path, limits)
+    lo, hi, fail = marginal_sets(rows, lb2, ub2)
+    if fail >= 0:
+        return None
+    b_warm = np.clip(np.square(v_warm), lo, hi)
+    if np.all(b_warm >= hi * (1 - _AT_UPPER_RTOL)):
+        return None
+    point = barrier_point(path.ds, rows, lo, hi, b_warm)
+    if point is None:
+        return None
+    duration = float(np.sum(node_segment_times(path.ds, np.sqrt(point.b))))
+    if not duality_gap(path.ds, rows, lo, hi, point) <= CERTIFY_RTOL * duration:
+        return None
+    spent = time.perf_counter() - t0
+    if spent > max_wall_time:
+        return None
+    return NlpResult(v=np.sqrt(point.b), status="barrier_certified", success=True,
+                     iterations=point.steps, solve_time=spent)

@@ -126,8 +126,9 @@ class SpeedProfile:
     dt: np.ndarray (N,), s, segment times. a: np.ndarray (N,), m/s^2, constant acceleration
     on each segment, (v_{i+1}^2 - v_i^2) / (2 ds_i).
     method: "nlp", "closed_form" or "forward_backward" (the NLP's fallback).
-    status: IPOPT's return_status, or "closed_form". iterations: IPOPT iterations (0 without
-    NLP). solve_time: s, wall time of the method's own computation.
+    status: IPOPT's return_status, "reachability_optimal" / "barrier_certified" (an optimum
+    proven without IPOPT, see :mod:`.barrier`), or "closed_form". iterations: IPOPT
+    iterations, or the barrier method's Newton steps (0 without NLP). solve_time: s, wall time of the method's own computation.
     """
 
     v: np.ndarray

@@ -118,12 +118,16 @@ def slsqp_optimum(path, limits, lb2, ub2, b0):
     return duration(np.clip(res.x, lb2, ub2))
 
 
+@pytest.mark.parametrize("solver", ["barrier", "ipopt"])
 @pytest.mark.parametrize(("curve", "alpha_max"), [
     ("wavy", 0.15), ("fast wave", 0.1), ("fast wave", 1.0), ("steps", 0.3), ("plateaus", 0.1)])
-def test_alpha_nlp_reaches_the_slsqp_optimum_and_holds_every_row(curve, alpha_max):
+def test_alpha_nlp_reaches_the_slsqp_optimum_and_holds_every_row(curve, alpha_max, solver,
+                                                                  monkeypatch):
     # On "wavy" the greedy pass is already the optimum (every node at its interval's upper
-    # end, no IPOPT call); on the others it is not, and IPOPT solves the nodes it may have
-    # placed wrong.
+    # end, no solve); on the others it is not: the barrier method's point with its proven
+    # duality gap, or (with that turned off) IPOPT on the nodes it may have placed wrong.
+    if solver == "ipopt":
+        monkeypatch.setattr(timing.nlp, "solve_certified", lambda *args, **kwargs: None)
     path, limits, bounds, lb2, ub2 = problem(n=60, alpha_max=alpha_max, curve=curve)
     rows = pair_rows(path.ds, limits.a_max, limits.alpha_max, path.lam, path.kappa_pts,
                      path.dkappa_pts)
@@ -134,7 +138,8 @@ def test_alpha_nlp_reaches_the_slsqp_optimum_and_holds_every_row(curve, alpha_ma
     if curve == "wavy":
         assert report.status == "reachability_optimal" and report.iterations == 0
     else:
-        assert report.status == "Solve_Succeeded" and report.iterations > 0
+        status = "barrier_certified" if solver == "barrier" else "Solve_Succeeded"
+        assert report.status == status and report.iterations > 0
     b = profile.v**2
     a_ub, b_ub = written_out_rows(path, limits.a_max, limits.alpha_max)
     assert np.all(a_ub @ b <= b_ub * (1 + 1e-6))
