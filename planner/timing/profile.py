@@ -128,7 +128,8 @@ class SpeedProfile:
     method: "nlp", "closed_form" or "forward_backward" (the NLP's fallback).
     status: IPOPT's return_status, "reachability_optimal" / "barrier_certified" (an optimum
     proven without IPOPT, see :mod:`.barrier`), or "closed_form". iterations: IPOPT
-    iterations, or the barrier method's Newton steps (0 without NLP). solve_time: s, wall time of the method's own computation.
+    iterations, or the barrier method's Newton steps (0 without NLP). solve_time: s, wall
+    time of the method's own computation.
     """
 
     v: np.ndarray
