@@ -27,7 +27,8 @@ from trackplan.planner.timing.reach import PairRows, _clip
 MU_START = 1e-4
 MU_END = 1e-10
 MU_FACTOR = 0.01
-# Newton steps per barrier parameter at most, and in all.
+# Newton steps per barrier parameter at most (a centring that has not converged by then
+# hands on to the next parameter; the last one must converge), and in all.
 CENTRE_STEPS = 30
 TOTAL_STEPS = 400
 # A centring ends when half the squared Newton decrement is below this.
@@ -41,13 +42,15 @@ TO_BOUNDARY = 0.99
 @numba.njit(cache=True)
 def _phi(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu):  # pragma: no cover - compiled
     """The barrier function at b, or inf outside the strict interior (rows: segment seg (K,),
-    w0 b_seg + w1 b_seg+1 <= 1)."""
+    w0 b_seg + w1 b_seg+1 <= 1). The slacks' logarithms are summed as the logarithm of
+    their product, taken whenever the product leaves [1e-250, 1e250]."""
     n = ds.size
-    r = np.sqrt(b)
     total = 0.0
     for i in range(n):
-        total += 2.0 * ds[i] / (r[i] + r[i + 1])
+        total += 2.0 * ds[i] / (np.sqrt(b[i]) + np.sqrt(b[i + 1]))
     total /= t_ref
+    logs = 0.0
+    prod = 1.0
     for i in range(n + 1):
         if fixed[i]:
             continue
@@ -55,14 +58,20 @@ def _phi(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu):  # pragma: no cover - co
         down = b[i] - lo[i]
         if up <= 0.0 or down <= 0.0:
             return np.inf
-        total -= mu * (np.log(up) + np.log(down))
+        prod *= up * down
+        if prod < 1e-250 or prod > 1e250:
+            logs += np.log(prod)
+            prod = 1.0
     for k in range(seg.size):
         i = seg[k]
         slack = 1.0 - (w0[k] * b[i] + w1[k] * b[i + 1])
         if slack <= 0.0:
             return np.inf
-        total -= mu * np.log(slack)
-    return total
+        prod *= slack
+        if prod < 1e-250 or prod > 1e250:
+            logs += np.log(prod)
+            prod = 1.0
+    return total - mu * (logs + np.log(prod))
 
 
 @numba.njit(cache=True)
@@ -76,15 +85,18 @@ def _newton_system(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu, g, dd, ee):  # 
     r = np.sqrt(b)
     for i in range(n):
         s = r[i] + r[i + 1]
-        c = ds[i] / t_ref
+        c2 = ds[i] / (t_ref * s * s)  # d/db_i of the segment's time is -c2 / r_i
+        c3 = c2 / s
         if not fixed[i]:
-            g[i] -= c / (s * s * r[i])
-            dd[i] += c * (1.0 / (s**3 * b[i]) + 0.5 / (s * s * b[i] * r[i]))
+            q = 1.0 / r[i]
+            g[i] -= c2 * q
+            dd[i] += (c3 + 0.5 * c2 * q) * q * q
         if not fixed[i + 1]:
-            g[i + 1] -= c / (s * s * r[i + 1])
-            dd[i + 1] += c * (1.0 / (s**3 * b[i + 1]) + 0.5 / (s * s * b[i + 1] * r[i + 1]))
+            q = 1.0 / r[i + 1]
+            g[i + 1] -= c2 * q
+            dd[i + 1] += (c3 + 0.5 * c2 * q) * q * q
         if not fixed[i] and not fixed[i + 1]:
-            ee[i] += c / (s**3 * r[i] * r[i + 1])
+            ee[i] += c3 / (r[i] * r[i + 1])
     for k in range(seg.size):
         i = seg[k]
         a0, a1 = w0[k], w1[k]
@@ -157,9 +169,9 @@ def _newton_step(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu):  # pragma: no co
     n1 = b.size
     g = np.empty(n1)
     dd = np.empty(n1)
-    ee = np.empty(max(n1 - 1, 1))
-    _newton_system(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu, g, dd, ee[:n1 - 1])
-    return _thomas(dd, ee[:n1 - 1], -g)
+    ee = np.empty(n1 - 1)
+    _newton_system(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu, g, dd, ee)
+    return _thomas(dd, ee, -g)
 
 
 @numba.njit(cache=True)
@@ -169,15 +181,15 @@ def _barrier(seg, w0, w1, ds, lo, hi, fixed, b0, t_ref):  # pragma: no cover - c
     b = b0.copy()
     g = np.empty(n1)
     dd = np.empty(n1)
-    ee = np.empty(max(n1 - 1, 1))
+    ee = np.empty(n1 - 1)
     mu = MU_START
     steps = 0
     phi = _phi(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu)
     while True:
         centred = False
         for _ in range(CENTRE_STEPS):
-            _newton_system(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu, g, dd, ee[:n1 - 1])
-            dx = _thomas(dd, ee[:n1 - 1], -g)
+            _newton_system(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu, g, dd, ee)
+            dx = _thomas(dd, ee, -g)
             decrement = -np.dot(g, dx)
             if not np.isfinite(decrement):
                 return b, mu, steps, False
@@ -198,12 +210,31 @@ def _barrier(seg, w0, w1, ds, lo, hi, fixed, b0, t_ref):  # pragma: no cover - c
             steps += 1
             if steps >= TOTAL_STEPS:
                 return b, mu, steps, False
-        if not centred:
-            return b, mu, steps, False
         if mu <= MU_END:
-            return b, mu, steps, True
-        mu *= MU_FACTOR
+            # only the last centring must converge (the certificate takes its point)
+            return b, mu, steps, centred
+        mu = max(mu * MU_FACTOR, MU_END)
         phi = _phi(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu)
+
+
+# Full Newton steps at the last barrier parameter after its centring (each taken only when
+# it stays strictly inside): the multipliers of the Newton step leave a stationarity residual
+# of the size of the step, and the duality gap bounds it over the node intervals.
+POLISH_STEPS = 2
+
+
+@numba.njit(cache=True)
+def _polish(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu):  # pragma: no cover - compiled
+    """b after up to POLISH_STEPS full Newton steps that keep every slack positive, and how
+    many were taken."""
+    taken = 0
+    for _ in range(POLISH_STEPS):
+        dx = _newton_step(seg, w0, w1, ds, lo, hi, fixed, b, t_ref, mu)
+        if not np.all(np.isfinite(dx)) or _max_step(seg, w0, w1, lo, hi, fixed, b, dx) <= 1.0:
+            break
+        b = b + dx
+        taken += 1
+    return b, taken
 
 
 # A node whose interval is narrower than this (relative) is held at its upper end.
@@ -301,6 +332,8 @@ def barrier_point(ds: np.ndarray, rows: PairRows, lo: np.ndarray, hi: np.ndarray
     b, mu, steps, ok = _barrier(*args, b0, t_ref)
     if not ok:
         return None
+    b, polished = _polish(*args, b, t_ref, mu)
+    steps += polished
     # the multipliers of the Newton step at b (mu / slack to first order along it), with
     # which the stationarity residual is the objective's own second-order term only
     dx = _newton_step(*args, b, t_ref, mu)

@@ -112,3 +112,29 @@ def test_alpha_plan_is_barrier_certified_and_holds_its_limits():
     bounds = timing.speed_bounds(path, limits)
     assert timing.constraint_violations(path, limits, bounds, profile.v) == []
     assert profile.duration <= slsqp_optimum(path, limits, lb2, ub2, greedy) * (1 + 1e-7)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_alpha_paths_are_certified_and_match_ipopt(seed, monkeypatch):
+    # curves of two swings with random limits: the certified profile against IPOPT on the
+    # same NLP (the barrier method turned off), and every limit on it
+    rng = np.random.default_rng(seed)
+    n = int(rng.choice([120, 300]))
+    s = np.linspace(0.0, n * rng.uniform(0.03, 0.15), n + 1)
+    kappa = (rng.uniform(0.2, 2.5) * np.sin(s / rng.uniform(0.3, 3) + rng.uniform(0, 6))
+             + rng.uniform(0, 0.8) * np.sin(s / rng.uniform(0.1, 1)))
+    path = timing.TimingPath.from_arcs(s, kappa)
+    limits = timing.TimingLimits(v_min=0.1, v_max=float(rng.uniform(0.5, 2.0)),
+                                 omega_max=float(rng.uniform(0.5, 2.0)),
+                                 a_max=float(rng.uniform(0.2, 1.5)),
+                                 alpha_max=float(rng.uniform(0.05, 2.0)), start_speed=0.0,
+                                 end_speed=0.0)
+    profile, report, warnings = timing.assign_time(path, limits)
+    assert report.method == "nlp" and warnings == []
+    assert report.status in ("barrier_certified", "reachability_optimal")
+    bounds = timing.speed_bounds(path, limits)
+    assert timing.constraint_violations(path, limits, bounds, profile.v) == []
+    monkeypatch.setattr(timing.nlp, "solve_certified", lambda *args, **kwargs: None)
+    other, other_report, _ = timing.assign_time(path, limits)
+    assert other_report.method == "nlp"
+    assert profile.duration == pytest.approx(other.duration, rel=1e-7)
