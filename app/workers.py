@@ -209,6 +209,9 @@ def warm() -> float:
             plan(problem)
         except Exception:  # a failed warm-up only costs the first request its build time
             log.warning("warm-up plan (%s timing) failed", timing, exc_info=True)
+    from trackplan.planner.timing.barrier import warm_up
+
+    warm_up()  # the alpha NLP's barrier method, which the tiny plan does not reach
     elapsed = time.perf_counter() - t0
     log.info("worker %d warmed in %.2f s", os.getpid(), elapsed)
     return elapsed

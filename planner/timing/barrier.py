@@ -395,3 +395,16 @@ def duality_gap(ds: np.ndarray, rows: PairRows, lo: np.ndarray, hi: np.ndarray,
            + float(np.sum(np.abs(resid[free]) * width[free]))
            + float(np.sum(np.abs(grad[~free & ~exact]) * (hi - lo)[~free & ~exact])))
     return gap * point.t_ref
+
+
+def warm_up() -> None:
+    """Compile the barrier method's functions (or load them from numba's cache) on a tiny
+    problem, so the first alpha plan of a process does not pay for it (the service's worker
+    warm-up calls this; its plan is too simple to need the barrier method)."""
+    ds = np.full(2, 0.1)
+    ones = np.ones((2, 1))
+    rows = PairRows(c0=ones.copy(), c1=ones.copy(), d=ones.copy())
+    lo, hi = np.full(3, 0.01), np.full(3, 0.5)
+    point = barrier_point(ds, rows, lo, hi, np.full(3, 0.4))
+    if point is not None:
+        duality_gap(ds, rows, lo, hi, point)

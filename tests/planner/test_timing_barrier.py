@@ -138,3 +138,18 @@ def test_random_alpha_paths_are_certified_and_match_ipopt(seed, monkeypatch):
     other, other_report, _ = timing.assign_time(path, limits)
     assert other_report.method == "nlp"
     assert profile.duration == pytest.approx(other.duration, rel=1e-7)
+
+
+def test_warm_up_problem_has_its_closed_form_optimum():
+    # the warm-up's problem: b in [0.01, 0.5] at three nodes, b_i + b_i+1 <= 1 on both
+    # segments; the time falls in every b, and b = 0.5 everywhere meets the rows: the optimum
+    from trackplan.planner.timing.barrier import PairRows, warm_up
+
+    warm_up()
+    ones = np.ones((2, 1))
+    rows = PairRows(c0=ones.copy(), c1=ones.copy(), d=ones.copy())
+    lo, hi = np.full(3, 0.01), np.full(3, 0.5)
+    point = barrier_point(np.full(2, 0.1), rows, lo, hi, np.full(3, 0.4))
+    assert point is not None
+    np.testing.assert_allclose(point.b, 0.5, rtol=1e-8)
+    assert duality_gap(np.full(2, 0.1), rows, lo, hi, point) <= 1e-9 * 0.4
