@@ -1,20 +1,25 @@
-"""A log-barrier Newton method for the timing NLP's chain structure, in compiled code: the warm
-start of the alpha NLP (:mod:`.active`), near enough to its optimum that IPOPT, started there
-with the barrier's multipliers, confirms it in a few iterations.
+"""A log-barrier Newton method for the timing NLP's chain structure, in compiled code, and the
+proof that its point is the NLP's optimum (docs/paper.md, the NLP over b = v^2).
 
 The problem is the NLP of :mod:`.nlp` over b = v^2 at the nodes: minimise
-T(b) = sum_i 2 ds_i / (sqrt(b_i) + sqrt(b_{i+1})) (convex) subject to lo_i <= b_i <= hi_i and
-rows w0 b_i + w1 b_{i+1} <= 1 of every segment (:func:`.reach.pair_rows` over their bounds).
-Every term couples at most two neighbouring nodes, so the Newton system of the barrier
-function T / t_ref - mu (sum log(row slacks) + sum log(box slacks)) is tridiagonal and each
-step costs O(N) (the Thomas algorithm); mu falls by MU_FACTOR after each centring, from
-MU_START to MU_END. The start must be strictly feasible: every row has a positive bound, so
-c b (0 < c < 1) of a feasible b is strictly inside every row and under every upper bound; the
-reachability pass's profile scaled by START_SCALE, lifted off lower bounds it touches, is
-taken when it is strictly feasible (else there is no barrier start and the caller does
-without). The result is not trusted as the answer: it is where IPOPT starts.
-"""
+T(b) = sum_i 2 ds_i / (sqrt(b_i) + sqrt(b_{i+1})) (convex) subject to lo_i <= b_i <= hi_i (every
+node's interval over the feasible profiles, :func:`.reach.marginal_sets`) and the rows
+c0 b_i + c1 b_{i+1} <= d of every segment (:func:`.reach.pair_rows`: a_max, alpha_max at each
+constraint point). Every term couples at most two neighbouring nodes, so the Newton system of
+the barrier function T / t_ref - mu (sum log(row slacks) + sum log(box slacks)) is
+tridiagonal and each step costs O(N) (the Thomas algorithm); mu falls by MU_FACTOR after each
+centring, from MU_START to MU_END, and the last centre is polished by full Newton steps. The
+rows that cannot bind on their segment's polygon are left out (:func:`support_rows`). The start
+must be strictly feasible: every row has a positive bound, so c b (0 < c < 1) of a feasible b
+is strictly inside every row and under every upper bound; the reachability pass's profile
+scaled by START_SCALE, kept off the lower bounds, is taken when it is strictly feasible (else
+there is no barrier point and the caller solves with IPOPT).
 
+The point is not trusted as it is: :func:`duality_gap` proves how far above the optimum its
+duration can be, from its multipliers (weak duality, the stationarity residual bounded over
+the node intervals), checking every row and bound at it; the caller takes it only when that
+bound is within IPOPT's tolerance.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -21,7 +21,7 @@ import cachetools
 import casadi as ca
 import numpy as np
 
-from trackplan.planner.timing.active import build_packed, solve_active
+from trackplan.planner.timing.active import AT_UPPER_RTOL, build_packed, solve_active
 from trackplan.planner.timing.barrier import barrier_point, duality_gap
 from trackplan.planner.timing.constraints import SpeedBounds
 from trackplan.planner.timing.limits import TimingLimits
@@ -411,8 +411,6 @@ def solve_active_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds
 # fraction of its duration is the NLP's optimum to IPOPT's tolerance (the packed NLP's tol is
 # 1e-8 of the packed segments' time); on the bench plan NLP paths the gap is below 1e-9.
 CERTIFY_RTOL = 1e-8
-# A warm-start node this close (relative) to its interval's upper end is at it.
-_AT_UPPER_RTOL = 1e-9
 
 
 def solve_certified(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
@@ -420,9 +418,10 @@ def solve_certified(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
     """With alpha_max (and no jerk_max): the NLP's optimum by the barrier method of
     :mod:`.barrier`, started from the feasible warm start v_warm (N+1,) m/s, with a proven
     bound on its distance to the optimum (status "barrier_certified", iterations its Newton
-    steps, solve_time all of it); None when the warm start already puts every node at its
-    interval's upper end (:func:`solve_active_nlp` certifies that at once), the barrier
-    method does not converge, its gap is above CERTIFY_RTOL or it took longer than
+    steps, solve_time all of it). When the warm start already puts every node at its
+    interval's upper end, that profile (status "reachability_optimal", 0 iterations: it is
+    the pointwise largest feasible profile, and the time falls in every b). None when the
+    barrier method does not converge, its gap is above CERTIFY_RTOL or it took longer than
     max_wall_time s (the limit the caller gives IPOPT)."""
     assert limits.alpha_max is not None and limits.jerk_max is None
     t0 = time.perf_counter()
@@ -432,8 +431,11 @@ def solve_certified(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
     if fail >= 0:
         return None
     b_warm = np.clip(np.square(v_warm), lo, hi)
-    if np.all(b_warm >= hi * (1 - _AT_UPPER_RTOL)):
-        return None
+    if np.all(b_warm >= hi * (1 - AT_UPPER_RTOL)):
+        # every node at the largest b any feasible profile allows: the optimum (as in
+        # :func:`.active.solve_active`)
+        return NlpResult(v=np.sqrt(b_warm), status="reachability_optimal", success=True,
+                         iterations=0, solve_time=time.perf_counter() - t0)
     point = barrier_point(path.ds, rows, lo, hi, b_warm)
     if point is None:
         return None
