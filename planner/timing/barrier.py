@@ -36,8 +36,10 @@ MU_FACTOR = 0.01
 # hands on to the next parameter; the last one must converge), and in all.
 CENTRE_STEPS = 30
 TOTAL_STEPS = 400
-# A centring ends when half the squared Newton decrement is below this.
+# A centring ends when half the squared Newton decrement is below this (the last one), or
+# below LOOSE_TOL (the others: only the last centre is taken).
 CENTRE_TOL = 1e-10
+LOOSE_TOL = 1e-3
 # The start: the feasible profile scaled by this.
 START_SCALE = 1.0 - 1e-3
 # Fraction of the way to the boundary a step may go.
@@ -198,7 +200,7 @@ def _barrier(seg, w0, w1, ds, lo, hi, fixed, b0, t_ref):  # pragma: no cover - c
             decrement = -np.dot(g, dx)
             if not np.isfinite(decrement):
                 return b, mu, steps, False
-            if 0.5 * decrement <= CENTRE_TOL:
+            if 0.5 * decrement <= (CENTRE_TOL if mu <= MU_END else LOOSE_TOL):
                 centred = True
                 break
             step = min(1.0, TO_BOUNDARY * _max_step(seg, w0, w1, lo, hi, fixed, b, dx))
