@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from trackplan.planner.timing.reach import PairRows, _clip
+from trackplan.planner.timing.reach import PairRows, _clip, polygon_buffers
 
 MU_START = 1e-4
 MU_END = 1e-10
@@ -254,11 +254,7 @@ def _support(c0, c1, d, lo, hi, tol):  # pragma: no cover - compiled
     [lo_i+1, hi_i+1] and all its rows cut out (within tol of their bound)."""
     n, r = c0.shape
     keep = np.zeros((n, r), dtype=np.bool_)
-    cap = 2 * r + 8
-    px = np.empty(cap)
-    py = np.empty(cap)
-    qx = np.empty(cap)
-    qy = np.empty(cap)
+    px, py, qx, qy = polygon_buffers(r)
     for i in range(n):
         px[0], px[1], px[2], px[3] = lo[i], hi[i], hi[i], lo[i]
         py[0], py[1], py[2], py[3] = lo[i + 1], lo[i + 1], hi[i + 1], hi[i + 1]

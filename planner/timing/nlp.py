@@ -384,18 +384,30 @@ def _packed_solver(m: int, q: int, max_wall_time: float) -> ca.Function:
     return solver
 
 
+def _alpha_ranges(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
+                  v_warm: np.ndarray
+                  ) -> tuple[PairRows, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The alpha NLP's rows, every node's range (lo, hi) of b over the feasible profiles
+    (N+1,) m^2/s^2, and the warm start v_warm (N+1,) m/s as b clipped into them; None when
+    no profile is feasible."""
+    lb2, ub2 = squared_bounds(bounds, limits)
+    rows = alpha_rows(path, limits)
+    lo, hi, fail = marginal_sets(rows, lb2, ub2)
+    if fail >= 0:
+        return None
+    return rows, lo, hi, np.clip(np.square(v_warm), lo, hi)
+
+
 def solve_active_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
                      v_warm: np.ndarray, *, max_wall_time: float = 5.0) -> NlpResult | None:
     """With alpha_max (and no jerk_max): the NLP over the nodes the warm start v_warm (N+1,)
     m/s may have placed wrong, certified by the KKT conditions at the others (see
     :mod:`.active`); None when the rounds certify no optimum (solve the whole NLP then)."""
     assert limits.alpha_max is not None and limits.jerk_max is None
-    lb2, ub2 = squared_bounds(bounds, limits)
-    rows = alpha_rows(path, limits)
-    lo, hi, fail = marginal_sets(rows, lb2, ub2)
-    if fail >= 0:
+    ranged = _alpha_ranges(path, limits, bounds, v_warm)
+    if ranged is None:
         return None
-    b_warm = np.clip(np.square(v_warm), lo, hi)
+    rows, lo, hi, b_warm = ranged
     b_ref = limits.v_max**2
     with _SOLVER_LOCK:
         out = solve_active(path.ds, rows, lo, hi, b_warm, b_ref,
@@ -425,12 +437,10 @@ def solve_certified(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds,
     max_wall_time s (the limit the caller gives IPOPT)."""
     assert limits.alpha_max is not None and limits.jerk_max is None
     t0 = time.perf_counter()
-    lb2, ub2 = squared_bounds(bounds, limits)
-    rows = alpha_rows(path, limits)
-    lo, hi, fail = marginal_sets(rows, lb2, ub2)
-    if fail >= 0:
+    ranged = _alpha_ranges(path, limits, bounds, v_warm)
+    if ranged is None:
         return None
-    b_warm = np.clip(np.square(v_warm), lo, hi)
+    rows, lo, hi, b_warm = ranged
     if np.all(b_warm >= hi * (1 - AT_UPPER_RTOL)):
         # every node at the largest b any feasible profile allows: the optimum (as in
         # :func:`.active.solve_active`)

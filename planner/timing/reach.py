@@ -160,17 +160,21 @@ def _clip(px, py, m, w0, w1, qx, qy):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def polygon_buffers(r):  # pragma: no cover - compiled
+    """Scratch vertex arrays (px, py, qx, qy) for a segment's box cut by up to r rows (each
+    cut adds at most one vertex)."""
+    cap = 2 * r + 8
+    return np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
+
+
+@numba.njit(cache=True)
 def _needed(c0, c1, d, lo0, hi0, lo1, hi1, tol):  # pragma: no cover - compiled
     """(N, R) bool: the rows of each segment i that its box [lo0_i, hi0_i] x [lo1_i, hi1_i]
     and the segment's other kept rows do not imply (within tol of the row's bound), by
     greedy elimination."""
     n, r = c0.shape
     keep = np.zeros((n, r), dtype=np.bool_)
-    cap = 2 * r + 8
-    px = np.empty(cap)
-    py = np.empty(cap)
-    qx = np.empty(cap)
-    qy = np.empty(cap)
+    px, py, qx, qy = polygon_buffers(r)
     w0 = np.empty(r)
     w1 = np.empty(r)
     for i in range(n):

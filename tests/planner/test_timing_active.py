@@ -90,13 +90,19 @@ def test_rows_left_out_are_implied_by_the_box_and_the_rows_kept(seed):
     blo, bhi = np.maximum(lo, mid - width), np.minimum(hi, mid + width)
     keep = needed_rows(rows, blo, bhi)
     assert keep.any() and not keep.all()
-    for i in range(path.n):
+    assert_left_out_rows_cannot_bind(rows, keep, blo, bhi)
+
+
+def assert_left_out_rows_cannot_bind(rows, keep, lo, hi):
+    """Every row of segment i not in keep[i] stays within its bound over the box [lo_i, hi_i]
+    x [lo_i+1, hi_i+1] cut by the rows kept (a linear program per row, scipy's HiGHS)."""
+    for i in range(keep.shape[0]):
         kept = np.flatnonzero(keep[i])
         a_ub = np.column_stack([rows.c0[i, kept], rows.c1[i, kept]]) if kept.size else None
         b_ub = rows.d[i, kept] if kept.size else None
         for j in np.flatnonzero(~keep[i]):
             res = linprog(-np.array([rows.c0[i, j], rows.c1[i, j]]), A_ub=a_ub, b_ub=b_ub,
-                          bounds=[(blo[i], bhi[i]), (blo[i + 1], bhi[i + 1])], method="highs")
+                          bounds=[(lo[i], hi[i]), (lo[i + 1], hi[i + 1])], method="highs")
             assert res.status == 0
             assert -res.fun <= rows.d[i, j] * (1 + 1e-8) + 1e-12
 

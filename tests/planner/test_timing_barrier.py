@@ -5,9 +5,13 @@ below every one of them), and the gap of points that are not the optimum."""
 
 import numpy as np
 import pytest
-from scipy.optimize import linprog
 
-from tests.planner.test_timing_active import problem, slsqp_optimum, written_out_rows
+from tests.planner.test_timing_active import (
+    assert_left_out_rows_cannot_bind,
+    problem,
+    slsqp_optimum,
+    written_out_rows,
+)
 from trackplan.planner import timing
 from trackplan.planner.timing.barrier import barrier_point, duality_gap, support_rows
 from trackplan.planner.timing.reach import marginal_sets, pair_rows
@@ -32,15 +36,7 @@ def test_rows_left_out_cannot_bind_on_the_segment_polygon(curve):
     path, _, rows, _, _, lo, hi, _ = setup(curve, 0.3)
     keep = support_rows(rows, lo, hi)
     assert keep.any() and not keep.all()
-    for i in range(path.n):
-        kept = np.flatnonzero(keep[i])
-        a_ub = np.column_stack([rows.c0[i, kept], rows.c1[i, kept]]) if kept.size else None
-        b_ub = rows.d[i, kept] if kept.size else None
-        for j in np.flatnonzero(~keep[i]):
-            res = linprog(-np.array([rows.c0[i, j], rows.c1[i, j]]), A_ub=a_ub, b_ub=b_ub,
-                          bounds=[(lo[i], hi[i]), (lo[i + 1], hi[i + 1])], method="highs")
-            assert res.status == 0
-            assert -res.fun <= rows.d[i, j] * (1 + 1e-8) + 1e-12
+    assert_left_out_rows_cannot_bind(rows, keep, lo, hi)
 
 
 @pytest.mark.parametrize(("curve", "alpha_max"), [
