@@ -39,11 +39,11 @@ import json
 import statistics
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from bench.timer import median_ms
 from trackplan.app import schemas, service
 from trackplan.planner.footprint import (
     BlockedGrid,
@@ -61,14 +61,6 @@ POSES = 2000
 TARGET = 1.30  # the rectangle's whole plan may take at most 1.3 times the circle's
 START_SHIFT = 0.3  # m east of the scenario's start (see the module docstring)
 
-
-def median_ms(fn: Callable[[], object], runs: int) -> float:
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def resample(traj, count: int) -> np.ndarray:

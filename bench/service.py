@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -41,6 +40,7 @@ import httpx
 import numpy as np
 from scipy import ndimage
 
+from bench.cluster import Replica
 from trackplan.planner.costmap import inflate
 from trackplan.planner.maps import OccupancyGrid
 
@@ -53,7 +53,6 @@ PAIRS = (((0.07, 0.15), (0.85, 0.75)), ((0.15, 0.85), (0.9, 0.2)), ((0.2, 0.5), 
          ((0.5, 0.15), (0.3, 0.8)), ((0.9, 0.5), (0.1, 0.4)), ((0.6, 0.8), (0.4, 0.2)))
 LEVELS = (1, 4, 8)
 BATCH_SIZE = 32
-START_TIMEOUT = 180.0
 
 
 def route_points(grid: OccupancyGrid, radius: float) -> list[tuple[tuple[float, float], ...]]:
@@ -73,12 +72,6 @@ def route_points(grid: OccupancyGrid, radius: float) -> list[tuple[tuple[float, 
     return [(nearest(*a), nearest(*b)) for a, b in PAIRS]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def stop_server(proc: subprocess.Popen) -> None:
     """SIGTERM (the service drains), SIGKILL after 60 s."""
     proc.terminate()
@@ -89,28 +82,11 @@ def stop_server(proc: subprocess.Popen) -> None:
 
 
 def start_server(folder: Path, env: dict[str, str]) -> tuple[subprocess.Popen, str]:
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
-    log = (folder / "server.log").open("wb")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "trackplan.app.cli", "serve",
-         "--host", "127.0.0.1", "--port", str(port)],
-        cwd=REPO, env={**os.environ, "TRACKPLAN_DB": str(folder / "bench.db"),
-                       "TRACKPLAN_LOG_LEVEL": "WARNING", **env},
-        stdout=log, stderr=subprocess.STDOUT,
-    )
-    deadline = time.monotonic() + START_TIMEOUT
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"the server exited: {(folder / 'server.log').read_text()}")
-        try:
-            if httpx.get(f"{url}/readyz", timeout=2).status_code == 200:
-                return proc, url
-        except httpx.TransportError:
-            pass
-        time.sleep(0.2)
-    proc.kill()
-    raise RuntimeError(f"the server was not ready within {START_TIMEOUT} s")
+    """A ``trackplan serve`` on loopback with its store in ``folder``, ready: (process, URL)."""
+    server = Replica(folder, {"TRACKPLAN_DB": str(folder / "bench.db"), **env},
+                     name="server").start().wait_ready()
+    assert server.proc is not None
+    return server.proc, server.url
 
 
 def run_level(url: str, requests: list[dict], clients: int, total: int) -> dict:

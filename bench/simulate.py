@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.timer import median_ms
 from trackplan.control.references import paper_test1, paper_test2
 from trackplan.control.simulate import Disturbance, Gains, SimRobot, reference_at, simulate
 from trackplan.control.tracking import control_law, saturate, tracking_error
@@ -33,14 +33,6 @@ TEST1_START = (-2.0, -1.0, 3.56)
 TEST2_ROBOT = SimRobot(v_min=0.1, v_max=3.0, omega_max=math.pi / 4, wheel_radius=0.05)
 TARGET_MS = 50.0
 
-
-def median_ms(fn: Callable[[], object], runs: int) -> float:
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def python_loop_final_error(reference, robot, gains, dt, duration, pose) -> float:

@@ -18,29 +18,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
-import time
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from bench.timer import median_ms
 from trackplan.app import schemas
 from trackplan.planner import pipeline, plan, zones
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
-
-def median_ms(fn: Callable[[], object], runs: int) -> float:
-    fn()
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def square(cx: float, cy: float, half: float = 0.5) -> list[dict]:
@@ -82,13 +71,13 @@ def run(name: str, runs: int, extra: int) -> list[str]:
     rows = []
     for label, prob in (("without zones", problem), (f"{len(zs.zones)} zones", zoned_problem)):
         cm = median_ms(lambda p=prob: pipeline.build_costmap(p.grid, p.robot, p.options,
-                                                             p.zones), runs)
+                                                             p.zones), runs, warm_up=True)
 
         def planned(p=prob):
             cmap = pipeline.build_costmap(p.grid, p.robot, p.options, p.zones)
             return plan(p, costmap=cmap)
 
-        total = median_ms(planned, runs)
+        total = median_ms(planned, runs, warm_up=True)
         rows.append(f"| {name} | {label} | {cm:.0f} | {total:.0f} |")
     return rows
 

@@ -68,6 +68,11 @@ def _arc_length(spline: PiecewisePolynomial, breaks: np.ndarray, s_breaks: np.nd
     return np.where(right, s_breaks[i + 1], s_breaks[i]) + half * (speed @ _GL4_W)
 
 
+def _kappa_slope(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> np.ndarray:
+    """d kappa / ds (n,) 1/m^2 from the first three derivatives of r(u), each (n, 2)."""
+    return kappa_slope_scaled(d1, d2, d3) / np.einsum("ij,ij->i", d1, d1) ** 3
+
+
 @dataclass(frozen=True, eq=False)
 class SmoothPath:
     """A parametric spline path (the fit's C2 cubic, or the polish's C4 quintic) parametrised
@@ -90,9 +95,6 @@ class SmoothPath:
     _u_of_s: CubicHermiteSpline = field(repr=False)
     _s_tab: np.ndarray = field(repr=False)
     _theta_tab: np.ndarray = field(repr=False)  # unwrapped heading at _s_tab
-    # the last u_at query (s, u): evaluate and dkappa_ds are mostly asked at the same s in
-    # turn (the timing nodes, their constraint points); one tuple, replaced whole
-    _last_u: list = field(default_factory=lambda: [None], repr=False, compare=False)
 
     @classmethod
     def from_bspline(cls, knots: np.ndarray, coefficients: np.ndarray,
@@ -149,18 +151,13 @@ class SmoothPath:
     def u_at(self, s: np.ndarray) -> np.ndarray:
         """Spline parameter u (n,) of arc lengths s (n,) m, clipped to [0, length]."""
         s = np.clip(np.asarray(s, dtype=float).ravel(), 0.0, self.length)
-        last = self._last_u[0]
-        if last is not None and last[0].shape == s.shape and np.array_equal(last[0], s):
-            return last[1].copy()
         u = np.clip(self._u_of_s(s), self._breaks[0], self._breaks[-1])
         # One Newton step on s(u) - s = 0: the Hermite table is O(h^4), this makes it exact.
         i = self._spline.interval(u)
         d1 = self._spline.derivatives(u, (1,), i)[0]
         speed = np.hypot(d1[:, 0], d1[:, 1])
         u = u - (_arc_length(self._spline, self._breaks, self._s_breaks, u, i) - s) / speed
-        u = np.clip(u, self._breaks[0], self._breaks[-1])
-        self._last_u[0] = (s.copy(), u.copy())
-        return u
+        return np.clip(u, self._breaks[0], self._breaks[-1])
 
     def s_at_u(self, u: np.ndarray) -> np.ndarray:
         """Arc length s (n,) m at spline parameters u (n,)."""
@@ -173,10 +170,7 @@ class SmoothPath:
         s = np.clip(np.asarray(s, dtype=float).ravel(), 0.0, self.length)
         u = self.u_at(s)
         p, d1, d2 = self._spline.jet(u)
-        raw = np.arctan2(d1[:, 1], d1[:, 0])
-        ref = np.interp(s, self._s_tab, self._theta_tab)
-        theta = ref + _wrap(raw - ref)
-        return p[:, 0].copy(), p[:, 1].copy(), theta, curvature(d1, d2)
+        return p[:, 0].copy(), p[:, 1].copy(), self._heading(s, d1), curvature(d1, d2)
 
     def evaluate_with_slope(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                           np.ndarray, np.ndarray]:
@@ -185,19 +179,20 @@ class SmoothPath:
         s = np.clip(np.asarray(s, dtype=float).ravel(), 0.0, self.length)
         u = self.u_at(s)
         p, d1, d2, d3 = self._spline.derivatives(u, (0, 1, 2, 3))
-        raw = np.arctan2(d1[:, 1], d1[:, 0])
-        ref = np.interp(s, self._s_tab, self._theta_tab)
-        speed2 = np.einsum("ij,ij->i", d1, d1)
-        return (p[:, 0].copy(), p[:, 1].copy(), ref + _wrap(raw - ref), curvature(d1, d2),
-                kappa_slope_scaled(d1, d2, d3) / speed2**3)
+        return (p[:, 0].copy(), p[:, 1].copy(), self._heading(s, d1), curvature(d1, d2),
+                _kappa_slope(d1, d2, d3))
 
     def dkappa_ds(self, s: np.ndarray) -> np.ndarray:
         """d kappa / ds (n,) in 1/m^2 at arc lengths s (n,); on a cubic it jumps at
         knots (r''' does), on the polished quintic it is continuous."""
-        u = self.u_at(s)
-        d1, d2, d3 = self._spline.derivatives(u, (1, 2, 3))
-        speed2 = np.einsum("ij,ij->i", d1, d1)
-        return kappa_slope_scaled(d1, d2, d3) / speed2**3
+        return _kappa_slope(*self._spline.derivatives(self.u_at(s), (1, 2, 3)))
+
+    def _heading(self, s: np.ndarray, d1: np.ndarray) -> np.ndarray:
+        """The continuous (unwrapped) heading (n,) rad at arc lengths s (n,) of the tangents
+        r'(u) there (n, 2): atan2 put on the branch of the table's unwrapped heading."""
+        raw = np.arctan2(d1[:, 1], d1[:, 0])
+        ref = np.interp(s, self._s_tab, self._theta_tab)
+        return ref + _wrap(raw - ref)
 
     def kappa_abs_max_between(self, s_nodes: np.ndarray) -> np.ndarray:
         """(N+1,) max |kappa| (1/m) over [s_{i-1}, s_{i+1}] for sorted nodes s_nodes (N+1,),
