@@ -57,6 +57,22 @@ def project_data() -> Path:
 
 
 @pytest.fixture(scope="session")
+def aisle(project_data):
+    """tests/data's straight aisle map (an OccupancyGrid), for the footprint tests."""
+    from trackplan.planner.maps import OccupancyGrid
+
+    return OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "aisle.yaml")
+
+
+@pytest.fixture(scope="session")
+def bend(project_data):
+    """tests/data's bend map (an OccupancyGrid), for the footprint tests."""
+    from trackplan.planner.maps import OccupancyGrid
+
+    return OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "bend.yaml")
+
+
+@pytest.fixture(scope="session")
 def pg_server():
     """A real PostgreSQL server for the session (tests/pgserver.py: initdb + pg_ctl, as the
     ``postgres`` user under root); tests using it skip, saying why, where none can start."""

@@ -55,23 +55,31 @@ def test_the_walkthrough_is_there() -> None:
     assert "127.0.0.1:8000" in joined and "localhost" not in joined
 
 
-def test_the_walkthrough_runs_against_a_live_server(tmp_path: Path) -> None:
-    if shutil.which("curl") is None or shutil.which("python3") is None:
-        pytest.skip("the walkthrough needs curl and python3 on PATH")
-    text = README.read_text(encoding="utf-8")
+def run_blocks(tmp_path: Path, blocks: list[str], timeout: float
+               ) -> tuple[Path, subprocess.CompletedProcess, int]:
+    """The README's shell blocks in order, as one ``bash -e`` script in a fresh folder (with
+    the repository's tests/ beside it) against a live server on its own port: (the folder,
+    the finished script, which exited 0, the port)."""
     work = tmp_path / "work"
     work.mkdir()
     (work / "tests").symlink_to(REPO / "tests", target_is_directory=True)
     server = Server(tmp_path, tmp_path / "maps.db").start()
     try:
         script = "set -euo pipefail\n" + "\n".join(
-            block.replace("127.0.0.1:8000", f"127.0.0.1:{server.port}")
-            for block in walkthrough_blocks(text))
+            block.replace("127.0.0.1:8000", f"127.0.0.1:{server.port}") for block in blocks)
         done = subprocess.run(["bash", "-c", script], cwd=work, capture_output=True, text=True,
-                              timeout=120)
+                              timeout=timeout)
     finally:
         assert server.stop(), server.log.read_text()
     assert done.returncode == 0, done.stdout + done.stderr
+    return work, done, server.port
+
+
+def test_the_walkthrough_runs_against_a_live_server(tmp_path: Path) -> None:
+    if shutil.which("curl") is None or shutil.which("python3") is None:
+        pytest.skip("the walkthrough needs curl and python3 on PATH")
+    text = README.read_text(encoding="utf-8")
+    work, done, port = run_blocks(tmp_path, walkthrough_blocks(text), timeout=120)
     lines = done.stdout.splitlines()
 
     map_id = lines[0]
@@ -89,7 +97,7 @@ def test_the_walkthrough_runs_against_a_live_server(tmp_path: Path) -> None:
     metrics = json.loads((work / "run.json").read_text())["metrics"]
     assert metrics["bound_violations"] == 0
     assert metrics["max_error"] < 5e-5  # "about 0.02 mm"
-    assert f"open http://127.0.0.1:{server.port}/viewer?map={map_id}" in lines
+    assert f"open http://127.0.0.1:{port}/viewer?map={map_id}" in lines
 
     problem = json.loads(lines[-1])
     (shown,) = walkthrough_outputs(text)
@@ -115,18 +123,7 @@ def test_the_fleet_walkthrough_runs_against_a_live_server(tmp_path: Path) -> Non
                    "/vda5050?version="):
         assert needle in joined, needle
     (shown,) = FLEET_OUTPUT.findall(text)
-    work = tmp_path / "work"
-    work.mkdir()
-    (work / "tests").symlink_to(REPO / "tests", target_is_directory=True)
-    server = Server(tmp_path, tmp_path / "maps.db").start()
-    try:
-        script = "set -euo pipefail\n" + "\n".join(
-            block.replace("127.0.0.1:8000", f"127.0.0.1:{server.port}") for block in blocks)
-        done = subprocess.run(["bash", "-c", script], cwd=work, capture_output=True, text=True,
-                              timeout=180)
-    finally:
-        assert server.stop(), server.log.read_text()
-    assert done.returncode == 0, done.stdout + done.stderr
+    work, done, _ = run_blocks(tmp_path, blocks, timeout=180)
     assert done.stdout.splitlines() == shown.splitlines(), done.stdout
 
     results = json.loads((work / "batch.json").read_text())["results"]

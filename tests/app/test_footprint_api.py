@@ -45,16 +45,6 @@ def _map(grid: OccupancyGrid) -> dict:
             "rows": _rows(grid)}
 
 
-@pytest.fixture(scope="module")
-def aisle(project_data) -> OccupancyGrid:
-    return OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "aisle.yaml")
-
-
-@pytest.fixture(scope="module")
-def bend(project_data) -> OccupancyGrid:
-    return OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "bend.yaml")
-
-
 def _request(grid: OccupancyGrid, start, goal, robot: dict) -> dict:
     return {"map": _map(grid), "start": {"x": start[0], "y": start[1], "theta": None},
             "goal": {"x": goal[0], "y": goal[1], "theta": None}, "robot": robot}

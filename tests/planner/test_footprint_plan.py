@@ -93,16 +93,6 @@ def fine_poses(traj, step: float) -> np.ndarray:
     return np.column_stack([np.concatenate(xs), np.concatenate(ys), np.concatenate(ths)])
 
 
-@pytest.fixture(scope="module")
-def aisle(project_data) -> OccupancyGrid:
-    return OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "aisle.yaml")
-
-
-@pytest.fixture(scope="module")
-def bend(project_data) -> OccupancyGrid:
-    return OccupancyGrid.from_ros_yaml(project_data / "rosmaps" / "bend.yaml")
-
-
 def test_the_oracle_sees_a_body_in_a_wall(aisle):
     # the AGV across the aisle (heading pi / 2 in a 1.0 m wide aisle) sticks into both walls;
     # along it, it fits; in the open room it fits at any heading
