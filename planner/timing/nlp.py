@@ -26,39 +26,47 @@ from trackplan.planner.timing.barrier import barrier_point, duality_gap
 from trackplan.planner.timing.constraints import SpeedBounds
 from trackplan.planner.timing.limits import TimingLimits
 from trackplan.planner.timing.path import TimingPath
-from trackplan.planner.timing.profile import forward_backward, node_segment_times
+from trackplan.planner.timing.profile import (
+    forward_backward,
+    forward_backward_multipliers,
+    node_segment_times,
+)
 from trackplan.planner.timing.reach import PairRows, marginal_sets, needed_rows, pair_rows
 
 # IPOPT settings. tol 1e-10 puts the interior solution within ~1e-9 relative of active bounds,
 # well inside the 1e-6 segment-time agreement with the closed form. bound_relax_factor 0: by
 # default IPOPT relaxes every bound by 1e-8 absolute, and projecting b back into its bounds
 # then changes a_i = (b_{i+1} - b_i) / (2 ds_i) by up to 1e-8 / (2 ds), ~1e-6 of a_max on
-# fine paths; unrelaxed, the solution meets the limits to rounding. The warm start from the
-# forward-backward profile, usually the optimum or close to it, is kept where it is (small
-# warm_start_* pushes, small mu_init) instead of being pushed 1e-2 into the interior; with the
-# adaptive mu strategy IPOPT then needs 2-5 iterations (monotone: 6; cold start: 11-19), see
-# ``python -m bench plan``.
+# fine paths; unrelaxed, the solution meets the limits to rounding. No MUMPS scaling: x, f and
+# every row are scaled to order one by construction (see _build_solver), and MUMPS' own
+# scaling was about a third of the time of each factorisation (python -m bench plan).
+# The warm start (with its multipliers, see solve_nlp) is kept where it is: warm_start_*
+# pushes of 1e-12 instead of 1e-2 into the interior, and mu starts at 1e-11, below the
+# complementarity the start already has; at the optimum IPOPT then stops at iteration 0.
 IPOPT_OPTIONS: dict[str, object] = {
     "print_level": 0,
     "sb": "yes",
     "tol": 1e-10,
     "acceptable_tol": 1e-8,
     "max_iter": 500,
-    "mu_strategy": "adaptive",
-    "mu_init": 1e-6,
+    "mu_strategy": "monotone",
+    "mu_init": 1e-11,
     "warm_start_init_point": "yes",
-    "warm_start_bound_push": 1e-9,
-    "warm_start_bound_frac": 1e-9,
-    "warm_start_slack_bound_push": 1e-9,
-    "warm_start_slack_bound_frac": 1e-9,
-    "warm_start_mult_bound_push": 1e-9,
+    "warm_start_bound_push": 1e-12,
+    "warm_start_bound_frac": 1e-12,
+    "warm_start_slack_bound_push": 1e-12,
+    "warm_start_slack_bound_frac": 1e-12,
+    "warm_start_mult_bound_push": 1e-12,
     "honor_original_bounds": "yes",
     "bound_relax_factor": 0.0,
+    "mumps_scaling": 0,
+    "mumps_permuting_scaling": 0,
 }
 
 # Per active constraint set, what differs from IPOPT_OPTIONS (measured with python -m bench
 # plan). "plain" (speed and a_max only): the forward-backward warm start is the optimum, and
-# IPOPT confirms it in 2-5 iterations. With alpha (or jerk) rows the warm start is not the
+# with its multipliers IPOPT confirms it at iteration 0 (without them, 3-5 iterations). With
+# alpha (or jerk) rows the warm start is not the
 # optimum and sits on many constraints at once, where an interior-point method crawls: a
 # start pushed into the interior (no warm-start pushes, mu_init 0.01) takes about a third
 # fewer iterations than the one kept on the bounds; the monotone mu strategy a few more
@@ -257,8 +265,12 @@ def pair_problem(rows: PairRows, box_lo: np.ndarray, box_hi: np.ndarray) -> Pair
 
 def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
                       ub2: np.ndarray, b_warm: np.ndarray,
-                      pairs: PairProblem | None = None) -> dict[str, np.ndarray]:
-    """The numbers of one call of the solver built by :func:`_build_solver`."""
+                      pairs: PairProblem | None = None,
+                      multipliers: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> dict[str, np.ndarray]:
+    """The numbers of one call of the solver built by :func:`_build_solver`; multipliers:
+    the warm start's (mu (N+1,), lam (N,)) as :func:`.profile.forward_backward_multipliers`
+    gives them (plain mode only), scaled as the solver's x, f and g are."""
     n = path.n
     b_ref = limits.v_max**2
     x0 = np.clip(b_warm, lb2, ub2)
@@ -283,6 +295,11 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
     if lbg:
         args["lbg"] = np.concatenate(lbg)
         args["ubg"] = np.concatenate(ubg)
+    if multipliers is not None:
+        mu, lam = multipliers
+        args["lam_x0"] = mu * (b_ref / max(t_ref, 1e-9))
+        if limits.a_max is not None:
+            args["lam_g0"] = lam * (limits.a_max / max(t_ref, 1e-9))
     return args
 
 
@@ -327,7 +344,12 @@ def solve_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, *,
             free[:-1] |= busy
             free[1:] |= busy
             lb2 = np.where(free, lb2, ub2)
-    args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm), pairs)
+    multipliers = None
+    if pairs is None and limits.jerk_max is None:
+        multipliers = forward_backward_multipliers(
+            path.ds, np.clip(np.square(v_warm), lb2, ub2), ub2, a_max=limits.a_max,
+            start_fixed=limits.start_speed is not None, end_fixed=limits.end_speed is not None)
+    args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm), pairs, multipliers)
     q = pairs.q if pairs is not None else 0
     key = (path.n, int(q), limits.a_max is not None, limits.alpha_max is not None,
            limits.jerk_max is not None and path.n > 1, limits.start_speed is not None,

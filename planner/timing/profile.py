@@ -96,6 +96,80 @@ def forward_backward(
     return np.sqrt(np.maximum(b, 0.0))
 
 
+# A node within this fraction of its upper bound (of the acceleration limit, for a segment)
+# counts as on it: the forward-backward passes reach a bound to rounding, ~1e-15.
+ACTIVE_RTOL = 1e-9
+
+
+def forward_backward_multipliers(
+    ds: np.ndarray,
+    b: np.ndarray,
+    ub2: np.ndarray,
+    *,
+    a_max: float | None,
+    start_fixed: bool,
+    end_fixed: bool,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The KKT multipliers of the forward-backward profile as the optimum of the NLP
+    min T(b) = sum 2 ds_i / (sqrt(b_i) + sqrt(b_{i+1})) s.t. b <= ub2, |a_i| <= a_max.
+
+    ds: (N,) m; b: (N+1,) m^2/s^2, the profile (:func:`forward_backward` squared); ub2: (N+1,)
+    m^2/s^2 the upper bounds; a fixed end's b is a parameter of T (its multiplier takes up
+    what its neighbours pass to it, of either sign). Returns (mu (N+1,) s / (m^2/s^2), the
+    bounds' multipliers, >= 0; lam (N,) s / (m/s^2), the rows' multipliers, > 0 where
+    a_i = a_max, < 0 where a_i = -a_max, else 0) with grad T + J_a^T lam + mu = 0, which
+    with b feasible is the whole KKT system; None when b is not such an optimum (a node
+    neither on its bound nor held by a tight neighbouring segment, or at rest without being
+    fixed).
+
+    Why it has a closed form: every node below its bound is held there by a segment at
+    +-a_max from a lower neighbour (the profile is the pointwise largest feasible one), so
+    each node's pull -dT/db_j > 0 travels down a monotone run of tight segments to a node on
+    its bound or a fixed end, which takes the run's sum as its multiplier.
+    """
+    ds = np.asarray(ds, dtype=float)
+    b = np.asarray(b, dtype=float)
+    n = ds.size
+    fixed = np.zeros(n + 1, dtype=bool)
+    fixed[0], fixed[-1] = start_fixed, end_fixed
+    root = np.sqrt(np.maximum(b, 0.0))
+    if np.any((root == 0.0) & ~fixed):
+        return None  # dT/db is infinite at rest
+    with np.errstate(divide="ignore"):
+        inv = np.where(fixed, 0.0, 1.0 / root)
+    pair = np.square(root[:-1] + root[1:])
+    pull = np.zeros(n + 1)
+    pull[:-1] += ds * inv[:-1] / pair
+    pull[1:] += ds * inv[1:] / pair
+    anchor = fixed | (b >= np.asarray(ub2, dtype=float) * (1.0 - ACTIVE_RTOL))
+    held_left = np.zeros(n + 1, dtype=bool)  # by segment j-1 at +a_max
+    held_right = np.zeros(n + 1, dtype=bool)  # by segment j at -a_max
+    if a_max is not None:
+        step = np.diff(b) / (2.0 * a_max * ds)
+        held_left[1:] = step >= 1.0 - ACTIVE_RTOL
+        held_right[:-1] = step <= -(1.0 - ACTIVE_RTOL)
+    held_left &= ~anchor
+    held_right &= ~anchor & ~held_left
+    if not np.all(anchor | held_left | held_right):
+        return None
+    index = np.arange(n + 1)
+    # a held-left run j..m passes sum(pull[j..m]) through segment j-1 (a suffix sum up to
+    # the run's end); a held-right run k..j passes sum(pull[k..j]) through segment j
+    suffix = np.concatenate([np.cumsum(pull[::-1])[::-1], [0.0]])
+    run_end = np.minimum.accumulate(np.where(held_left, n + 1, index)[::-1])[::-1]
+    into_left = suffix[index] - suffix[run_end]
+    prefix = np.concatenate([[0.0], np.cumsum(pull)])
+    run_start = np.maximum.accumulate(np.where(held_right, -1, index))
+    into_right = prefix[index + 1] - prefix[run_start + 1]
+    lam = np.zeros(n)
+    lam = np.where(held_left[1:], 2.0 * ds * into_left[1:], lam)
+    lam = np.where(held_right[:-1], -2.0 * ds * into_right[:-1], lam)
+    mu = np.where(anchor, pull, 0.0)
+    mu[:-1] += np.where(anchor[:-1] & held_left[1:], into_left[1:], 0.0)
+    mu[1:] += np.where(anchor[1:] & held_right[:-1], into_right[:-1], 0.0)
+    return mu, lam
+
+
 def speed_lower_bounds(
     s: np.ndarray,
     v_min: float,

@@ -319,6 +319,74 @@ def test_start_and_stop_at_rest():
     assert np.all(np.minimum(s, s[-1] - s)[slow] <= LIMITS["v_min"] ** 2 / (2 * a_max) + 1e-9)
 
 
+def cold_kkt_multipliers(ds, ub2, a_max, b_start, b_end):
+    """(b, mu, lam): the optimum of min T(b) s.t. b <= ub2, |a| <= a_max and the fixed ends
+    from a cold IPOPT start, written here from the formulas of the module doc (oracle), with
+    the bound multipliers mu (N+1,) and the row multipliers lam (N,) in CasADi's signs."""
+    import casadi as ca
+
+    n = ds.size
+    b = ca.SX.sym("b", n + 1)
+    ends = ca.vertcat(b_start if b_start is not None else b[0], b[1:n],
+                      b_end if b_end is not None else b[n])
+    root = ca.sqrt(ends)
+    f = ca.sum1(2.0 * ds / (root[:-1] + root[1:]))
+    g = (b[1:] - b[:-1]) / (2.0 * ds)
+    solver = ca.nlpsol("cold", "ipopt", {"x": b, "f": f, "g": g},
+                       {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes",
+                                                       "tol": 1e-12}})
+    lbx = np.zeros(n + 1)
+    ubx = ub2.copy()
+    for i, fixed in ((0, b_start), (n, b_end)):
+        if fixed is not None:
+            lbx[i] = ubx[i] = fixed
+    out = solver(x0=0.5 * ubx, lbx=lbx, ubx=ubx, lbg=-a_max, ubg=a_max)
+    assert solver.stats()["success"]
+    return (np.asarray(out["x"]).ravel(), np.asarray(out["lam_x"]).ravel(),
+            np.asarray(out["lam_g"]).ravel())
+
+
+@pytest.mark.parametrize("ends", [(0.0, 0.0), (None, None), (0.3, None)])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_forward_backward_multipliers_are_ipopts(seed, ends):
+    rng = np.random.default_rng(seed)
+    n = 60
+    ds = rng.uniform(0.05, 0.3, n)
+    ub2 = np.square(rng.uniform(0.2, 1.0, n + 1))
+    a_max = 0.4
+    v_start, v_end = ends
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    b = np.square(fb_loop(s, np.sqrt(ub2), a_max, v_start, v_end))
+    mu, lam = timing.forward_backward_multipliers(
+        ds, b, ub2, a_max=a_max, start_fixed=v_start is not None, end_fixed=v_end is not None)
+    b_cold, mu_cold, lam_cold = cold_kkt_multipliers(
+        ds, ub2, a_max, None if v_start is None else v_start**2,
+        None if v_end is None else v_end**2)
+    assert_allclose(b, b_cold, rtol=1e-6, atol=1e-9)
+    scale = np.max(np.abs(mu_cold))
+    inner = slice(1, n)  # a fixed end's multiplier is IPOPT's to choose
+    assert_allclose(mu[inner], mu_cold[inner], atol=1e-5 * scale)
+    assert_allclose(lam, lam_cold, atol=1e-5 * scale * np.max(ds))
+    assert np.any(lam > 0) and np.any(lam < 0)  # both kinds of runs are in the test
+
+
+def test_forward_backward_multipliers_refuse_a_profile_that_is_not_the_optimum():
+    ds = np.full(10, 0.1)
+    ub2 = np.ones(11)
+    b = np.full(11, 0.5)  # below every bound, held by no segment
+    assert timing.forward_backward_multipliers(ds, b, ub2, a_max=0.5, start_fixed=False,
+                                               end_fixed=False) is None
+
+
+@pytest.mark.parametrize("limits", [{"a_max": 0.3, "start_speed": 0.0, "end_speed": 0.0},
+                                    {"a_max": 0.3}, {}])
+def test_ipopt_confirms_the_forward_backward_optimum_at_iteration_0(limits):
+    path = arc_path(wavy, 30.0, 300)
+    profile, report, warnings = run(path, **limits)
+    assert warnings == [] and report.status == "Solve_Succeeded"
+    assert profile.iterations == 0
+
+
 def test_fixed_end_speeds_without_rest():
     path = arc_path(lambda s: 0.1 * np.ones_like(s), 10.0, 100)
     profile, report, _ = run(path, start_speed=0.4, end_speed=0.6, a_max=0.5)
@@ -410,7 +478,10 @@ def test_solver_is_built_once_per_size():
     assert timing.solver_builds() == builds + 1
 
 
-def test_fallback_on_wall_time_gives_a_warning():
+def test_fallback_on_wall_time_gives_a_warning(monkeypatch):
+    # without the warm start's multipliers IPOPT has to iterate (with them it stops at
+    # iteration 0, before it reads the clock)
+    monkeypatch.setattr(timing.nlp, "forward_backward_multipliers", lambda *a, **k: None)
     path = arc_path(wavy, 40.0, 400)
     profile, report, warnings = run(path, a_max=0.2, max_wall_time=1e-9)
     assert report.status == "Maximum_WallTime_Exceeded"
