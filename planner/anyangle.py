@@ -63,10 +63,10 @@ transition: the moving average of the heading over that window), so kappa is con
 and |dkappa/ds| about 1 / (EASE rho^2): alpha = dkappa/ds v^2 stays near omega_max^2 / EASE
 at the circle's own speed, and sampled omega changes gradually."""
 KEY_POINT_WINDOW = 0.7
+"""A key point's rounding starts this many v_max / omega_max before and after it."""
 HERMITE_REACH = 1.0
 """Tangent length of the rounding's Hermite pieces, in chords: shorter bulges less (less
 turning) but turns tighter at the key point."""
-"""A key point's rounding starts this many v_max / omega_max before and after it."""
 STRAIGHT = 1e-6
 """rad: a taut vertex turning less than this is no corner."""
 SHRINK = 0.5
