@@ -129,8 +129,8 @@ def _row(q: Quality, target: float | None) -> str:
     t_ok = "ok" if q.turning <= q.turning_budget else "MISSED"
     tgt = "" if target is None else f"{target:.1f}"
     return (f"| {q.name} | {q.length:.1f} | {q.duration:.1f} | {q.bound:.1f} | "
-            f"{q.ratio:.2f}{ok} | {tgt} | {q.turning:.1f} | {q.taut_turning:.1f} | "
-            f"{q.turning_budget:.1f} {t_ok} | {q.mean_speed:.2f} |")
+            f"{q.ratio:.2f}{ok} | {tgt} | {q.turning:.2f} | {q.taut_turning:.2f} | "
+            f"{q.turning_budget:.2f} {t_ok} | {q.mean_speed:.2f} |")
 
 
 def main(argv: list[str]) -> int:

@@ -64,9 +64,17 @@ and |dkappa/ds| about 1 / (EASE rho^2): alpha = dkappa/ds v^2 stays near omega_m
 at the circle's own speed, and sampled omega changes gradually."""
 KEY_POINT_WINDOW = 0.7
 """A key point's rounding starts this many v_max / omega_max before and after it."""
-HERMITE_REACH = 1.0
-"""Tangent length of the rounding's Hermite pieces, in chords: shorter bulges less (less
-turning) but turns tighter at the key point."""
+KEY_REACH = 0.8
+"""Tangent length of a key point's rounding at the key point, in chords of its Hermite piece.
+Passing a V exactly costs two outward lobes of about atan(h sin(phi) / (4 - h cos(phi))) rad
+each, h this reach and phi half the V's turn, and each lobe is turned twice: shorter bulges
+less (less turning) but turns tighter at the key point."""
+RUN_REACH = 1.3
+"""Tangent length where the rounding leaves the run, in chords. The curvature at the key point
+is sin(phi) (6 - 2 RUN_REACH) / (KEY_REACH^2 chord): the longer run tangent gives back the
+radius the short key-point tangent takes. Against 1.0 / 1.0, 0.8 / 1.3 turns 0.18 rad less at
+the AWS scenario's V and drives it 0.4 s sooner, for up to 0.5 % more time on the other
+scenario files (``python -m bench quality``)."""
 STRAIGHT = 1e-6
 """rad: a taut vertex turning less than this is no corner."""
 SHRINK = 0.5
@@ -577,10 +585,12 @@ def rounded(xy: np.ndarray, samples: Samples,
         if np.hypot(*(ta + tb)) < 0.2:  # the route turns back here
             continue
         tk = _unit(ta + tb)
-        la = HERMITE_REACH * float(np.hypot(*(xy[k] - xy[ja])))
-        lb = HERMITE_REACH * float(np.hypot(*(xy[jb] - xy[k])))
-        out[ja:k + 1] = _hermite(xy[ja], xy[k], ta * la, tk * la, k - ja + 1)
-        out[k:jb + 1] = _hermite(xy[k], xy[jb], tk * lb, tb * lb, jb - k + 1)
+        ca = float(np.hypot(*(xy[k] - xy[ja])))
+        cb = float(np.hypot(*(xy[jb] - xy[k])))
+        out[ja:k + 1] = _hermite(xy[ja], xy[k], ta * (RUN_REACH * ca), tk * (KEY_REACH * ca),
+                                 k - ja + 1)
+        out[k:jb + 1] = _hermite(xy[k], xy[jb], tk * (KEY_REACH * cb), tb * (RUN_REACH * cb),
+                                 jb - k + 1)
         owner[ja:jb] = samples.break_corner[j]
     return out, owner
 

@@ -144,3 +144,42 @@ def test_no_clear_sizing_returns_none():
     sized = anyangle.size_corners(verts, fixed, inflate(grid, 0.2).clearance_at, 0.2, RES,
                                    largest=0.5, smallest=0.1)
     assert sized is None
+
+
+@pytest.mark.parametrize("half_turn", [0.3, 0.65, 1.0])
+def test_a_key_point_v_is_rounded_with_the_hermite_lobes_of_closed_form(half_turn):
+    # An open floor, a key point at the tip of a symmetric V turning 2 * half_turn. The
+    # rounding leaves each run on a cubic Hermite piece whose heading first swings outward by
+    # delta before turning in: delta = atan(h sin(phi) / (4 - h cos(phi))) for a piece with
+    # both end tangents h chords long (its heading is parallel to the chord where the cross
+    # product of r'(u) with the chord vanishes, a quadratic in u; the RUN_REACH end shifts
+    # this by under 1 %). The whole V turns 2 phi + 4 delta, the key point is met exactly on
+    # the bisector, and the curvature there is sin(phi) (6 - 2 RUN_REACH) / (KEY_REACH^2 c).
+    grid = OccupancyGrid.from_rows(["." * 120] * 120, resolution=RES)
+    leg = 4.0
+    tip = np.array([6.0, 2.0])
+    into = np.array([math.cos(half_turn), -math.sin(half_turn)])  # heading onto the tip
+    away = np.array([math.cos(half_turn), math.sin(half_turn)])   # heading after it
+    verts = np.array([tip - leg * into, tip, tip + leg * away])
+    fixed = np.array([anyangle.ROUTE_POINT] * 3, dtype=np.int8)
+    largest = 1.0
+    sized = anyangle.size_corners(verts, fixed, inflate(grid, 0.2).clearance_at, 0.2, RES,
+                                  largest=largest, smallest=0.1)
+    assert sized is not None
+    samples, xy, _ = sized.dense(verts[-1], 0.0005)
+    d = np.diff(xy, axis=0)
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    turning = float(np.sum(np.abs(np.diff(heading))))
+    h = anyangle.KEY_REACH
+    delta = math.atan(h * math.sin(half_turn) / (4 - h * math.cos(half_turn)))
+    assert turning == pytest.approx(2 * half_turn + 4 * delta, rel=1e-2)
+    assert turning > 2 * half_turn + 3.5 * delta  # the lobes are there, not skipped
+    k = int(samples.breaks[1])
+    np.testing.assert_allclose(xy[k], tip, atol=1e-12)
+    assert heading[k] == pytest.approx(0.0, abs=2e-3)  # the bisector of the two runs
+    chord = anyangle.KEY_POINT_WINDOW * largest
+    step = np.hypot(*d.T)  # heading[i] is that of step i, from xy[i] to xy[i + 1]
+    span = 0.5 * step[k - 2] + step[k - 1] + step[k] + 0.5 * step[k + 1]
+    kappa_tip = (heading[k + 1] - heading[k - 2]) / span
+    expected = math.sin(half_turn) * (6 - 2 * anyangle.RUN_REACH) / (h ** 2 * chord)
+    assert kappa_tip == pytest.approx(expected, rel=2e-2)

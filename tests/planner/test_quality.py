@@ -41,13 +41,7 @@ def test_scenario_meets_its_duration_target(name):
     assert q.ratio <= quality.TARGETS[name], f"{name}: {q}"
 
 
-@pytest.mark.parametrize("name", [
-    "synthetic_warehouse", "nav2_depot", "nav2_warehouse",
-    pytest.param("aws_small_warehouse", marks=pytest.mark.xfail(
-        strict=True, reason="known miss: 4.0 rad against a 3.95 rad budget; the key point's "
-        "rounding adds two outward lobes, and the taut string runs the other way round the "
-        "rack cluster (2.3 rad) than the plan")),
-])
+@pytest.mark.parametrize("name", quality.SCENARIOS)
 def test_scenario_meets_its_turning_target(name):
     q = quality.scenario_quality(name)
     assert q.turning <= q.turning_budget, f"{name}: {q}"

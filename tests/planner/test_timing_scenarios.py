@@ -89,11 +89,8 @@ _UNBOUNDED = {"a_max": None, "alpha_max": None}
 
 @pytest.mark.parametrize(("name", "robot"), [
     *CASES, *[(name, _UNBOUNDED) for name in (
-        "nav2_depot", "aws_small_warehouse", "nav2_warehouse")],
-    pytest.param("synthetic_warehouse", _UNBOUNDED, marks=pytest.mark.xfail(
-        strict=False, reason="without acceleration limits the arc-model node spacing (5001 "
-        "nodes) resolves the speed dips at tight turns sharper than 0.05 s samples replay: "
-        "11.6 cm against 6.3 cm (no drift at 3001 nodes, or with any a_max)"))])
+        "n_shape", "synthetic_warehouse", "nav2_depot", "aws_small_warehouse",
+        "nav2_warehouse")]])
 def test_no_drift_warning_at_the_default_sample_dt(shared_data, name, robot):
     if robot.get("a_max", 0) is None:
         _, result = planned(shared_data, name, robot, start_speed=None, end_speed=None)
