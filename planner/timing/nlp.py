@@ -66,8 +66,8 @@ IPOPT_OPTIONS: dict[str, object] = {
 # Per active constraint set, what differs from IPOPT_OPTIONS (measured with python -m bench
 # plan). "plain" (speed and a_max only): the forward-backward warm start is the optimum, and
 # with its multipliers IPOPT confirms it at iteration 0 (without them, 3-5 iterations). With
-# alpha (or jerk) rows the warm start is not the
-# optimum and sits on many constraints at once, where an interior-point method crawls: a
+# alpha (or jerk) rows the warm start is not the optimum and sits on many constraints at
+# once, where an interior-point method crawls: a
 # start pushed into the interior (no warm-start pushes, mu_init 0.01) takes about a third
 # fewer iterations than the one kept on the bounds; the monotone mu strategy a few more
 # iterations than the adaptive one but no quality-function search in each (half the time
@@ -276,7 +276,8 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
     x0 = np.clip(b_warm, lb2, ub2)
     t_ref = float(np.sum(node_segment_times(path.ds, np.sqrt(x0)))) if np.all(
         x0[:-1] + x0[1:] > 0) else float(np.sum(path.ds)) / limits.v_max
-    params: list = [path.ds, [lb2[0], lb2[-1]], [b_ref], [max(t_ref, 1e-9)]]
+    t_scale = max(t_ref, 1e-9)
+    params: list = [path.ds, [lb2[0], lb2[-1]], [b_ref], [t_scale]]
     lbg, ubg = [], []
     if pairs is not None:
         params += [(pairs.w0 * b_ref).ravel(order="F"), (pairs.w1 * b_ref).ravel(order="F")]
@@ -297,9 +298,9 @@ def _solver_arguments(path: TimingPath, limits: TimingLimits, lb2: np.ndarray,
         args["ubg"] = np.concatenate(ubg)
     if multipliers is not None:
         mu, lam = multipliers
-        args["lam_x0"] = mu * (b_ref / max(t_ref, 1e-9))
+        args["lam_x0"] = mu * (b_ref / t_scale)
         if limits.a_max is not None:
-            args["lam_g0"] = lam * (limits.a_max / max(t_ref, 1e-9))
+            args["lam_g0"] = lam * (limits.a_max / t_scale)
     return args
 
 
@@ -344,12 +345,13 @@ def solve_nlp(path: TimingPath, limits: TimingLimits, bounds: SpeedBounds, *,
             free[:-1] |= busy
             free[1:] |= busy
             lb2 = np.where(free, lb2, ub2)
+    b_warm = np.clip(np.square(v_warm), lb2, ub2)
     multipliers = None
     if pairs is None and limits.jerk_max is None:
         multipliers = forward_backward_multipliers(
-            path.ds, np.clip(np.square(v_warm), lb2, ub2), ub2, a_max=limits.a_max,
+            path.ds, b_warm, ub2, a_max=limits.a_max,
             start_fixed=limits.start_speed is not None, end_fixed=limits.end_speed is not None)
-    args = _solver_arguments(path, limits, lb2, ub2, np.square(v_warm), pairs, multipliers)
+    args = _solver_arguments(path, limits, lb2, ub2, b_warm, pairs, multipliers)
     q = pairs.q if pairs is not None else 0
     key = (path.n, int(q), limits.a_max is not None, limits.alpha_max is not None,
            limits.jerk_max is not None and path.n > 1, limits.start_speed is not None,

@@ -161,8 +161,7 @@ def forward_backward_multipliers(
     prefix = np.concatenate([[0.0], np.cumsum(pull)])
     run_start = np.maximum.accumulate(np.where(held_right, -1, index))
     into_right = prefix[index + 1] - prefix[run_start + 1]
-    lam = np.zeros(n)
-    lam = np.where(held_left[1:], 2.0 * ds * into_left[1:], lam)
+    lam = np.where(held_left[1:], 2.0 * ds * into_left[1:], 0.0)
     lam = np.where(held_right[:-1], -2.0 * ds * into_right[:-1], lam)
     mu = np.where(anchor, pull, 0.0)
     mu[:-1] += np.where(anchor[:-1] & held_left[1:], into_left[1:], 0.0)
